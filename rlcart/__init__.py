@@ -1,0 +1,15 @@
+"""rlcart: a massively parallel, differentiable cart-pole world in JAX."""
+
+from rlcart.env import Env, EnvState, Task
+from rlcart.math import sincos
+from rlcart.params import FIELD_NAMES, INTEGRATORS, EnvParams, make_params, validate
+from rlcart.physics import CartPoleState, accelerations, energy, physics_step
+from rlcart.randomize import randomize
+from rlcart.tasks import get_task, make, register, registered
+from rlcart.vec import VecEnv, VecState, make_vec
+
+__all__ = [
+    "FIELD_NAMES", "INTEGRATORS", "CartPoleState", "Env", "EnvParams", "EnvState", "Task",
+    "VecEnv", "VecState", "accelerations", "energy", "get_task", "make", "make_params",
+    "make_vec", "physics_step", "randomize", "register", "registered", "sincos", "validate",
+]

@@ -1,0 +1,150 @@
+"""The functional environment: `reset` and `step` in gymnax 1.0's order, and the state.
+
+    env, params = rlcart.make("balance")
+    obs, state = env.reset(key, params)
+    obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
+
+`step` auto-resets a finished env (terminated or truncated) with a fresh random start, with
+no Python branch; `info["final_obs"]` is the observation the episode ended on. Nothing here
+applies `stop_gradient`: observation, reward and next state are differentiable in the
+action, the state and every physics parameter. A reset is a `jnp.where`, so no gradient
+flows from the new episode into the old one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from rlcart.params import EnvParams
+from rlcart.physics import CartPoleState, physics_step
+
+
+@struct.dataclass
+class EnvState:
+    """One env's state (or a batch: every field with the same leading shape).
+
+    `time` counts the steps taken in the current episode.
+    """
+
+    x: jax.Array
+    x_dot: jax.Array
+    theta: jax.Array
+    theta_dot: jax.Array
+    time: jax.Array
+
+    @classmethod
+    def from_physics(cls, s: CartPoleState, time=0) -> EnvState:
+        """An env state at `time` (default 0) from a physical state."""
+        return cls(s.x, s.x_dot, s.theta, s.theta_dot, jnp.zeros_like(s.x, jnp.int32) + time)
+
+    def physics(self) -> CartPoleState:
+        return CartPoleState(self.x, self.x_dot, self.theta, self.theta_dot)
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """What turns the physics into an RL problem. Every function is pure and per-env.
+
+    Attributes:
+      name: the registry name.
+      default_params: the task's `EnvParams`.
+      num_actions: 0 for a continuous action in [-1, 1] (shape () or (1,)), else the
+        number of discrete actions (shape ()).
+      obs_size: length of the observation vector.
+      force: (params, action) -> force in newtons.
+      observation: (state) -> [obs_size] observation.
+      reward: (params, state, force, next_state) -> scalar reward.
+      terminated: (params, next_state) -> bool.
+      sample_start: (key, params) -> CartPoleState of scalars, the reset distribution.
+    """
+
+    name: str
+    default_params: EnvParams
+    num_actions: int
+    obs_size: int
+    force: Callable[[EnvParams, Any], jax.Array]
+    observation: Callable[[Any], jax.Array]
+    reward: Callable[[EnvParams, Any, jax.Array, Any], jax.Array]
+    terminated: Callable[[EnvParams, Any], jax.Array]
+    sample_start: Callable[[jax.Array, EnvParams], CartPoleState]
+    description: str = ""
+
+
+def _select(pred, on_true, on_false):
+    """Tree-wise `where`, broadcasting `pred` [B] against leaves [B, ...]."""
+
+    def pick(a, b):
+        p = jnp.reshape(pred, jnp.shape(pred) + (1,) * (jnp.ndim(a) - jnp.ndim(pred)))
+        return jnp.where(p, a, b)
+
+    return jax.tree.map(pick, on_true, on_false)
+
+
+@dataclasses.dataclass(frozen=True)
+class Env:
+    """A stateless env for one task; all state and parameters are passed explicitly."""
+
+    task: Task
+
+    @property
+    def name(self) -> str:
+        return self.task.name
+
+    @property
+    def num_actions(self) -> int:
+        return self.task.num_actions
+
+    @property
+    def discrete(self) -> bool:
+        return self.task.num_actions > 0
+
+    @property
+    def obs_size(self) -> int:
+        return self.task.obs_size
+
+    def check_action(self, action, batch_shape: tuple[int, ...] = ()) -> None:
+        """Raise ValueError (at trace time, on the host) if `action` has the wrong shape."""
+        shape = tuple(jnp.shape(action))
+        accepted = [batch_shape] if self.discrete else [batch_shape, batch_shape + (1,)]
+        if shape not in accepted:
+            kind = f"discrete in 0..{self.num_actions - 1}" if self.discrete else "in [-1, 1]"
+            raise ValueError(
+                f"{self.name}: action has shape {shape}; expected "
+                f"{' or '.join(str(a) for a in accepted)} ({kind})"
+            )
+
+    def observation(self, state: EnvState) -> jax.Array:
+        """[obs_size] observation of one env's state."""
+        return self.task.observation(state)
+
+    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
+        """A fresh episode from the task's reset distribution: (obs, state)."""
+        state = EnvState.from_physics(self.task.sample_start(key, params))
+        return self.observation(state), state
+
+    def transition(self, state: EnvState, action, params: EnvParams):
+        """One step with no reset: (next_state, reward, terminated, truncated)."""
+        self.check_action(action)
+        action = jnp.reshape(action, ())
+        force = self.task.force(params, action)
+        next_state = physics_step(params, state, force).replace(time=state.time + 1)
+        reward = self.task.reward(params, state, force, next_state)
+        terminated = self.task.terminated(params, next_state)
+        truncated = next_state.time >= params.max_steps
+        return next_state, reward, terminated, truncated
+
+    def step(self, key: jax.Array, state: EnvState, action, params: EnvParams):
+        """(obs, state, reward, terminated, truncated, info) with auto-reset from `key`."""
+        next_state, reward, terminated, truncated = self.transition(state, action, params)
+        final_obs = self.observation(next_state)
+        obs_reset, state_reset = self.reset(key, params)
+        done = terminated | truncated
+        state = _select(done, state_reset, next_state)
+        obs = _select(done, obs_reset, final_obs)
+        return obs, state, reward, terminated, truncated, {"final_obs": final_obs}

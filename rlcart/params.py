@@ -1,0 +1,122 @@
+"""Physical parameters of the cart-pole world, as a pytree.
+
+Every float field is a leaf: it can be differentiated (system identification), vmapped
+(domain randomisation) or swept without a recompile. Fields that fix the shape of the
+computation (the integrator, the number of substeps, the episode length) are static.
+Derived quantities (total mass, the rod's inertia) are computed in the step, never stored.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+from flax import struct
+
+INTEGRATORS = ("euler", "semi_implicit", "rk4")
+
+# Fields that must be strictly positive, and fields that must be >= 0.
+_POSITIVE = ("cart_mass", "pole_mass", "pole_half_length", "dt", "x_limit", "theta_limit")
+_NON_NEGATIVE = ("gravity", "pole_inertia", "cart_friction", "pole_friction", "force_max", "track_stiffness",
+                 "track_damping", "friction_smoothing")
+
+
+@struct.dataclass
+class EnvParams:
+    """Physics and task constants. Defaults are Gymnasium's CartPole-v1.
+
+    The pole's centre of mass is `pole_half_length` from the pivot. `pole_inertia` is its
+    inertia about the centre of mass; `None` means a uniform rod (m l^2 / 3), which follows
+    `pole_mass` and `pole_half_length` when either changes.
+
+    Optional physics terms (`pole_inertia`, `cart_friction`, `pole_friction`,
+    `track_stiffness`, `track_damping`) are `None` by default: the term is absent (for the
+    friction and wall terms exactly as if the coefficient were 0) and costs nothing. A number
+    switches the term on and makes it a differentiable leaf; 0.0 gives the same trajectory as
+    `None`, so system identification can start from 0.0.
+    """
+
+    gravity: Any = 9.8
+    cart_mass: Any = 1.0
+    pole_mass: Any = 0.1
+    pole_half_length: Any = 0.5
+    pole_inertia: Any = None
+    cart_friction: Any = None  # Coulomb coefficient of the cart on the track (Florian 2007)
+    pole_friction: Any = None  # viscous coefficient at the pivot, N m s
+    friction_smoothing: Any = 1e-3  # velocity scale of the smooth sign tanh(v / eps), m/s
+    force_max: Any = 10.0  # newtons for an action of magnitude 1
+    dt: Any = 0.02  # seconds per env step (all substeps together)
+    x_limit: Any = 2.4  # termination (or soft wall) position, metres
+    theta_limit: Any = 12 * 2 * math.pi / 360  # termination angle, radians
+    track_stiffness: Any = None  # soft wall beyond |x| > x_limit, N/m
+    track_damping: Any = None  # soft wall damping, N s/m
+    integrator: str = struct.field(pytree_node=False, default="euler")
+    substeps: int = struct.field(pytree_node=False, default=1)
+    max_steps: int = struct.field(pytree_node=False, default=500)
+
+
+FIELD_NAMES = tuple(f.name for f in dataclasses.fields(EnvParams))
+
+
+def check_field_names(names, what: str = "EnvParams field") -> None:
+    """Raise ValueError naming any name that is not an EnvParams field."""
+    unknown = sorted(set(names) - set(FIELD_NAMES))
+    if unknown:
+        raise ValueError(
+            f"unknown {what} {', '.join(repr(n) for n in unknown)}; "
+            f"valid fields are: {', '.join(FIELD_NAMES)}"
+        )
+
+
+def _concrete_floats(name: str, value) -> list[float] | None:
+    """The value's elements as floats, or None when it is a tracer (inside jit)."""
+    import jax
+    import numpy as np
+
+    if value is None or isinstance(value, jax.core.Tracer):
+        return None
+    try:
+        return [float(v) for v in np.asarray(value, dtype=np.float64).ravel()]
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"EnvParams.{name} must be a number, got {value!r}") from err
+
+
+def validate(params: EnvParams) -> EnvParams:
+    """Check every concrete value of `params`; raise ValueError naming the bad field.
+
+    Values that are tracers (inside `jit`, `grad` or `vmap`) are skipped: validation is for
+    the host, before anything is compiled.
+    """
+    if params.integrator not in INTEGRATORS:
+        raise ValueError(
+            f"EnvParams.integrator={params.integrator!r} is unknown; "
+            f"valid integrators are: {', '.join(INTEGRATORS)}"
+        )
+    for name, minimum in (("substeps", 1), ("max_steps", 1)):
+        value = getattr(params, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+            raise ValueError(
+                f"EnvParams.{name}={value!r} is invalid; expected an integer >= {minimum}"
+            )
+    for name in FIELD_NAMES:
+        if name in ("integrator", "substeps", "max_steps"):
+            continue
+        values = _concrete_floats(name, getattr(params, name))
+        if values is None:
+            continue
+        for v in values:
+            if not math.isfinite(v):
+                raise ValueError(f"EnvParams.{name}={v!r} is not finite; expected a finite number")
+            if name in _POSITIVE and v <= 0:
+                raise ValueError(f"EnvParams.{name}={v!r} is invalid; expected a value > 0")
+            if name in _NON_NEGATIVE and v < 0:
+                raise ValueError(f"EnvParams.{name}={v!r} is invalid; expected a value >= 0")
+    return params
+
+
+def make_params(base: EnvParams | None = None, **overrides) -> EnvParams:
+    """`base` (default: Gymnasium's constants) with keyword overrides, validated."""
+    check_field_names(overrides)
+    params = (base or EnvParams()).replace(**overrides)
+    return validate(params)

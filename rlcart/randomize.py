@@ -1,0 +1,56 @@
+"""Domain randomisation: a batch of physics parameters drawn from per-field ranges."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import jax
+import jax.numpy as jnp
+
+from rlcart.params import EnvParams, check_field_names, validate
+
+_STATIC = ("integrator", "substeps", "max_steps")
+
+
+def _check_ranges(params: EnvParams, ranges: Mapping[str, tuple[float, float]]) -> None:
+    check_field_names(ranges, "randomized field")
+    for name, bounds in ranges.items():
+        if name in _STATIC:
+            raise ValueError(
+                f"randomize: {name!r} is static (it fixes the computation's shape) and cannot "
+                "be randomized; randomize a float field instead"
+            )
+        try:
+            low, high = (float(b) for b in bounds)
+        except (TypeError, ValueError) as err:
+            raise ValueError(
+                f"randomize: range for {name!r} is {bounds!r}; expected a pair (low, high)"
+            ) from err
+        if not low <= high:
+            raise ValueError(f"randomize: range for {name!r} is [{low}, {high}]; need low <= high")
+        for value in (low, high):  # the same checks as a single value of this field
+            validate(params.replace(**{name: value}))
+
+
+def randomize(
+    key: jax.Array,
+    params: EnvParams,
+    ranges: Mapping[str, tuple[float, float]],
+    num_envs: int,
+) -> EnvParams:
+    """`params` with each field in `ranges` drawn per env from U(low, high).
+
+    Returns EnvParams whose randomized leaves have shape [num_envs] and whose other leaves
+    are unchanged (shared). Quantities derived from the parameters (total mass, the rod's
+    inertia when `pole_inertia` is None) are computed in the step, so they always follow.
+    Use with `VecEnv` or `jax.vmap(env.step, in_axes=(0, 0, 0, rlcart.vec.params_axes(p)))`.
+    """
+    if not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"randomize: num_envs={num_envs!r} is invalid; expected an integer >= 1")
+    _check_ranges(params, ranges)
+    keys = jax.random.split(key, max(len(ranges), 1))
+    drawn = {
+        name: jax.random.uniform(k, (num_envs,), minval=low, maxval=high)
+        for k, (name, (low, high)) in zip(keys, sorted(ranges.items()), strict=False)
+    }
+    return params.replace(**{n: jnp.asarray(v) for n, v in drawn.items()})
