@@ -9,7 +9,25 @@ from rlcart.tasks import get_task, make, register, registered
 from rlcart.vec import VecEnv, VecState, make_vec
 
 __all__ = [
-    "FIELD_NAMES", "INTEGRATORS", "CartPoleState", "Env", "EnvParams", "EnvState", "Task",
-    "VecEnv", "VecState", "accelerations", "energy", "get_task", "make", "make_params",
-    "make_vec", "physics_step", "randomize", "register", "registered", "sincos", "validate",
+    "FIELD_NAMES",
+    "INTEGRATORS",
+    "CartPoleState",
+    "Env",
+    "EnvParams",
+    "EnvState",
+    "Task",
+    "VecEnv",
+    "VecState",
+    "accelerations",
+    "energy",
+    "get_task",
+    "make",
+    "make_params",
+    "make_vec",
+    "physics_step",
+    "randomize",
+    "register",
+    "registered",
+    "sincos",
+    "validate",
 ]

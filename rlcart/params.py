@@ -18,8 +18,16 @@ INTEGRATORS = ("euler", "semi_implicit", "rk4")
 
 # Fields that must be strictly positive, and fields that must be >= 0.
 _POSITIVE = ("cart_mass", "pole_mass", "pole_half_length", "dt", "x_limit", "theta_limit")
-_NON_NEGATIVE = ("gravity", "pole_inertia", "cart_friction", "pole_friction", "force_max", "track_stiffness",
-                 "track_damping", "friction_smoothing")
+_NON_NEGATIVE = (
+    "gravity",
+    "pole_inertia",
+    "cart_friction",
+    "pole_friction",
+    "force_max",
+    "track_stiffness",
+    "track_damping",
+    "friction_smoothing",
+)
 
 
 @struct.dataclass
@@ -44,13 +52,15 @@ class EnvParams:
     pole_inertia: Any = None
     cart_friction: Any = None  # Coulomb coefficient of the cart on the track (Florian 2007)
     pole_friction: Any = None  # viscous coefficient at the pivot, N m s
-    friction_smoothing: Any = 1e-3  # velocity scale of the smooth sign tanh(v / eps), m/s
+    # Velocity scale (m/s) of the smooth sign tanh(v / eps) in the Coulomb term. Stick phases
+    # are stiff at rate ~ mu g / eps: keep eps above about mu * g * dt / 2 for stability.
+    friction_smoothing: Any = 0.01
     force_max: Any = 10.0  # newtons for an action of magnitude 1
     dt: Any = 0.02  # seconds per env step (all substeps together)
     x_limit: Any = 2.4  # termination (or soft wall) position, metres
     theta_limit: Any = 12 * 2 * math.pi / 360  # termination angle, radians
     track_stiffness: Any = None  # soft wall beyond |x| > x_limit, N/m
-    track_damping: Any = None  # soft wall damping, N s/m
+    track_damping: Any = None  # soft wall damping per metre of penetration, N s/m^2
     integrator: str = struct.field(pytree_node=False, default="euler")
     substeps: int = struct.field(pytree_node=False, default=1)
     max_steps: int = struct.field(pytree_node=False, default=500)

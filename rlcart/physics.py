@@ -41,13 +41,14 @@ def _smooth_sign(v, eps):
 
 
 def _wall_force(params: EnvParams, x, x_dot):
-    """Soft track limits: a spring-damper that acts only beyond |x| > x_limit."""
+    """Soft track limits beyond |x| > x_limit: a Hunt-Crossley contact, -k d - c |d| x_dot
+    for penetration d, so the force is continuous where contact begins."""
     if params.track_stiffness is None:
         return 0.0
     over = jnp.maximum(x - params.x_limit, 0.0) - jnp.maximum(-x - params.x_limit, 0.0)
     force = -params.track_stiffness * over
     if params.track_damping is not None:
-        force = force - params.track_damping * x_dot * (over != 0.0)
+        force = force - params.track_damping * jnp.abs(over) * x_dot
     return force
 
 
@@ -62,7 +63,9 @@ def accelerations(params: EnvParams, state, force):
     sin, cos = sincos(state.theta)
     theta_dot_sq = state.theta_dot * state.theta_dot
     force = force + _wall_force(params, state.x, state.x_dot)
-    pivot = 0.0 if params.pole_friction is None else params.pole_friction * state.theta_dot / pole_ml
+    pivot = (
+        0.0 if params.pole_friction is None else params.pole_friction * state.theta_dot / pole_ml
+    )
 
     def theta_acc(s_c):
         # s_c = mu_c * sgn(N_c * x_dot); with s_c = 0 this is Gymnasium's expression.
@@ -83,9 +86,7 @@ def accelerations(params: EnvParams, state, force):
     s_c = jnp.where(normal < 0.0, -s_c, s_c)
     theta_ddot, _ = theta_acc(s_c)
     normal = total_mass * g - pole_ml * (theta_ddot * sin + theta_dot_sq * cos)
-    x_ddot = (
-        force + pole_ml * (theta_dot_sq * sin - theta_ddot * cos) - normal * s_c
-    ) / total_mass
+    x_ddot = (force + pole_ml * (theta_dot_sq * sin - theta_ddot * cos) - normal * s_c) / total_mass
     return x_ddot, theta_ddot
 
 
@@ -117,8 +118,10 @@ def _rk4(params, state, force, h):
 
     def shifted(d, a):
         return state.replace(
-            x=state.x + a * d[0], x_dot=state.x_dot + a * d[1],
-            theta=state.theta + a * d[2], theta_dot=state.theta_dot + a * d[3],
+            x=state.x + a * d[0],
+            x_dot=state.x_dot + a * d[1],
+            theta=state.theta + a * d[2],
+            theta_dot=state.theta_dot + a * d[3],
         )
 
     k1 = deriv(state)

@@ -69,6 +69,7 @@ def _gymnasium_start(key, params):
 
 # --- balance: the seed's world and task -------------------------------------------------
 
+
 def _balance_reward(params, state, force, next_state):
     # The seed's smooth reward: d reward / d theta and d reward / d force exist everywhere
     # but at force = 0, which is what an analytic policy gradient needs.
@@ -76,24 +77,35 @@ def _balance_reward(params, state, force, next_state):
     return sincos(next_state.theta)[1] - 0.01 * jnp.abs(force)
 
 
-BALANCE = register(Task(
-    name="balance",
-    description="the seed's cart-pole: keep the long pole up, continuous force in [-18, 18] N",
-    default_params=EnvParams(
-        gravity=9.81, cart_mass=0.5, pole_mass=0.1, pole_half_length=2.0, force_max=18.0,
-        dt=0.01, x_limit=2.4, theta_limit=0.209, integrator="semi_implicit", max_steps=500,
-    ),
-    num_actions=0,
-    obs_size=4,
-    force=_continuous_force,
-    observation=_state_vector,
-    reward=_balance_reward,
-    terminated=_outside_limits,
-    sample_start=_gymnasium_start,
-))
+BALANCE = register(
+    Task(
+        name="balance",
+        description="the seed's cart-pole: keep the long pole up, continuous force in [-18, 18] N",
+        default_params=EnvParams(
+            gravity=9.81,
+            cart_mass=0.5,
+            pole_mass=0.1,
+            pole_half_length=2.0,
+            force_max=18.0,
+            dt=0.01,
+            x_limit=2.4,
+            theta_limit=0.209,
+            integrator="semi_implicit",
+            max_steps=500,
+        ),
+        num_actions=0,
+        obs_size=4,
+        force=_continuous_force,
+        observation=_state_vector,
+        reward=_balance_reward,
+        terminated=_outside_limits,
+        sample_start=_gymnasium_start,
+    )
+)
 
 
 # --- swingup: the differentiable-RL benchmark (DiffRL's constants) ----------------------
+
 
 def _wrap_angle(theta):
     return theta - 2.0 * math.pi * jnp.round(theta / (2.0 * math.pi))
@@ -121,25 +133,38 @@ def _never(params, next_state):
     return jnp.zeros(jnp.shape(next_state.x), bool)
 
 
-SWINGUP = register(Task(
-    name="swingup",
-    description="DiffRL's cart-pole swing-up: start hanging, 240 steps of 1/60 s, no early end",
-    default_params=EnvParams(
-        gravity=9.81, cart_mass=1.0, pole_mass=10.0, pole_half_length=0.5, pole_inertia=1.0,
-        force_max=1000.0, dt=1.0 / 60.0, substeps=4, x_limit=4.0, track_stiffness=1e4,
-        track_damping=1e2, integrator="semi_implicit", max_steps=240,
-    ),
-    num_actions=0,
-    obs_size=5,
-    force=_continuous_force,
-    observation=_swingup_obs,
-    reward=_swingup_reward,
-    terminated=_never,
-    sample_start=_swingup_start,
-))
+SWINGUP = register(
+    Task(
+        name="swingup",
+        description="DiffRL's cart-pole swing-up: start hanging, 240 steps of 1/60 s, no early end",
+        default_params=EnvParams(
+            gravity=9.81,
+            cart_mass=1.0,
+            pole_mass=10.0,
+            pole_half_length=0.5,
+            pole_inertia=1.0,
+            force_max=1000.0,
+            dt=1.0 / 60.0,
+            substeps=4,
+            x_limit=4.0,
+            track_stiffness=1e4,
+            track_damping=1e4,
+            integrator="semi_implicit",
+            max_steps=240,
+        ),
+        num_actions=0,
+        obs_size=5,
+        force=_continuous_force,
+        observation=_swingup_obs,
+        reward=_swingup_reward,
+        terminated=_never,
+        sample_start=_swingup_start,
+    )
+)
 
 
 # --- cartpole_v1: Gymnasium's CartPole-v1, exactly --------------------------------------
+
 
 def _discrete_force(params, action):
     # Action 1 pushes +force_max, action 0 pushes -force_max (Gymnasium's convention).
@@ -151,15 +176,17 @@ def _one(params, state, force, next_state):
     return jnp.ones(jnp.shape(next_state.x), jnp.asarray(0.0).dtype)
 
 
-CARTPOLE_V1 = register(Task(
-    name="cartpole_v1",
-    description="Gymnasium's CartPole-v1: actions {0, 1} = -10 N / +10 N, reward 1 per step",
-    default_params=EnvParams(),
-    num_actions=2,
-    obs_size=4,
-    force=_discrete_force,
-    observation=_state_vector,
-    reward=_one,
-    terminated=_outside_limits,
-    sample_start=_gymnasium_start,
-))
+CARTPOLE_V1 = register(
+    Task(
+        name="cartpole_v1",
+        description="Gymnasium's CartPole-v1: actions {0, 1} = -10 N / +10 N, reward 1 per step",
+        default_params=EnvParams(),
+        num_actions=2,
+        obs_size=4,
+        force=_discrete_force,
+        observation=_state_vector,
+        reward=_one,
+        terminated=_outside_limits,
+        sample_start=_gymnasium_start,
+    )
+)

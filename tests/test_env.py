@@ -1,0 +1,180 @@
+"""The env API: auto-reset, vmap against loops, the batched fast path, compiles, dtypes,
+domain randomisation."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import rlcart
+from rlcart.vec import params_axes
+
+N = 16
+
+
+def _lqr_action(env, obs):
+    """A stabilising feedback for each task's action type (discrete or continuous)."""
+    u = obs[..., 0] + 2.0 * obs[..., 1] + 30.0 * obs[..., 2] + 8.0 * obs[..., 3]
+    if env.discrete:
+        return (u > 0).astype(jnp.int32)
+    return jnp.clip(u / 10.0, -1.0, 1.0)
+
+
+@pytest.fixture(scope="module")
+def balance():
+    return rlcart.make("balance")
+
+
+def test_reset_and_step_shapes(balance):
+    env, params = balance
+    obs, state = env.reset(jax.random.key(0), params)
+    assert obs.shape == (env.obs_size,) and state.time == 0
+    obs, state, reward, term, trunc, info = jax.jit(env.step)(
+        jax.random.key(1), state, jnp.asarray(0.5), params
+    )
+    assert obs.shape == (4,) and reward.shape == () and state.time == 1
+    assert not term and not trunc
+    np.testing.assert_array_equal(info["final_obs"], obs)
+
+
+def test_auto_reset_keeps_final_obs(balance):
+    env, params = balance
+    state = rlcart.EnvState(*(jnp.asarray(v) for v in (0.0, 0.0, 0.205, 2.0)), jnp.asarray(7))
+    obs, new, _, term, trunc, info = env.step(jax.random.key(3), state, jnp.asarray(0.0), params)
+    assert term and not trunc
+    assert info["final_obs"][2] > params.theta_limit  # the episode ended there
+    assert new.time == 0 and np.all(np.abs(np.asarray(obs)) <= 0.05)  # a fresh start
+    # Truncation at max_steps, with the same reset.
+    state = rlcart.EnvState(*(jnp.asarray(0.0) for _ in range(4)), jnp.asarray(499))
+    _, new, _, term, trunc, _ = env.step(jax.random.key(3), state, jnp.asarray(0.0), params)
+    assert trunc and not term and new.time == 0
+
+
+def test_vmap_equals_loop_of_single_envs(balance):
+    env, params = balance
+    keys = jax.random.split(jax.random.key(0), N)
+    obs, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    step = jax.jit(env.step)
+    vstep = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    singles = [jax.tree.map(lambda leaf, i=i: leaf[i], states) for i in range(N)]
+    for t in range(30):
+        action = jnp.sin(jnp.arange(N) + t)
+        step_keys = jax.random.split(jax.random.key(t + 1), N)
+        obs, states, reward, *_ = vstep(step_keys, states, action, params)
+        for i in range(N):
+            o, singles[i], r, *_ = step(step_keys[i], singles[i], action[i], params)
+            np.testing.assert_allclose(o, obs[i], rtol=1e-6, atol=1e-7)
+            np.testing.assert_allclose(r, reward[i], rtol=1e-6, atol=1e-7)
+
+
+def test_second_call_with_other_parameters_does_not_recompile(balance):
+    env, params = balance
+    step = jax.jit(env.step)
+    _, state = env.reset(jax.random.key(0), params)
+    step(jax.random.key(1), state, jnp.asarray(0.1), params)
+    heavier = params.replace(pole_mass=0.3, gravity=9.0, dt=0.02)
+    step(jax.random.key(1), state, jnp.asarray(0.1), heavier)
+    assert step._cache_size() == 1
+
+
+def _vec_rollout(venv, params, steps, key, policy=_lqr_action):
+    @jax.jit
+    def run(key):
+        key, key_reset = jax.random.split(key)
+        obs, state = venv.reset(key_reset, params)
+
+        def body(carry, _):
+            key, obs, state = carry
+            key, key_step = jax.random.split(key)
+            out = venv.step(key_step, state, policy(venv.env, obs), params)
+            obs, state, reward, term, trunc, info = out
+            return (key, obs, state), (obs, state.env, reward, term | trunc, info["final_obs"])
+
+        return jax.lax.scan(body, (key, obs, state), None, length=steps)[1]
+
+    return run(key)
+
+
+def test_vec_env_matches_single_env_transitions():
+    """Between resets, VecEnv's trajectory is the single env's, env by env."""
+    venv, params = rlcart.make_vec("cartpole_v1", N)
+    obs, states, reward, done, final_obs = _vec_rollout(venv, params, 200, jax.random.key(0))
+    transition = jax.jit(jax.vmap(venv.env.transition, in_axes=(0, 0, None)))
+    prev = jax.tree.map(lambda leaf: leaf[:-1].reshape(-1), states)
+    actions = _lqr_action(venv.env, obs[:-1].reshape(-1, 4))
+    nxt, r, term, trunc = transition(prev, actions, params)
+    ours = jnp.stack([nxt.x, nxt.x_dot, nxt.theta, nxt.theta_dot], -1)
+    np.testing.assert_allclose(ours, final_obs[1:].reshape(-1, 4), rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(term | trunc, done[1:].reshape(-1))
+
+
+def test_vec_env_resets_are_fresh_and_uniform():
+    """Every reset gets its own start (no start is ever reused), from U(-0.05, 0.05)^4,
+    including steps where many envs reset at once and the buffer must be refilled."""
+    venv, params = rlcart.make_vec("cartpole_v1", 256)
+    push_right = lambda env, obs: jnp.ones(obs.shape[0], jnp.int32)  # episodes of ~10 steps
+    obs, states, _, done, _ = _vec_rollout(venv, params, 300, jax.random.key(1), push_right)
+    starts = np.asarray(obs)[np.asarray(done)]
+    assert len(starts) > 2000
+    assert np.all(np.abs(starts) <= 0.05)
+    assert len(np.unique(starts, axis=0)) == len(starts)
+    np.testing.assert_allclose(starts.mean(0), 0.0, atol=0.003)
+    np.testing.assert_allclose(starts.std(0), 0.1 / np.sqrt(12), rtol=0.05)
+    assert np.all(np.asarray(states.time)[np.asarray(done)] == 0)
+
+
+def test_vec_env_with_randomized_params():
+    venv, params = rlcart.make_vec("balance", N)
+    batch = rlcart.randomize(jax.random.key(0), params, {"pole_mass": (0.05, 0.3)}, N)
+    assert batch.pole_mass.shape == (N,) and jnp.ndim(batch.cart_mass) == 0
+    assert np.all((batch.pole_mass >= 0.05) & (batch.pole_mass <= 0.3))
+    _, _, reward, *_ = _vec_rollout(venv, batch, 20, jax.random.key(2))
+    assert np.isfinite(np.asarray(reward)).all()
+    # Each env's step equals a single env's step with that env's parameters.
+    obs, state = venv.reset(jax.random.key(3), batch)
+    action = jnp.full((N,), 0.7)
+    nxt, *_ = venv.transition(state.env, action, batch)
+    for i in (0, 5):
+        one = batch.replace(pole_mass=batch.pole_mass[i])
+        single = jax.tree.map(lambda leaf, i=i: leaf[i], state.env)
+        expect, *_ = venv.env.transition(single, action[i], one)
+        np.testing.assert_allclose(nxt.theta_dot[i], expect.theta_dot, rtol=1e-6)
+    axes = params_axes(batch)
+    step = jax.vmap(venv.env.step, in_axes=(0, 0, 0, axes))
+    keys = jax.random.split(jax.random.key(4), N)
+    out = step(keys, state.env, action, batch)
+    assert out[0].shape == (N, 4)
+
+
+@pytest.mark.parametrize("name", ["balance", "swingup", "cartpole_v1"])
+def test_float64_end_to_end(name, x64):
+    venv, params = rlcart.make_vec(name, 4)
+    obs, _, reward, *_ = _vec_rollout(venv, params, 5, jax.random.key(0))
+    assert obs.dtype == jnp.float64 and reward.dtype == jnp.float64
+
+
+def test_swingup_starts_hanging():
+    venv, params = rlcart.make_vec("swingup", 512)
+    obs, state = venv.reset(jax.random.key(0), params)
+    theta = np.asarray(state.env.theta)
+    assert np.all(np.abs(theta - np.pi) <= np.pi / 2)
+    assert obs.shape == (512, 5)
+    np.testing.assert_allclose(obs[:, 2], np.sin(theta), atol=1e-6)
+    np.testing.assert_allclose(obs[:, 3], np.cos(theta), atol=1e-6)
+    _, _, reward, term, trunc, _ = venv.step(jax.random.key(1), state, jnp.zeros(512), params)
+    assert not np.any(term) and np.all(np.asarray(reward) < -1.0)
+
+
+def test_third_party_task_registration():
+    base = rlcart.get_task("balance")
+    import dataclasses
+
+    task = dataclasses.replace(base, name="balance_short", reward=lambda p, s, f, n: -(n.theta**2))
+    rlcart.register(task)
+    assert "balance_short" in rlcart.registered()
+    env, params = rlcart.make("balance_short", max_steps=10)
+    _, state = env.reset(jax.random.key(0), params)
+    _, _, reward, *_ = env.step(jax.random.key(0), state, jnp.asarray(0.0), params)
+    assert reward <= 0.0
+    with pytest.raises(ValueError, match="already registered"):
+        rlcart.register(task)

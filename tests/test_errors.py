@@ -1,0 +1,81 @@
+"""Bad input raises ValueError on the host, before anything is compiled, naming the key,
+the value and what is accepted."""
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+import rlcart
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda: rlcart.make("cartpol"), r"unknown task 'cartpol'.*balance, cartpole_v1, swingup"),
+        (
+            lambda: rlcart.make("balance", integrator="rk45"),
+            r"integrator='rk45' is unknown.*euler, semi_implicit, rk4",
+        ),
+        (
+            lambda: rlcart.make("balance", pole_lenght=1.0),
+            r"unknown EnvParams field 'pole_lenght'.*pole_half_length",
+        ),
+        (lambda: rlcart.make("balance", cart_mass=0.0), r"cart_mass=0.0 .*expected a value > 0"),
+        (lambda: rlcart.make("balance", pole_mass=-1.0), r"pole_mass=-1.0 .*> 0"),
+        (lambda: rlcart.make("balance", pole_half_length=0), r"pole_half_length=0.0 .*> 0"),
+        (lambda: rlcart.make("balance", dt=-0.01), r"dt=-0.01 .*> 0"),
+        (lambda: rlcart.make("balance", substeps=0), r"substeps=0 .*integer >= 1"),
+        (lambda: rlcart.make("balance", substeps=2.5), r"substeps=2.5 .*integer >= 1"),
+        (lambda: rlcart.make("balance", gravity=float("nan")), r"gravity=nan is not finite"),
+        (lambda: rlcart.make("balance", force_max=float("inf")), r"force_max=inf is not finite"),
+        (lambda: rlcart.make("balance", cart_friction=-0.1), r"cart_friction=-0.1 .*>= 0"),
+        (lambda: rlcart.make("balance", pole_mass="heavy"), r"pole_mass must be a number"),
+        (lambda: rlcart.make_vec("balance", 0), r"num_envs=0 .*integer >= 1"),
+        (
+            lambda: rlcart.randomize(jax.random.key(0), rlcart.EnvParams(), {"mass": (1, 2)}, 4),
+            r"unknown randomized field 'mass'.*cart_mass",
+        ),
+        (
+            lambda: rlcart.randomize(
+                jax.random.key(0), rlcart.EnvParams(), {"pole_mass": (0.3, 0.1)}, 4
+            ),
+            r"pole_mass.*low <= high",
+        ),
+        (
+            lambda: rlcart.randomize(
+                jax.random.key(0), rlcart.EnvParams(), {"pole_mass": (-0.1, 0.1)}, 4
+            ),
+            r"pole_mass=-0.1 .*> 0",
+        ),
+        (
+            lambda: rlcart.randomize(
+                jax.random.key(0), rlcart.EnvParams(), {"substeps": (1, 2)}, 4
+            ),
+            r"'substeps' is static",
+        ),
+    ],
+)
+def test_bad_params(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+@pytest.mark.parametrize(
+    "name, action, message",
+    [
+        ("balance", jnp.zeros(2), r"balance: action has shape \(2,\); expected \(\) or \(1,\)"),
+        ("cartpole_v1", jnp.zeros(1, jnp.int32), r"shape \(1,\); expected \(\) \(discrete"),
+    ],
+)
+def test_wrong_action_shape(name, action, message):
+    env, params = rlcart.make(name)
+    _, state = env.reset(jax.random.key(0), params)
+    with pytest.raises(ValueError, match=message):
+        jax.jit(env.step)(jax.random.key(0), state, action, params)
+
+
+def test_wrong_batched_action_shape():
+    venv, params = rlcart.make_vec("balance", 8)
+    _, state = venv.reset(jax.random.key(0), params)
+    with pytest.raises(ValueError, match=r"shape \(4,\); expected \(8,\) or \(8, 1\)"):
+        venv.step(jax.random.key(0), state, jnp.zeros(4), params)

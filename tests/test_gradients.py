@@ -1,0 +1,167 @@
+"""Every differentiable path against float64 finite differences.
+
+`jax.test_util.check_grads` checks forward and reverse mode along random directions;
+`_fd_per_leaf` checks the gradient with respect to each physics parameter separately with
+central differences (all perturbations in one vmapped, compiled call).
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+import rlcart
+
+INTEGRATORS = ("euler", "semi_implicit", "rk4")
+HORIZON = 50
+
+
+def _params(integrator):
+    """Balance physics with every optional term switched on and the wall in contact. Used
+    with the swingup task, which never terminates, so no reset cuts the rollout."""
+    _, params = rlcart.make(
+        "balance",
+        integrator=integrator,
+        pole_inertia=0.15,
+        cart_friction=0.05,
+        pole_friction=0.01,
+        friction_smoothing=0.05,
+        track_stiffness=50.0,
+        track_damping=2.0,
+        x_limit=0.02,
+        theta_limit=10.0,
+        substeps=2,
+    )
+    return params
+
+
+def _float_leaves(params):
+    return {
+        f.name: getattr(params, f.name)
+        for f in dataclasses.fields(params)
+        if f.metadata.get("pytree_node", True) and getattr(params, f.name) is not None
+    }
+
+
+STATE0 = (0.1, 0.3, 0.08, -0.2)
+
+
+def _state():
+    return rlcart.EnvState(*(jnp.asarray(v) for v in STATE0), jnp.asarray(0, jnp.int32))
+
+
+def _rollout_return(env, params, state, actions, key):
+    def body(carry, action):
+        state, total = carry
+        _, state, reward, _, _, _ = env.step(key, state, action, params)
+        return (state, total + reward), None
+
+    (state, total), _ = jax.lax.scan(body, (state, 0.0), actions)
+    return total + state.x + state.theta  # end state counts too
+
+
+def _scalar_functions(env, key):
+    """The paths under test as functions of (params, physical state, actions)."""
+
+    def step_fn(params, phys, actions):
+        state = rlcart.EnvState(*phys, jnp.asarray(0, jnp.int32))
+        obs, nxt, reward, *_ = env.step(key, state, actions[0], params)
+        return jnp.sum(obs) + reward + nxt.theta_dot
+
+    def rollout_fn(params, phys, actions):
+        state = rlcart.EnvState(*phys, jnp.asarray(0, jnp.int32))
+        return _rollout_return(env, params, state, actions, key)
+
+    return {"step": step_fn, "rollout": rollout_fn}
+
+
+@pytest.fixture(scope="module", params=INTEGRATORS)
+def setup(request):
+    with jax.enable_x64(True):
+        env, _ = rlcart.make("swingup")
+        params = _params(request.param)
+        actions = 0.4 * jnp.sin(jnp.arange(HORIZON, dtype=jnp.float64) / 3.0 + 1.0)[:, None]
+        phys = tuple(jnp.asarray(v, jnp.float64) for v in STATE0)
+        yield env, params, phys, actions
+
+
+@pytest.mark.parametrize("path", ["step", "rollout"])
+def test_check_grads_action_state_params(setup, path, x64):
+    env, params, phys, actions = setup
+    fn = _scalar_functions(env, jax.random.key(0))[path]
+    check_grads(
+        fn, (params, phys, actions), order=1, modes=("fwd", "rev"), atol=1e-5, rtol=1e-5, eps=1e-6
+    )
+
+
+def _fd_per_leaf(fn, params, eps=1e-6):
+    leaves = _float_leaves(params)
+    names = sorted(leaves)
+    base = jnp.array([leaves[n] for n in names], jnp.float64)
+
+    def f_of_vector(v):
+        return fn(params.replace(**dict(zip(names, v, strict=True))))
+
+    bumps = eps * jnp.maximum(jnp.abs(base), 1.0)
+    eye = jnp.eye(len(names)) * bumps[:, None]
+    plus, minus = jax.vmap(f_of_vector)(base + eye), jax.vmap(f_of_vector)(base - eye)
+    fd = (plus - minus) / (2 * bumps)
+    return names, np.asarray(jax.grad(f_of_vector)(base)), np.asarray(fd)
+
+
+@pytest.mark.parametrize("path", ["step", "rollout"])
+def test_gradient_each_parameter(setup, path, x64):
+    env, params, phys, actions = setup
+    fn = _scalar_functions(env, jax.random.key(0))[path]
+    names, grad, fd = _fd_per_leaf(jax.jit(lambda p: fn(p, phys, actions)), params)
+    for name, g, f in zip(names, grad, fd, strict=True):
+        assert abs(g - f) <= 1e-6 + 1e-5 * abs(f), f"d/d {name}: autodiff {g}, FD {f}"
+    moved = {n for n, g in zip(names, grad, strict=True) if abs(g) > 1e-8}
+    # Limits only gate resets and the wall; everything physical must matter.
+    assert {
+        "gravity",
+        "cart_mass",
+        "pole_mass",
+        "pole_half_length",
+        "pole_inertia",
+        "cart_friction",
+        "pole_friction",
+        "force_max",
+        "dt",
+        "track_stiffness",
+    } <= moved
+
+
+def test_gradients_in_every_task(x64):
+    """Reward and observation are differentiable in the action in each registered task."""
+    for name in rlcart.registered():
+        env, params = rlcart.make(name)
+        _, state = env.reset(jax.random.key(1), params)
+        action = jnp.asarray(0.3) if not env.discrete else jnp.asarray(1.0)
+
+        def f(a, state=state, env=env, params=params):
+            obs, _, reward, *_ = env.step(jax.random.key(2), state, a, params)
+            return jnp.sum(obs) + reward
+
+        check_grads(f, (action,), order=1, modes=("fwd", "rev"), atol=1e-5, rtol=1e-5)
+
+
+def test_seed_figure():
+    """The seed's printed Jacobian of one step with respect to the force (float32)."""
+    _, params = rlcart.make("balance")
+    state = rlcart.CartPoleState(x=0.0, x_dot=0.0, theta=0.1, theta_dot=0.0)
+    jac = jax.jacfwd(rlcart.physics_step, argnums=2)(params, state, 18.0)
+    # REFERENCES.md quotes them to as many significant digits as the strings below.
+    expected = {
+        "x": "0.00019021",
+        "x_dot": "0.01902054",
+        "theta": "-7.0970666e-05",
+        "theta_dot": "-0.00709707",
+    }
+    for field, quoted in expected.items():
+        digits = len(quoted.split("e")[0].lstrip("-0.").replace(".", ""))
+        value = float(getattr(jac, field))
+        assert float(f"{value:.{digits}g}") == float(quoted), (field, value, quoted)
