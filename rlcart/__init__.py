@@ -6,7 +6,7 @@ from rlcart.params import FIELD_NAMES, INTEGRATORS, EnvParams, make_params, vali
 from rlcart.physics import CartPoleState, accelerations, energy, physics_step
 from rlcart.randomize import randomize
 from rlcart.tasks import get_task, make, register, registered
-from rlcart.vec import VecEnv, VecState, make_vec
+from rlcart.vec import VecEnv, VecState, make_vec, use_cpu_cores
 
 __all__ = [
     "FIELD_NAMES",
@@ -29,5 +29,6 @@ __all__ = [
     "register",
     "registered",
     "sincos",
+    "use_cpu_cores",
     "validate",
 ]

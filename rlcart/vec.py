@@ -1,13 +1,20 @@
 """The batched fast path: N envs stepped as one vectorised computation.
 
-`jax.vmap(env.step)` needs one PRNG key per env per step, and drawing those keys caps a
-rollout at 15-23 M env-steps/s on a 2-core CPU whatever the physics costs. `VecEnv.step`
-takes a single key per step instead and keeps, for every env, one fresh start state that
-has not been used yet. A resetting env takes its buffered start; only on a step where some
-env would need a second start before the buffer was refilled are new starts drawn (for all
-envs at once, from that step's key). Every reset therefore gets its own independent draw,
-and steps on which the buffer suffices pay for no random numbers at all. With episodes of
-L steps the refill runs about once every L steps.
+`jax.vmap(env.step)` needs one PRNG key per env per step, and drawing those caps a rollout
+at 15-23 M env-steps/s on a 2-core CPU whatever the physics costs. `VecEnv` instead keeps,
+for every env, its next start state drawn in advance. A resetting env takes its buffered
+start; only on a step where some env would need a second start before its buffer was
+refilled are new starts drawn, for every env whose buffer was used, all at once. Steps on
+which the buffers suffice pay for no random numbers; with episodes of L steps the refill
+runs about once every L steps.
+
+Env i's k-th start is drawn from `fold_in(fold_in(key, i), k)`, with `key` the key given to
+`reset`: every reset gets its own independent start, and the starts do not depend on when
+the refills happen, on the batch size around env i, or on how many devices share the batch.
+
+With `devices="all"` (or a count) the batch is split across local devices with
+`shard_map`; each device steps its own envs with no communication. On a CPU, call
+`rlcart.use_cpu_cores()` before JAX starts to get one device per core.
 
 Parameters may be shared (scalar leaves) or per env (leaves with a leading [N] axis, e.g.
 from `rlcart.randomize`).
@@ -16,24 +23,32 @@ from `rlcart.randomize`).
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
+from jax.sharding import Mesh, PartitionSpec
 
 from rlcart.env import Env, EnvState, _select
 from rlcart.params import EnvParams
 from rlcart.physics import CartPoleState
 
+_AXIS = "envs"
+
 
 @struct.dataclass
 class VecState:
-    """The state of N envs: `env` fields are [N]; `start` holds one unused start per env
-    while `start_used` [N] is False."""
+    """The state of N envs. `env` fields are [N]. `start` [N] holds each env's next start
+    (its start number `starts_drawn - 1`), unused while `start_used` [N] is False;
+    `env_keys` [N] are the per-env keys the starts are drawn from."""
 
     env: EnvState
     start: CartPoleState
     start_used: jax.Array
+    starts_drawn: jax.Array
+    env_keys: jax.Array
 
 
 def params_axes(params: EnvParams):
@@ -41,77 +56,150 @@ def params_axes(params: EnvParams):
     return jax.tree.map(lambda leaf: 0 if jnp.ndim(leaf) > 0 else None, params)
 
 
+def use_cpu_cores(count: int | None = None) -> int:
+    """Expose `count` (default: all) CPU cores as separate JAX devices, so that
+    `VecEnv(..., devices="all")` steps one slice of the batch per core. Must run before
+    JAX initialises its backend (before the first array is created); returns the count.
+    """
+    count = count or os.cpu_count() or 1
+    try:
+        jax.config.update("jax_num_cpu_devices", count)
+    except RuntimeError as err:
+        raise RuntimeError(
+            "rlcart.use_cpu_cores() must be called before JAX creates its first array"
+        ) from err
+    return count
+
+
 @dataclasses.dataclass(frozen=True)
 class VecEnv:
-    """`num_envs` copies of `env` with auto-reset and a single key per step."""
+    """`num_envs` copies of `env` with auto-reset, optionally split across `devices`
+    (None: the default device; "all": every local device; or a count)."""
 
     env: Env
     num_envs: int
+    devices: int | str | None = None
 
     def __post_init__(self):
         if not isinstance(self.num_envs, int) or self.num_envs < 1:
             raise ValueError(f"num_envs={self.num_envs!r} is invalid; expected an integer >= 1")
+        count = self.device_count
+        if self.num_envs % count:
+            raise ValueError(
+                f"num_envs={self.num_envs} does not divide into devices={self.devices!r} "
+                f"({count} devices); use a multiple of {count}"
+            )
+
+    @property
+    def device_count(self) -> int:
+        available = jax.local_device_count()
+        if self.devices is None:
+            return 1
+        if self.devices == "all":
+            return available
+        if isinstance(self.devices, int) and 1 <= self.devices <= available:
+            return self.devices
+        raise ValueError(
+            f"devices={self.devices!r} is invalid; expected None, 'all' or an integer in "
+            f"1..{available} (local devices: {available})"
+        )
+
+    # --- one device's envs --------------------------------------------------------------
 
     def _vmap(self, fn, params, *args):
         axes = (0,) * len(args) + (params_axes(params),)
         return jax.vmap(fn, in_axes=axes)(*args, params)
 
-    def _draw_starts(self, key: jax.Array, params: EnvParams) -> CartPoleState:
-        keys = jax.random.split(key, self.num_envs)
+    def _draw(self, env_keys, count, params) -> CartPoleState:
+        """Each env's start number `count` [n] from its own key."""
+        keys = jax.vmap(jax.random.fold_in)(env_keys, count)
         return self._vmap(self.env.task.sample_start, params, keys)
 
-    def observation(self, state: VecState) -> jax.Array:
-        """[N, obs_size] observations."""
-        return jax.vmap(self.env.observation)(state.env)
+    def _local_reset(self, env_keys, params):
+        n = env_keys.shape[0]
+        first = self._draw(env_keys, jnp.zeros(n, jnp.int32), params)
+        state = VecState(
+            env=EnvState.from_physics(first),
+            start=self._draw(env_keys, jnp.ones(n, jnp.int32), params),
+            start_used=jnp.zeros(n, bool),
+            starts_drawn=jnp.full(n, 2, jnp.int32),
+            env_keys=env_keys,
+        )
+        return jax.vmap(self.env.observation)(state.env), state
+
+    def _refill(self, state: VecState, params) -> VecState:
+        """Draw the next start for every env whose buffered start was used."""
+        fresh = self._draw(state.env_keys, state.starts_drawn, params)
+        used = state.start_used
+        return state.replace(
+            start=_select(used, fresh, state.start),
+            start_used=jnp.zeros_like(used),
+            starts_drawn=state.starts_drawn + used,
+        )
+
+    def _local_step(self, state: VecState, action, params):
+        next_state, reward, terminated, truncated = self._vmap(
+            self.env.transition, params, state.env, action
+        )
+        done = terminated | truncated
+        # A loop that runs once or not at all: unlike `cond`, it updates its carry in place.
+        state = jax.lax.while_loop(
+            lambda s: jnp.any(done & s.start_used), lambda s: self._refill(s, params), state
+        )
+        state = state.replace(
+            env=_select(done, EnvState.from_physics(state.start), next_state),
+            start_used=state.start_used | done,
+        )
+        obs = jax.vmap(self.env.observation)(state.env)
+        final_obs = jax.vmap(self.env.observation)(next_state)
+        return obs, state, reward, terminated, truncated, {"final_obs": final_obs}
+
+    # --- the public, possibly sharded, API ----------------------------------------------
+
+    def _sharded(self, fn, in_specs, out_specs):
+        if self.device_count == 1:
+            return fn
+        mesh = Mesh(np.array(jax.local_devices()[: self.device_count]), (_AXIS,))
+        return jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False)
+
+    def _params_spec(self, params):
+        return jax.tree.map(
+            lambda a: PartitionSpec(_AXIS) if a == 0 else PartitionSpec(), params_axes(params)
+        )
 
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, VecState]:
-        """(obs [N, obs_size], state) for N fresh episodes."""
-        key_start, key_buffer = jax.random.split(key)
-        env_state = EnvState.from_physics(self._draw_starts(key_start, params))
-        state = VecState(
-            env=env_state,
-            start=self._draw_starts(key_buffer, params),
-            start_used=jnp.zeros(self.num_envs, bool),
-        )
-        return self.observation(state), state
+        """(obs [N, obs_size], state) for N fresh episodes; later resets also draw from
+        `key` (env i's k-th start from fold_in(fold_in(key, i), k))."""
+        env_keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, jnp.arange(self.num_envs))
+        spec = PartitionSpec(_AXIS)
+        reset = self._sharded(self._local_reset, (spec, self._params_spec(params)), spec)
+        return reset(env_keys, params)
+
+    def step(self, key: jax.Array, state: VecState, action: jax.Array, params: EnvParams):
+        """(obs, state, reward, terminated, truncated, info) for all N envs, each [N, ...],
+        auto-resetting the finished ones. `key` is accepted for gymnax's signature; the
+        starts come from the key given to `reset`, so they never depend on batching."""
+        del key
+        self.env.check_action(action, (self.num_envs,))
+        spec = PartitionSpec(_AXIS)
+        step = self._sharded(self._local_step, (spec, spec, self._params_spec(params)), spec)
+        return step(state, action, params)
 
     def transition(self, state: EnvState, action: jax.Array, params: EnvParams):
         """N steps with no reset: (next_state, reward, terminated, truncated), each [N]."""
         self.env.check_action(action, (self.num_envs,))
         return self._vmap(self.env.transition, params, state, action)
 
-    def _starts_for(self, key, state: VecState, done, params):
-        """(starts for the envs that reset now, buffer after this step, used flags)."""
-
-        def from_buffer(_):
-            return state.start, state.start, state.start_used | done
-
-        def refill(_):
-            key_now, key_next = jax.random.split(key)
-            fresh = self._draw_starts(key_now, params)
-            starts = _select(state.start_used, fresh, state.start)
-            return starts, self._draw_starts(key_next, params), jnp.zeros_like(done)
-
-        need_fresh = jnp.any(done & state.start_used)
-        return jax.lax.cond(need_fresh, refill, from_buffer, None)
-
-    def step(self, key: jax.Array, state: VecState, action: jax.Array, params: EnvParams):
-        """(obs, state, reward, terminated, truncated, info) for all N envs, auto-resetting
-        the finished ones. `key` is one key for the whole batch (not one per env).
-        """
-        next_state, reward, terminated, truncated = self.transition(state.env, action, params)
-        done = terminated | truncated
-        starts, buffer, used = self._starts_for(key, state, done, params)
-        env_state = _select(done, EnvState.from_physics(starts), next_state)
-        final_obs = jax.vmap(self.env.observation)(next_state)
-        state = VecState(env=env_state, start=buffer, start_used=used)
-        obs = _select(done, self.observation(state), final_obs)
-        return obs, state, reward, terminated, truncated, {"final_obs": final_obs}
+    def observation(self, state: VecState) -> jax.Array:
+        """[N, obs_size] observations."""
+        return jax.vmap(self.env.observation)(state.env)
 
 
-def make_vec(name: str, num_envs: int, params: EnvParams | None = None, **overrides):
+def make_vec(
+    name: str, num_envs: int, params: EnvParams | None = None, *, devices=None, **overrides
+):
     """(VecEnv, params) for task `name`: `rlcart.make` batched over `num_envs` envs."""
     from rlcart.tasks import make
 
     env, params = make(name, params, **overrides)
-    return VecEnv(env, num_envs), params
+    return VecEnv(env, num_envs, devices), params
