@@ -23,6 +23,12 @@ def register(task: Task, *, overwrite: bool = False) -> Task:
     return task
 
 
+def unregister(name: str) -> None:
+    """Remove task `name` from the registry."""
+    get_task(name)
+    del _REGISTRY[name]
+
+
 def registered() -> tuple[str, ...]:
     """Names of all registered tasks, sorted."""
     return tuple(sorted(_REGISTRY))

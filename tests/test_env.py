@@ -171,10 +171,14 @@ def test_third_party_task_registration():
 
     task = dataclasses.replace(base, name="balance_short", reward=lambda p, s, f, n: -(n.theta**2))
     rlcart.register(task)
-    assert "balance_short" in rlcart.registered()
-    env, params = rlcart.make("balance_short", max_steps=10)
-    _, state = env.reset(jax.random.key(0), params)
-    _, _, reward, *_ = env.step(jax.random.key(0), state, jnp.asarray(0.0), params)
-    assert reward <= 0.0
-    with pytest.raises(ValueError, match="already registered"):
-        rlcart.register(task)
+    try:
+        assert "balance_short" in rlcart.registered()
+        env, params = rlcart.make("balance_short", max_steps=10)
+        _, state = env.reset(jax.random.key(0), params)
+        _, _, reward, *_ = env.step(jax.random.key(0), state, jnp.asarray(0.0), params)
+        assert reward <= 0.0
+        with pytest.raises(ValueError, match="already registered"):
+            rlcart.register(task)
+    finally:
+        rlcart.tasks.unregister("balance_short")
+    assert "balance_short" not in rlcart.registered()

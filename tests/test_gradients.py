@@ -149,19 +149,33 @@ def test_gradients_in_every_task(x64):
         check_grads(f, (action,), order=1, modes=("fwd", "rev"), atol=1e-5, rtol=1e-5)
 
 
-def test_seed_figure():
-    """The seed's printed Jacobian of one step with respect to the force (float32)."""
-    _, params = rlcart.make("balance")
-    state = rlcart.CartPoleState(x=0.0, x_dot=0.0, theta=0.1, theta_dot=0.0)
-    jac = jax.jacfwd(rlcart.physics_step, argnums=2)(params, state, 18.0)
-    # REFERENCES.md quotes them to as many significant digits as the strings below.
-    expected = {
-        "x": "0.00019021",
-        "x_dot": "0.01902054",
-        "theta": "-7.0970666e-05",
-        "theta_dot": "-0.00709707",
-    }
-    for field, quoted in expected.items():
-        digits = len(quoted.split("e")[0].lstrip("-0.").replace(".", ""))
-        value = float(getattr(jac, field))
-        assert float(f"{value:.{digits}g}") == float(quoted), (field, value, quoted)
+def _quoted_tolerance(quoted: str) -> float:
+    """Half a unit in the last quoted digit, but no finer than float32's rounding."""
+    mantissa, _, exponent = quoted.partition("e")
+    decimals = len(mantissa.split(".")[1]) if "." in mantissa else 0
+    half_unit = 0.5 * 10.0 ** (int(exponent or 0) - decimals)
+    return max(half_unit, 2e-6 * abs(float(quoted)))
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_seed_figure(dtype):
+    """The seed's printed Jacobian of one step with respect to the force.
+
+    REFERENCES.md quotes float32 output; its theta digits past the 7th are float32 rounding
+    (float64 gives -7.09706769e-05), so each figure is checked to the digits it quotes or to
+    float32 accuracy, whichever is coarser, in both precisions.
+    """
+    with jax.enable_x64(dtype == "float64"):
+        _, params = rlcart.make("balance")
+        state = rlcart.CartPoleState(x=0.0, x_dot=0.0, theta=0.1, theta_dot=0.0)
+        jac = jax.jacfwd(rlcart.physics_step, argnums=2)(params, state, 18.0)
+        expected = {
+            "x": "0.00019021",
+            "x_dot": "0.01902054",
+            "theta": "-7.0970666e-05",
+            "theta_dot": "-0.00709707",
+        }
+        for field, quoted in expected.items():
+            value = getattr(jac, field)
+            assert value.dtype == jnp.dtype(dtype)
+            assert abs(float(value) - float(quoted)) <= _quoted_tolerance(quoted), (field, value)
