@@ -4,6 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+BENCH_STAMP := $(VENV)/.installed-bench
 
 .PHONY: setup test bench lint format train clean
 
@@ -12,14 +13,19 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,bench]"
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
+
+# The benchmark's anchors (gymnax) live in the `bench` extra.
+$(BENCH_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[dev,bench]"
+	touch $(BENCH_STAMP)
 
 test: setup
 	$(BIN)/python -m pytest
 
-bench: setup
-	$(BIN)/python bench/sim_throughput.py
+bench: $(BENCH_STAMP)
+	$(BIN)/python bench/sim_throughput.py --out bench/results/sim_throughput.json
 
 lint: setup
 	$(BIN)/ruff check .
