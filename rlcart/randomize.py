@@ -40,10 +40,10 @@ def randomize(
 ) -> EnvParams:
     """`params` with each field in `ranges` drawn per env from U(low, high).
 
-    Returns EnvParams whose randomized leaves have shape [num_envs] and whose other leaves
-    are unchanged (shared). Quantities derived from the parameters (total mass, the rod's
-    inertia when `pole_inertia` is None) are computed in the step, so they always follow.
-    Use with `VecEnv` or `jax.vmap(env.step, in_axes=(0, 0, 0, rlcart.vec.params_axes(p)))`.
+    Returns EnvParams in which every leaf has shape [num_envs]: the fields in `ranges`
+    drawn, the others repeated. Quantities derived from the parameters (total mass, the
+    rod's inertia when `pole_inertia` is None) are computed in the step, so they always
+    follow. Use with `VecEnv` or `jax.vmap(env.step, in_axes=(0, 0, 0, 0))`.
     """
     if not isinstance(num_envs, int) or num_envs < 1:
         raise ValueError(f"randomize: num_envs={num_envs!r} is invalid; expected an integer >= 1")
@@ -53,4 +53,5 @@ def randomize(
         name: jax.random.uniform(k, (num_envs,), minval=low, maxval=high)
         for k, (name, (low, high)) in zip(keys, sorted(ranges.items()), strict=False)
     }
-    return params.replace(**{n: jnp.asarray(v) for n, v in drawn.items()})
+    batch = jax.tree.map(lambda leaf: jnp.broadcast_to(jnp.asarray(leaf), (num_envs,)), params)
+    return batch.replace(**drawn)

@@ -142,13 +142,18 @@ class VecEnv:
             self.env.transition, params, state.env, action
         )
         done = terminated | truncated
-        # A loop that runs once or not at all: unlike `cond`, it updates its carry in place.
-        state = jax.lax.while_loop(
-            lambda s: jnp.any(done & s.start_used), lambda s: self._refill(s, params), state
+        # Only the start buffers pass through the `cond` (the env state does not), so the
+        # step stays differentiable in reverse mode and a step with no refill copies little.
+        buffers = state.replace(env=None)
+        buffers = jax.lax.cond(
+            jnp.any(done & state.start_used),
+            lambda b: self._refill(b, params),
+            lambda b: b,
+            buffers,
         )
-        state = state.replace(
-            env=_select(done, EnvState.from_physics(state.start), next_state),
-            start_used=state.start_used | done,
+        state = buffers.replace(
+            env=_select(done, EnvState.from_physics(buffers.start), next_state),
+            start_used=buffers.start_used | done,
         )
         obs = jax.vmap(self.env.observation)(state.env)
         final_obs = jax.vmap(self.env.observation)(next_state)

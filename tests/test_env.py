@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 import rlcart
-from rlcart.vec import params_axes
 
 N = 16
 
@@ -126,7 +125,8 @@ def test_vec_env_resets_are_fresh_and_uniform():
 def test_vec_env_with_randomized_params():
     venv, params = rlcart.make_vec("balance", N)
     batch = rlcart.randomize(jax.random.key(0), params, {"pole_mass": (0.05, 0.3)}, N)
-    assert batch.pole_mass.shape == (N,) and jnp.ndim(batch.cart_mass) == 0
+    assert batch.pole_mass.shape == (N,) and batch.cart_mass.shape == (N,)
+    assert np.all(batch.cart_mass == params.cart_mass) and len(np.unique(batch.pole_mass)) == N
     assert np.all((batch.pole_mass >= 0.05) & (batch.pole_mass <= 0.3))
     _, _, reward, *_ = _vec_rollout(venv, batch, 20, jax.random.key(2))
     assert np.isfinite(np.asarray(reward)).all()
@@ -139,8 +139,7 @@ def test_vec_env_with_randomized_params():
         single = jax.tree.map(lambda leaf, i=i: leaf[i], state.env)
         expect, *_ = venv.env.transition(single, action[i], one)
         np.testing.assert_allclose(nxt.theta_dot[i], expect.theta_dot, rtol=1e-6)
-    axes = params_axes(batch)
-    step = jax.vmap(venv.env.step, in_axes=(0, 0, 0, axes))
+    step = jax.vmap(venv.env.step, in_axes=(0, 0, 0, 0))
     keys = jax.random.split(jax.random.key(4), N)
     out = step(keys, state.env, action, batch)
     assert out[0].shape == (N, 4)

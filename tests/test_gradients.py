@@ -179,3 +179,39 @@ def test_seed_figure(dtype):
             value = getattr(jac, field)
             assert value.dtype == jnp.dtype(dtype)
             assert abs(float(value) - float(quoted)) <= _quoted_tolerance(quoted), (field, value)
+
+
+def test_vec_env_rollout_gradient_across_resets(x64):
+    """Reverse and forward mode through `VecEnv.step` in a scan (the APG path), with envs
+    that terminate and reset mid-rollout: autodiff equals float64 finite differences."""
+    venv, params = rlcart.make_vec("balance", 4)
+    _, vstate = venv.reset(jax.random.key(0), params)
+    # Env 0 starts about to fall, so it terminates and restarts inside the window.
+    env0 = vstate.env.replace(
+        theta=vstate.env.theta.at[0].set(0.2), theta_dot=vstate.env.theta_dot.at[0].set(1.0)
+    )
+    vstate = vstate.replace(env=env0)
+    actions = 0.3 * jnp.cos(jnp.arange(40 * 4, dtype=jnp.float64).reshape(40, 4) / 5.0 + 0.5)
+
+    def total_reward(actions, pole_mass):
+        p = params.replace(pole_mass=pole_mass)
+
+        def body(carry, action):
+            state, total = carry
+            _, state, reward, term, trunc, _ = venv.step(jax.random.key(1), state, action, p)
+            return (state, total + reward.sum()), term | trunc
+
+        (_, total), done = jax.lax.scan(body, (vstate, 0.0), actions)
+        return total, done
+
+    _, done = total_reward(actions, params.pole_mass)
+    assert bool(done[:, 0].any()), "env 0 should reset inside the window"
+    check_grads(
+        lambda a, m: total_reward(a, m)[0],
+        (actions, params.pole_mass),
+        order=1,
+        modes=("fwd", "rev"),
+        atol=1e-6,
+        rtol=1e-6,
+        eps=1e-6,
+    )
