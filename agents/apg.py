@@ -1,0 +1,145 @@
+"""Analytic policy gradient: backpropagate the return of a rollout through the simulator.
+
+Each update rolls `horizon` steps on from where the last window ended (Brax APG / SHAC
+practice); the carried env state enters the next window as data, so no gradient crosses
+windows. Inside a window, termination auto-resets an env with a `jnp.where`, so no
+gradient crosses a reset and rewards after it belong to the next episode. `horizon =
+max_steps` with `carry_state = False` gives a full episode from fresh starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+import rlcart
+from agents.base import Agent, register_agent, require
+from agents.common import (
+    EpisodeStats,
+    desynchronise_clocks,
+    make_optimizer,
+    params_norm,
+    skipped_updates,
+)
+from agents.networks import MLP
+
+
+@dataclasses.dataclass(frozen=True)
+class APGConfig:
+    """APG hyperparameters. All are per-run constants."""
+
+    horizon: int = 100  # steps per window (one update)
+    learning_rate: float = 3e-3  # Adam's initial step size
+    lr_decay: float = 1.0  # multiplied into the step size after every update (Brax: 0.997)
+    b1: float = 0.9  # Adam's first-moment decay (Brax APG: 0.7)
+    b2: float = 0.999  # Adam's second-moment decay (Brax APG: 0.95)
+    max_grad_norm: float = 1.0  # global-norm clip of the policy gradient
+    discount: float = 1.0  # per-step discount of rewards inside a window
+    hidden: tuple[int, ...] = (32, 32)  # policy MLP widths
+    action_noise: float = 0.0  # std of Gaussian exploration noise on the pre-tanh action
+    carry_state: bool = True  # continue from the last window (False: fresh starts)
+
+    def validate(self, where: str) -> None:
+        require(self.horizon >= 1, f"{where}.horizon", self.horizon, "an integer >= 1")
+        require(self.learning_rate > 0, f"{where}.learning_rate", self.learning_rate, "> 0")
+        require(0 < self.lr_decay <= 1, f"{where}.lr_decay", self.lr_decay, "in (0, 1]")
+        for name in ("b1", "b2"):
+            value = getattr(self, name)
+            require(0 <= value < 1, f"{where}.{name}", value, "in [0, 1)")
+        require(self.max_grad_norm > 0, f"{where}.max_grad_norm", self.max_grad_norm, "> 0")
+        require(0 < self.discount <= 1, f"{where}.discount", self.discount, "in (0, 1]")
+        require(
+            all(h >= 1 for h in self.hidden) and len(self.hidden) >= 1,
+            f"{where}.hidden",
+            self.hidden,
+            "a non-empty list of positive widths",
+        )
+        require(self.action_noise >= 0, f"{where}.action_noise", self.action_noise, ">= 0")
+
+
+@struct.dataclass
+class APGState:
+    params: dict
+    opt_state: optax.OptState
+    env_state: rlcart.VecState
+    obs: jax.Array
+    stats: EpisodeStats
+    key: jax.Array
+
+
+@register_agent("apg", APGConfig)
+def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, num_updates: int) -> Agent:
+    """APG for a continuous-action task (`balance`, `swingup`)."""
+    del num_updates  # the step size decays per update (lr_decay), not over a fixed run
+    if venv.env.discrete:
+        raise ValueError(
+            f"agent=apg needs a continuous action; env {venv.env.name!r} is discrete "
+            "(use balance or swingup, or agent=ppo)"
+        )
+    network = MLP(config.hidden, 1)
+    schedule = optax.exponential_decay(config.learning_rate, 1, config.lr_decay)
+    optimizer = make_optimizer(schedule, config.max_grad_norm, config.b1, config.b2)
+
+    def act(params, obs, key, deterministic):
+        u = network.apply(params, obs)
+        if not deterministic and config.action_noise > 0:
+            u = u + config.action_noise * jax.random.normal(key, u.shape)
+        return jnp.tanh(u)
+
+    def init(key):
+        key_net, key_env, key_clock, key = jax.random.split(key, 4)
+        obs, env_state = venv.reset(key_env, env_params)
+        env_state = desynchronise_clocks(key_clock, env_state, env_params.max_steps)
+        params = network.init(key_net, obs[:1])
+        stats = EpisodeStats.zeros(venv.num_envs)
+        return APGState(params, optimizer.init(params), env_state, obs, stats, key)
+
+    def rollout_loss(params, state: APGState, key):
+        """Minus the mean (over envs) discounted return of one window; aux: carried state."""
+
+        def env_step(carry, t):
+            env_state, obs, stats = carry
+            key_act = jax.random.fold_in(key, t)
+            action = act(params, obs, key_act, False)
+            # No stop_gradient: APG needs d reward / d action and d next state / d action.
+            obs, env_state, reward, term, trunc, _ = venv.step(
+                key_act, env_state, action, env_params
+            )
+            stats = stats.record(reward, term | trunc)
+            return (env_state, obs, stats), reward * config.discount**t
+
+        carry = (state.env_state, state.obs, state.stats)
+        (env_state, obs, stats), rewards = jax.lax.scan(env_step, carry, jnp.arange(config.horizon))
+        return -rewards.sum(0).mean(), (env_state, obs, stats)
+
+    def update(state: APGState):
+        key, key_window, key_fresh = jax.random.split(state.key, 3)
+        if not config.carry_state:
+            obs, env_state = venv.reset(key_fresh, env_params)
+            state = state.replace(env_state=env_state, obs=obs)
+        grad_fn = jax.value_and_grad(rollout_loss, has_aux=True)
+        (loss, (env_state, obs, stats)), grads = grad_fn(state.params, state, key_window)
+        updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        stats, episode_metrics = stats.summary()
+        metrics = {
+            "loss/policy": loss,
+            "train/grad_norm": optax.global_norm(grads),
+            "train/params_norm": params_norm(params),
+            "train/skipped_updates": skipped_updates(opt_state),
+            **{f"train/{k}": v for k, v in episode_metrics.items()},
+        }
+        new = APGState(params, opt_state, env_state, obs, stats, key)
+        return new, metrics
+
+    return Agent(
+        init=init,
+        update=update,
+        act=act,
+        policy_params=lambda state: state.params,
+        steps_per_update=venv.num_envs * config.horizon,
+    )

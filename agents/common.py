@@ -1,0 +1,104 @@
+"""Pieces shared by agents: episode statistics, the optimiser, evaluation."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+import rlcart
+
+
+@struct.dataclass
+class EpisodeStats:
+    """Running return and length of each env's current episode [N], and the totals of
+    the episodes completed since the last `summary`."""
+
+    ret: jax.Array
+    length: jax.Array
+    done_return: jax.Array
+    done_length: jax.Array
+    done_count: jax.Array
+
+    @classmethod
+    def zeros(cls, num_envs: int) -> EpisodeStats:
+        z = jnp.zeros(num_envs)
+        return cls(z, z, jnp.zeros(()), jnp.zeros(()), jnp.zeros(()))
+
+    def record(self, reward: jax.Array, done: jax.Array) -> EpisodeStats:
+        """Add one step's rewards [N]; close the episodes that ended (done [N])."""
+        ret, length = self.ret + reward, self.length + 1
+        return EpisodeStats(
+            ret=jnp.where(done, 0.0, ret),
+            length=jnp.where(done, 0.0, length),
+            done_return=self.done_return + jnp.sum(jnp.where(done, ret, 0.0)),
+            done_length=self.done_length + jnp.sum(jnp.where(done, length, 0.0)),
+            done_count=self.done_count + jnp.sum(done),
+        )
+
+    def summary(self) -> tuple[EpisodeStats, dict[str, jax.Array]]:
+        """Mean return and length of the completed episodes (NaN if none), and reset."""
+        n = self.done_count
+        metrics = {
+            "episode_return": jnp.where(n > 0, self.done_return / jnp.maximum(n, 1), jnp.nan),
+            "episode_length": jnp.where(n > 0, self.done_length / jnp.maximum(n, 1), jnp.nan),
+            "episodes": n,
+        }
+        z = jnp.zeros(())
+        return self.replace(done_return=z, done_length=z, done_count=z), metrics
+
+
+def make_optimizer(learning_rate, max_grad_norm: float, b1: float = 0.9, b2: float = 0.999):
+    """Adam after global-norm clipping; updates with a non-finite gradient are skipped
+    (optax.apply_if_finite), and the skips are counted in its state."""
+    adam = optax.chain(
+        optax.clip_by_global_norm(max_grad_norm), optax.adam(learning_rate, b1=b1, b2=b2)
+    )
+    return optax.apply_if_finite(adam, max_consecutive_errors=1_000_000)
+
+
+def skipped_updates(opt_state) -> jax.Array:
+    """Total updates skipped for non-finite gradients so far."""
+    return opt_state.total_notfinite
+
+
+def desynchronise_clocks(key: jax.Array, state: rlcart.VecState, max_steps: int):
+    """Start each env's episode clock at a random step, so that truncations are spread
+    over time instead of all envs resetting together."""
+    env = state.env
+    time = jax.random.randint(key, env.time.shape, 0, max_steps)
+    return state.replace(env=env.replace(time=time.astype(env.time.dtype)))
+
+
+def evaluate(venv: rlcart.VecEnv, env_params, act, policy_params, key: jax.Array):
+    """One episode per env from the reset distribution, deterministic actions, no reset.
+
+    Returns return_mean, return_std, length_mean and success (the fraction of episodes that
+    reach `max_steps` without terminating), each a scalar.
+    """
+    obs, state = venv.reset(key, env_params)
+
+    def one_step(carry, _):
+        env_state, obs, alive, ret, length = carry
+        action = act(policy_params, obs, key, True)
+        nxt, reward, terminated, _ = venv.transition(env_state, action, env_params)
+        ret = ret + jnp.where(alive, reward, 0.0)
+        length = length + alive
+        alive = alive & ~terminated
+        obs = jax.vmap(venv.env.observation)(nxt)
+        return (nxt, obs, alive, ret, length), None
+
+    n = venv.num_envs
+    carry = (state.env, obs, jnp.ones(n, bool), jnp.zeros(n), jnp.zeros(n))
+    (_, _, alive, ret, length), _ = jax.lax.scan(one_step, carry, None, length=env_params.max_steps)
+    return {
+        "return_mean": ret.mean(),
+        "return_std": ret.std(),
+        "length_mean": length.mean(),
+        "success": alive.mean(),
+    }
+
+
+def params_norm(params) -> jax.Array:
+    return optax.global_norm(params)

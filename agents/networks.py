@@ -1,0 +1,66 @@
+"""Shared flax (linen) networks and distrax action distributions."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import distrax
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class MLP(nn.Module):
+    """A tanh MLP with orthogonal initialisation: [..., in] -> [..., out]."""
+
+    hidden: Sequence[int]
+    out: int
+    out_scale: float = 1.0
+    activation: str = "tanh"
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        act = getattr(nn, self.activation)
+        for width in self.hidden:
+            x = act(nn.Dense(width, kernel_init=nn.initializers.orthogonal(np.sqrt(2)))(x))
+        return nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
+
+
+class ActorCritic(nn.Module):
+    """Separate policy and value MLPs. Returns (policy output [..., A], value [...]).
+
+    The policy output is logits for `num_actions > 0`, else the mean of a Gaussian over the
+    pre-squash action (one dimension); its log-std is a learned parameter.
+    """
+
+    hidden: Sequence[int]
+    num_actions: int
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        width = max(self.num_actions, 1)
+        out = MLP(self.hidden, width, out_scale=0.01, name="policy")(obs)
+        value = MLP(self.hidden, 1, out_scale=1.0, name="value")(obs)[..., 0]
+        log_std = self.param("log_std", nn.initializers.zeros, (width,))
+        return out, value, log_std
+
+
+def action_distribution(out: jax.Array, log_std: jax.Array, num_actions: int):
+    """The policy's distrax distribution: Categorical over `num_actions`, or for a
+    continuous action a Normal over the pre-squash value u (the env action is tanh(u),
+    in [-1, 1]; see `squash`). Batch shape [...]; continuous events have shape [1]."""
+    if num_actions > 0:
+        return distrax.Categorical(logits=out)
+    return distrax.MultivariateNormalDiag(out, jnp.exp(log_std) * jnp.ones_like(out))
+
+
+def squash(u: jax.Array) -> jax.Array:
+    """Pre-squash Gaussian sample [..., 1] -> env action in [-1, 1]."""
+    return jnp.tanh(u)
+
+
+def bounded_distribution(out: jax.Array, log_std: jax.Array):
+    """The continuous policy as a distribution over [-1, 1] (tanh-squashed Gaussian)."""
+    base = action_distribution(out, log_std, 0)
+    return distrax.Transformed(base, distrax.Block(distrax.Tanh(), 1))

@@ -1,0 +1,256 @@
+"""PPO (clipped surrogate, GAE, value loss, entropy bonus) for discrete and continuous tasks.
+
+The structure follows PureJaxRL's `make_train`: `_env_step` collects a rollout,
+`compute_gae` turns it into advantages, `_update_epoch` / `_update_minibatch` optimise.
+Unlike PureJaxRL it bootstraps truncated episodes from the value of `info["final_obs"]`
+(the state the time limit cut), and not terminated ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+import rlcart
+from agents.base import Agent, register_agent, require
+from agents.common import EpisodeStats, desynchronise_clocks, make_optimizer, params_norm
+from agents.networks import ActorCritic, action_distribution, squash
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyperparameters; defaults are CleanRL's / PureJaxRL's for CartPole-v1."""
+
+    num_steps: int = 128  # rollout length per env per update
+    learning_rate: float = 2.5e-4  # initial Adam step size
+    anneal_lr: bool = True  # decay the step size linearly to 0 over the run
+    update_epochs: int = 4  # passes over each rollout
+    num_minibatches: int = 4  # minibatches per pass
+    gamma: float = 0.99  # discount
+    gae_lambda: float = 0.95  # GAE's lambda
+    clip_eps: float = 0.2  # surrogate clip range
+    ent_coef: float = 0.01  # entropy bonus weight
+    vf_coef: float = 0.5  # value-loss weight
+    max_grad_norm: float = 0.5  # global-norm clip
+    hidden: tuple[int, ...] = (64, 64)  # actor and critic MLP widths
+
+    def validate(self, where: str) -> None:
+        for name in ("num_steps", "update_epochs", "num_minibatches"):
+            value = getattr(self, name)
+            require(value >= 1, f"{where}.{name}", value, "an integer >= 1")
+        require(self.learning_rate > 0, f"{where}.learning_rate", self.learning_rate, "> 0")
+        for name in ("gamma", "gae_lambda"):
+            value = getattr(self, name)
+            require(0 <= value <= 1, f"{where}.{name}", value, "in [0, 1]")
+        for name in ("clip_eps", "max_grad_norm"):
+            value = getattr(self, name)
+            require(value > 0, f"{where}.{name}", value, "> 0")
+        for name in ("ent_coef", "vf_coef"):
+            value = getattr(self, name)
+            require(value >= 0, f"{where}.{name}", value, ">= 0")
+        require(
+            all(h >= 1 for h in self.hidden) and len(self.hidden) >= 1,
+            f"{where}.hidden",
+            self.hidden,
+            "a non-empty list of positive widths",
+        )
+
+
+class Transition(NamedTuple):
+    """One step of a rollout; each field [T, N, ...]."""
+
+    obs: jax.Array
+    action: jax.Array  # the sampled action: an index, or the pre-tanh Gaussian value
+    log_prob: jax.Array
+    value: jax.Array
+    reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    final_value: jax.Array  # value of info["final_obs"], for truncation bootstraps
+
+
+@struct.dataclass
+class PPOState:
+    params: dict
+    opt_state: optax.OptState
+    env_state: rlcart.VecState
+    obs: jax.Array
+    stats: EpisodeStats
+    key: jax.Array
+
+
+def compute_gae(traj: Transition, last_value: jax.Array, gamma: float, lam: float):
+    """Advantages and value targets [T, N].
+
+    The next state's value is bootstrapped from `final_value` where an episode was
+    truncated, taken as 0 where it terminated, and the recursion stops at every episode end.
+    """
+    done = traj.terminated | traj.truncated
+    next_values = jnp.concatenate([traj.value[1:], last_value[None]], axis=0)
+    next_values = jnp.where(done, traj.final_value, next_values)
+    next_values = jnp.where(traj.terminated, 0.0, next_values)
+    deltas = traj.reward + gamma * next_values - traj.value
+
+    def backward(advantage, xs):
+        delta, done_t = xs
+        advantage = delta + gamma * lam * (1.0 - done_t) * advantage
+        return advantage, advantage
+
+    _, advantages = jax.lax.scan(backward, jnp.zeros_like(last_value), (deltas, done), reverse=True)
+    return advantages, advantages + traj.value
+
+
+def ppo_loss(
+    log_prob,
+    value,
+    entropy,
+    batch: Transition,
+    advantages,
+    targets,
+    clip_eps: float,
+    vf_coef: float,
+    ent_coef: float,
+):
+    """PPO's total loss and its parts for a minibatch; every input [B].
+
+    Advantages are normalised over the minibatch; the value loss is 0.5 (V - target)^2,
+    clipped as in CleanRL; the total is policy + vf_coef * value - ent_coef * entropy.
+    """
+    ratio = jnp.exp(log_prob - batch.log_prob)
+    adv = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    policy_loss = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - clip_eps, 1 + clip_eps) * adv)
+    policy_loss = policy_loss.mean()
+    value_clipped = batch.value + jnp.clip(value - batch.value, -clip_eps, clip_eps)
+    value_loss = 0.5 * jnp.maximum((value - targets) ** 2, (value_clipped - targets) ** 2).mean()
+    entropy = entropy.mean()
+    total = policy_loss + vf_coef * value_loss - ent_coef * entropy
+    approx_kl = ((ratio - 1) - jnp.log(ratio)).mean()
+    return total, {
+        "loss/policy": policy_loss,
+        "loss/value": value_loss,
+        "loss/entropy": entropy,
+        "loss/approx_kl": approx_kl,
+    }
+
+
+@register_agent("ppo", PPOConfig)
+def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: int) -> Agent:
+    """PPO with a Categorical head for discrete tasks and a tanh-squashed Gaussian
+    (distrax) for continuous ones."""
+    num_envs, num_actions = venv.num_envs, venv.env.num_actions
+    batch_size = num_envs * config.num_steps
+    if batch_size % config.num_minibatches:
+        raise ValueError(
+            f"agent.num_minibatches={config.num_minibatches} does not divide num_envs * "
+            f"agent.num_steps = {num_envs} * {config.num_steps} = {batch_size}; use a divisor"
+        )
+    network = ActorCritic(config.hidden, num_actions)
+    minibatch_updates = config.update_epochs * config.num_minibatches
+    if config.anneal_lr:  # linear to 0 over the run, constant within an update (PureJaxRL)
+        lr = lambda count: (
+            config.learning_rate * (1.0 - (count // minibatch_updates) / max(num_updates, 1))
+        )
+    else:
+        lr = config.learning_rate
+    optimizer = make_optimizer(lr, config.max_grad_norm)
+
+    def policy(params, obs):
+        out, value, log_std = network.apply(params, obs)
+        return action_distribution(out, log_std, num_actions), value
+
+    def to_env_action(sample):
+        return sample if num_actions > 0 else squash(sample)
+
+    def act(params, obs, key, deterministic):
+        dist, _ = policy(params, obs)
+        sample = dist.mode() if deterministic else dist.sample(seed=key)
+        return to_env_action(sample)
+
+    def init(key):
+        key_net, key_env, key_clock, key = jax.random.split(key, 4)
+        obs, env_state = venv.reset(key_env, env_params)
+        env_state = desynchronise_clocks(key_clock, env_state, env_params.max_steps)
+        params = network.init(key_net, obs[:1])
+        return PPOState(
+            params, optimizer.init(params), env_state, obs, EpisodeStats.zeros(num_envs), key
+        )
+
+    def _env_step(carry, key):
+        params, env_state, obs, stats = carry
+        dist, value = policy(params, obs)
+        sample = dist.sample(seed=key)
+        obs_next, env_state, reward, term, trunc, info = venv.step(
+            key, env_state, to_env_action(sample), env_params
+        )
+        _, final_value = policy(params, info["final_obs"])
+        stats = stats.record(reward, term | trunc)
+        transition = Transition(
+            obs, sample, dist.log_prob(sample), value, reward, term, trunc, final_value
+        )
+        return (params, env_state, obs_next, stats), transition
+
+    def _loss(params, batch, advantages, targets):
+        dist, value = policy(params, batch.obs)
+        return ppo_loss(
+            dist.log_prob(batch.action),
+            value,
+            dist.entropy(),
+            batch,
+            advantages,
+            targets,
+            config.clip_eps,
+            config.vf_coef,
+            config.ent_coef,
+        )
+
+    def _update_minibatch(carry, minibatch):
+        params, opt_state = carry
+        (_, parts), grads = jax.value_and_grad(_loss, has_aux=True)(params, *minibatch)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        parts["train/grad_norm"] = optax.global_norm(grads)
+        return (optax.apply_updates(params, updates), opt_state), parts
+
+    def _update_epoch(carry, key):
+        params, opt_state, data = carry
+        order = jax.random.permutation(key, batch_size)
+        shuffled = jax.tree.map(
+            lambda x: x.reshape((batch_size,) + x.shape[2:])[order].reshape(
+                (config.num_minibatches, -1) + x.shape[2:]
+            ),
+            data,
+        )
+        (params, opt_state), parts = jax.lax.scan(_update_minibatch, (params, opt_state), shuffled)
+        return (params, opt_state, data), parts
+
+    def update(state: PPOState):
+        key, key_roll, key_epochs = jax.random.split(state.key, 3)
+        carry = (state.params, state.env_state, state.obs, state.stats)
+        (_, env_state, obs, stats), traj = jax.lax.scan(
+            _env_step, carry, jax.random.split(key_roll, config.num_steps)
+        )
+        _, last_value = policy(state.params, obs)
+        advantages, targets = compute_gae(traj, last_value, config.gamma, config.gae_lambda)
+        data = (traj, advantages, targets)
+        (params, opt_state, _), parts = jax.lax.scan(
+            _update_epoch,
+            (state.params, state.opt_state, data),
+            jax.random.split(key_epochs, config.update_epochs),
+        )
+        stats, episode_metrics = stats.summary()
+        metrics = {k: v.mean() for k, v in parts.items()}
+        metrics.update({f"train/{k}": v for k, v in episode_metrics.items()})
+        metrics["train/params_norm"] = params_norm(params)
+        return PPOState(params, opt_state, env_state, obs, stats, key), metrics
+
+    return Agent(
+        init=init,
+        update=update,
+        act=act,
+        policy_params=lambda s: s.params,
+        steps_per_update=batch_size,
+    )

@@ -1,0 +1,101 @@
+"""Train an agent: `python train.py agent=apg num_envs=4096` (Hydra overrides).
+
+This is the only module that touches Hydra/OmegaConf: the composed config becomes frozen
+dataclasses once, here, and bad values stop the run before anything is compiled.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from agents.base import AgentSpec, config_from_dict, get_agent, require
+from agents.driver import TrainConfig, train
+
+_NOT_TRAIN_KEYS = ("agent", "env", "run_dir")
+
+
+def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
+    """Plain dict of the composed config -> (TrainConfig, agent spec, agent config).
+
+    Raises ValueError naming the key, the value and what is accepted.
+    """
+    import rlcart
+
+    env = dict(cfg.get("env") or {})
+    env_name = env.pop("name", None)
+    require(
+        env_name in rlcart.registered(),
+        "env.name",
+        env_name,
+        f"one of {', '.join(rlcart.registered())}",
+    )
+    overrides = env.pop("overrides", None) or {}
+    rlcart.make(env_name, **overrides)  # checks every override now, on the host
+    top = {k: v for k, v in cfg.items() if k not in _NOT_TRAIN_KEYS}
+    top.update(
+        env=env_name,
+        env_overrides=tuple(sorted(overrides.items())),
+        solved_metric=env.pop("solved_metric", ""),
+        solved_threshold=env.pop("solved_threshold", 0.0),
+    )
+    if env:
+        raise ValueError(
+            f"unknown key env.{sorted(env)[0]}; valid keys are: name, "
+            "overrides, solved_metric, solved_threshold"
+        )
+    train_config = config_from_dict(TrainConfig, top, where="config")
+    agent = dict(cfg.get("agent") or {})
+    spec = get_agent(agent.pop("name", None))
+    agent_config = config_from_dict(spec.config_cls, agent, where="agent")
+    return train_config, spec, agent_config
+
+
+def run(cfg: dict[str, Any], run_dir: Path) -> dict:
+    """Validate `cfg`, build the agent (which checks its sizes), train; the summary."""
+    train_config, spec, agent_config = parse_config(cfg)
+    hparams = {
+        f"agent.{k}": str(v) if isinstance(v, tuple) else v for k, v in vars(agent_config).items()
+    }
+    hparams.update(
+        {k: v for k, v in vars(train_config).items() if isinstance(v, int | float | str | bool)}
+    )
+    return train(train_config, spec, agent_config, run_dir, hparams)
+
+
+def _one_line(summary: dict) -> str:
+    ev = summary["final_eval"]
+    mean = lambda v: sum(v) / len(v)
+    solved = summary["solved"]
+    solved_text = (
+        f"solved at {solved['env_steps']:,} steps, {solved['wall_s']:.1f} s"
+        if solved
+        else "not solved"
+    )
+    return (
+        f"{summary['agent']} on {summary['env']}: eval return {mean(ev['return_mean']):.1f}, "
+        f"success {mean(ev['success']):.3f}, {summary['env_steps']:,} env steps in "
+        f"{summary['wall_s']:.1f} s (compile {summary['compile_s']:.1f} s, "
+        f"{summary['env_steps_per_s'] / 1e6:.2f} M steps/s), {solved_text}"
+    )
+
+
+@hydra.main(config_path="configs", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        summary = run(OmegaConf.to_container(cfg, resolve=True), run_dir)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    print(_one_line(summary))
+    print(f"run directory: {run_dir}")
+
+
+if __name__ == "__main__":
+    main()
