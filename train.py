@@ -6,6 +6,7 @@ dataclasses once, here, and bad values stop the run before anything is compiled.
 
 from __future__ import annotations
 
+import logging
 import sys
 from pathlib import Path
 from typing import Any
@@ -88,6 +89,7 @@ def _one_line(summary: dict) -> str:
 @hydra.main(config_path="configs", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
+    logging.getLogger("jax").setLevel(logging.WARNING)  # Hydra sets the root logger to INFO
     try:
         summary = run(OmegaConf.to_container(cfg, resolve=True), run_dir)
     except ValueError as err:

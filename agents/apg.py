@@ -71,6 +71,52 @@ class APGState:
     key: jax.Array
 
 
+def make_actor(config: APGConfig):
+    """(network, act): a deterministic tanh-MLP policy, obs [N, obs_size] -> action [N, 1]
+    in [-1, 1], with optional Gaussian exploration noise before the tanh."""
+    network = MLP(config.hidden, 1)
+
+    def act(params, obs, key, deterministic):
+        u = network.apply(params, obs)
+        if not deterministic and config.action_noise > 0:
+            u = u + config.action_noise * jax.random.normal(key, u.shape)
+        return jnp.tanh(u)
+
+    return network, act
+
+
+def window_loss(
+    act,
+    venv: rlcart.VecEnv,
+    env_params,
+    config: APGConfig,
+    params,
+    env_state: rlcart.VecState,
+    obs,
+    stats: EpisodeStats,
+    key,
+):
+    """Minus the mean over envs of one window's discounted return, and the carried
+    (env_state, obs, stats) as aux. Differentiable in `params` through the simulator.
+
+    obs: [N, obs_size]; the window is `config.horizon` steps of `venv.step`.
+    """
+
+    def env_step(carry, t):
+        env_state, obs, stats = carry
+        key_act = jax.random.fold_in(key, t)
+        action = act(params, obs, key_act, False)
+        # No stop_gradient: APG needs d reward / d action and d next state / d action.
+        obs, env_state, reward, term, trunc, _ = venv.step(key_act, env_state, action, env_params)
+        stats = stats.record(reward, term | trunc)
+        return (env_state, obs, stats), reward * config.discount**t
+
+    (env_state, obs, stats), rewards = jax.lax.scan(
+        env_step, (env_state, obs, stats), jnp.arange(config.horizon)
+    )
+    return -rewards.sum(0).mean(), (env_state, obs, stats)
+
+
 @register_agent("apg", APGConfig)
 def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, num_updates: int) -> Agent:
     """APG for a continuous-action task (`balance`, `swingup`)."""
@@ -80,15 +126,9 @@ def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, num_updates: in
             f"agent=apg needs a continuous action; env {venv.env.name!r} is discrete "
             "(use balance or swingup, or agent=ppo)"
         )
-    network = MLP(config.hidden, 1)
+    network, act = make_actor(config)
     schedule = optax.exponential_decay(config.learning_rate, 1, config.lr_decay)
     optimizer = make_optimizer(schedule, config.max_grad_norm, config.b1, config.b2)
-
-    def act(params, obs, key, deterministic):
-        u = network.apply(params, obs)
-        if not deterministic and config.action_noise > 0:
-            u = u + config.action_noise * jax.random.normal(key, u.shape)
-        return jnp.tanh(u)
 
     def init(key):
         key_net, key_env, key_clock, key = jax.random.split(key, 4)
@@ -98,37 +138,34 @@ def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, num_updates: in
         stats = EpisodeStats.zeros(venv.num_envs)
         return APGState(params, optimizer.init(params), env_state, obs, stats, key)
 
-    def rollout_loss(params, state: APGState, key):
-        """Minus the mean (over envs) discounted return of one window; aux: carried state."""
-
-        def env_step(carry, t):
-            env_state, obs, stats = carry
-            key_act = jax.random.fold_in(key, t)
-            action = act(params, obs, key_act, False)
-            # No stop_gradient: APG needs d reward / d action and d next state / d action.
-            obs, env_state, reward, term, trunc, _ = venv.step(
-                key_act, env_state, action, env_params
-            )
-            stats = stats.record(reward, term | trunc)
-            return (env_state, obs, stats), reward * config.discount**t
-
-        carry = (state.env_state, state.obs, state.stats)
-        (env_state, obs, stats), rewards = jax.lax.scan(env_step, carry, jnp.arange(config.horizon))
-        return -rewards.sum(0).mean(), (env_state, obs, stats)
-
     def update(state: APGState):
         key, key_window, key_fresh = jax.random.split(state.key, 3)
         if not config.carry_state:
             obs, env_state = venv.reset(key_fresh, env_params)
             state = state.replace(env_state=env_state, obs=obs)
-        grad_fn = jax.value_and_grad(rollout_loss, has_aux=True)
-        (loss, (env_state, obs, stats)), grads = grad_fn(state.params, state, key_window)
+
+        def loss(params):
+            return window_loss(
+                act,
+                venv,
+                env_params,
+                config,
+                params,
+                state.env_state,
+                state.obs,
+                state.stats,
+                key_window,
+            )
+
+        (loss_value, (env_state, obs, stats)), grads = jax.value_and_grad(loss, has_aux=True)(
+            state.params
+        )
         updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         stats, episode_metrics = stats.summary()
         metrics = {
-            "loss/policy": loss,
-            "train/grad_norm": optax.global_norm(grads),
+            "loss/policy": loss_value,
+            "train/grad_norm": optax.tree.norm(grads),
             "train/params_norm": params_norm(params),
             "train/skipped_updates": skipped_updates(opt_state),
             **{f"train/{k}": v for k, v in episode_metrics.items()},

@@ -101,4 +101,4 @@ def evaluate(venv: rlcart.VecEnv, env_params, act, policy_params, key: jax.Array
 
 
 def params_norm(params) -> jax.Array:
-    return optax.global_norm(params)
+    return optax.tree.norm(params)

@@ -169,8 +169,9 @@ def train(
 
     compile_start = time.perf_counter()
     chunk = trainer.chunk_fn().lower(state).compile()
-    eval_key = jax.random.key(config.seed + 1_000_003)
-    eval_keys = jax.vmap(lambda k: jax.random.fold_in(eval_key, k))(jnp.arange(config.num_seeds))
+    # Each seed's evaluation key follows from its own seed, so a seed evaluates the same
+    # alone or among others.
+    eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, 0xE7A1))(trainer.seed_keys())
     evaluate_ = trainer.eval_fn().lower(state, eval_keys).compile()
     compile_s = time.perf_counter() - compile_start
 

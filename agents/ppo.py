@@ -38,6 +38,8 @@ class PPOConfig:
     vf_coef: float = 0.5  # value-loss weight
     max_grad_norm: float = 0.5  # global-norm clip
     hidden: tuple[int, ...] = (64, 64)  # actor and critic MLP widths
+    reward_scale: float = 1.0  # rewards are multiplied by this for learning (not for logs)
+    normalize_obs: bool = False  # standardise observations with running statistics
 
     def validate(self, where: str) -> None:
         for name in ("num_steps", "update_epochs", "num_minibatches"):
@@ -50,6 +52,7 @@ class PPOConfig:
         for name in ("clip_eps", "max_grad_norm"):
             value = getattr(self, name)
             require(value > 0, f"{where}.{name}", value, "> 0")
+        require(self.reward_scale > 0, f"{where}.reward_scale", self.reward_scale, "> 0")
         for name in ("ent_coef", "vf_coef"):
             value = getattr(self, name)
             require(value >= 0, f"{where}.{name}", value, ">= 0")
@@ -75,8 +78,35 @@ class Transition(NamedTuple):
 
 
 @struct.dataclass
+class ObsNorm:
+    """Running mean and variance of observations [obs_size] over `count` samples."""
+
+    mean: jax.Array
+    var: jax.Array
+    count: jax.Array
+
+    @classmethod
+    def identity(cls, size: int) -> ObsNorm:
+        return cls(jnp.zeros(size), jnp.ones(size), jnp.zeros(()))
+
+    def apply(self, obs: jax.Array) -> jax.Array:
+        return jnp.clip((obs - self.mean) / jnp.sqrt(self.var + 1e-8), -10.0, 10.0)
+
+    def updated(self, batch: jax.Array) -> ObsNorm:
+        """Merge a batch [B, obs_size] (Chan et al.'s parallel variance update)."""
+        n = batch.shape[0]
+        b_mean, b_var = batch.mean(0), batch.var(0)
+        total = self.count + n
+        delta = b_mean - self.mean
+        mean = self.mean + delta * n / total
+        m2 = self.var * self.count + b_var * n + delta**2 * self.count * n / total
+        return ObsNorm(mean, m2 / total, total)
+
+
+@struct.dataclass
 class PPOState:
     params: dict
+    obs_norm: ObsNorm
     opt_state: optax.OptState
     env_state: rlcart.VecState
     obs: jax.Array
@@ -160,14 +190,16 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: in
     optimizer = make_optimizer(lr, config.max_grad_norm)
 
     def policy(params, obs):
+        """The action distribution and value for (already normalised) observations."""
         out, value, log_std = network.apply(params, obs)
         return action_distribution(out, log_std, num_actions), value
 
     def to_env_action(sample):
         return sample if num_actions > 0 else squash(sample)
 
-    def act(params, obs, key, deterministic):
-        dist, _ = policy(params, obs)
+    def act(policy_params, obs, key, deterministic):
+        params, obs_norm = policy_params
+        dist, _ = policy(params, obs_norm.apply(obs))
         sample = dist.mode() if deterministic else dist.sample(seed=key)
         return to_env_action(sample)
 
@@ -176,23 +208,25 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: in
         obs, env_state = venv.reset(key_env, env_params)
         env_state = desynchronise_clocks(key_clock, env_state, env_params.max_steps)
         params = network.init(key_net, obs[:1])
-        return PPOState(
-            params, optimizer.init(params), env_state, obs, EpisodeStats.zeros(num_envs), key
-        )
+        stats = EpisodeStats.zeros(num_envs)
+        obs_norm = ObsNorm.identity(obs.shape[-1])
+        return PPOState(params, obs_norm, optimizer.init(params), env_state, obs, stats, key)
 
     def _env_step(carry, key):
-        params, env_state, obs, stats = carry
-        dist, value = policy(params, obs)
+        params, obs_norm, env_state, obs, stats = carry
+        normed = obs_norm.apply(obs)
+        dist, value = policy(params, normed)
         sample = dist.sample(seed=key)
         obs_next, env_state, reward, term, trunc, info = venv.step(
             key, env_state, to_env_action(sample), env_params
         )
-        _, final_value = policy(params, info["final_obs"])
+        _, final_value = policy(params, obs_norm.apply(info["final_obs"]))
         stats = stats.record(reward, term | trunc)
+        scaled = reward * config.reward_scale
         transition = Transition(
-            obs, sample, dist.log_prob(sample), value, reward, term, trunc, final_value
+            normed, sample, dist.log_prob(sample), value, scaled, term, trunc, final_value
         )
-        return (params, env_state, obs_next, stats), transition
+        return (params, obs_norm, env_state, obs_next, stats), (transition, obs)
 
     def _loss(params, batch, advantages, targets):
         dist, value = policy(params, batch.obs)
@@ -212,7 +246,7 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: in
         params, opt_state = carry
         (_, parts), grads = jax.value_and_grad(_loss, has_aux=True)(params, *minibatch)
         updates, opt_state = optimizer.update(grads, opt_state, params)
-        parts["train/grad_norm"] = optax.global_norm(grads)
+        parts["train/grad_norm"] = optax.tree.norm(grads)
         return (optax.apply_updates(params, updates), opt_state), parts
 
     def _update_epoch(carry, key):
@@ -229,11 +263,14 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: in
 
     def update(state: PPOState):
         key, key_roll, key_epochs = jax.random.split(state.key, 3)
-        carry = (state.params, state.env_state, state.obs, state.stats)
-        (_, env_state, obs, stats), traj = jax.lax.scan(
+        carry = (state.params, state.obs_norm, state.env_state, state.obs, state.stats)
+        (_, _, env_state, obs, stats), (traj, raw_obs) = jax.lax.scan(
             _env_step, carry, jax.random.split(key_roll, config.num_steps)
         )
-        _, last_value = policy(state.params, obs)
+        _, last_value = policy(state.params, state.obs_norm.apply(obs))
+        obs_norm = state.obs_norm
+        if config.normalize_obs:  # statistics for the next rollout, after this one is used
+            obs_norm = obs_norm.updated(raw_obs.reshape(-1, raw_obs.shape[-1]))
         advantages, targets = compute_gae(traj, last_value, config.gamma, config.gae_lambda)
         data = (traj, advantages, targets)
         (params, opt_state, _), parts = jax.lax.scan(
@@ -245,12 +282,12 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: in
         metrics = {k: v.mean() for k, v in parts.items()}
         metrics.update({f"train/{k}": v for k, v in episode_metrics.items()})
         metrics["train/params_norm"] = params_norm(params)
-        return PPOState(params, opt_state, env_state, obs, stats, key), metrics
+        return PPOState(params, obs_norm, opt_state, env_state, obs, stats, key), metrics
 
     return Agent(
         init=init,
         update=update,
         act=act,
-        policy_params=lambda s: s.params,
+        policy_params=lambda s: (s.params, s.obs_norm),
         steps_per_update=batch_size,
     )

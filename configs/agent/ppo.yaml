@@ -12,3 +12,5 @@ ent_coef: 0.01
 vf_coef: 0.5
 max_grad_norm: 0.5
 hidden: [64, 64]      # actor and critic MLP widths
+reward_scale: 1.0     # rewards are multiplied by this for learning (not for logs)
+normalize_obs: false  # standardise observations with running statistics

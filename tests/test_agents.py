@@ -1,0 +1,142 @@
+"""Agent pieces against references: GAE against a Python loop, the PPO loss against
+hand-worked numbers, the APG window gradient against float64 finite differences."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.test_util import check_grads
+
+import rlcart
+from agents.apg import APGConfig, make_actor, window_loss
+from agents.common import EpisodeStats
+from agents.ppo import ObsNorm, Transition, compute_gae, ppo_loss
+
+
+def _gae_loop(reward, value, final_value, terminated, truncated, last_value, gamma, lam):
+    """GAE written out step by step for one env."""
+    steps = len(reward)
+    advantages = np.zeros(steps)
+    next_advantage = 0.0
+    for t in reversed(range(steps)):
+        done = terminated[t] or truncated[t]
+        if terminated[t]:
+            next_value = 0.0
+        elif truncated[t]:
+            next_value = final_value[t]  # bootstrap from the state the time limit cut
+        else:
+            next_value = value[t + 1] if t + 1 < steps else last_value
+        delta = reward[t] + gamma * next_value - value[t]
+        next_advantage = delta + gamma * lam * (0.0 if done else next_advantage)
+        advantages[t] = next_advantage
+    return advantages
+
+
+def test_gae_matches_python_loop():
+    rng = np.random.default_rng(0)
+    steps, envs = 40, 5
+    reward, value, final_value = (rng.normal(size=(steps, envs)) for _ in range(3))
+    terminated = rng.random((steps, envs)) < 0.08
+    truncated = (rng.random((steps, envs)) < 0.08) & ~terminated
+    last_value = rng.normal(size=envs)
+    traj = Transition(
+        obs=None,
+        action=None,
+        log_prob=None,
+        value=jnp.asarray(value),
+        reward=jnp.asarray(reward),
+        terminated=jnp.asarray(terminated),
+        truncated=jnp.asarray(truncated),
+        final_value=jnp.asarray(final_value),
+    )
+    adv, targets = compute_gae(traj, jnp.asarray(last_value), 0.99, 0.95)
+    for e in range(envs):
+        expect = _gae_loop(
+            reward[:, e],
+            value[:, e],
+            final_value[:, e],
+            terminated[:, e],
+            truncated[:, e],
+            last_value[e],
+            0.99,
+            0.95,
+        )
+        np.testing.assert_allclose(adv[:, e], expect, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(targets, np.asarray(adv) + value, rtol=1e-5, atol=1e-5)
+    assert truncated.any() and terminated.any()
+
+
+def test_ppo_loss_hand_worked():
+    """Two samples worked by hand (clip 0.2, vf 0.5, entropy 0.01):
+    ratios 1.5 and 0.5, advantages +1 and -1 (already standardised) -> clipped surrogate
+    terms -1.2 and +0.8 -> policy loss -0.2; new values 0.5 and -0.1 from old 0 and 0 with
+    targets 1 and 0 -> clipped-value squared errors 0.64 and 0.01 -> value loss
+    0.5 * 0.325 = 0.1625; entropies 1 and 2 -> 1.5; total -0.2 + 0.08125 - 0.015."""
+    old = jnp.log(jnp.array([0.2, 0.4]))
+    batch = Transition(
+        obs=None,
+        action=None,
+        log_prob=old,
+        value=jnp.zeros(2),
+        reward=None,
+        terminated=None,
+        truncated=None,
+        final_value=None,
+    )
+    new_log_prob = old + jnp.log(jnp.array([1.5, 0.5]))
+    total, parts = ppo_loss(
+        new_log_prob,
+        jnp.array([0.5, -0.1]),
+        jnp.array([1.0, 2.0]),
+        batch,
+        jnp.array([1.0, -1.0]),
+        jnp.array([1.0, 0.0]),
+        clip_eps=0.2,
+        vf_coef=0.5,
+        ent_coef=0.01,
+    )
+    np.testing.assert_allclose(parts["loss/policy"], -0.2, rtol=1e-6)
+    np.testing.assert_allclose(parts["loss/value"], 0.1625, rtol=1e-6)
+    np.testing.assert_allclose(parts["loss/entropy"], 1.5, rtol=1e-6)
+    np.testing.assert_allclose(total, -0.13375, rtol=1e-6)
+
+
+def test_apg_window_gradient_matches_finite_differences(x64):
+    """d(-return)/d(policy params) of a 30-step window through the simulator, float64."""
+    config = APGConfig(horizon=30, hidden=(8,))
+    venv, params = rlcart.make_vec("balance", 8)
+    network, act = make_actor(config)
+    obs, vstate = venv.reset(jax.random.key(0), params)
+    policy = network.init(jax.random.key(1), obs[:1])
+    policy = jax.tree.map(lambda p: p.astype(jnp.float64), policy)
+    stats = EpisodeStats.zeros(8)
+
+    def loss(p):
+        return window_loss(act, venv, params, config, p, vstate, obs, stats, jax.random.key(2))[0]
+
+    check_grads(loss, (policy,), order=1, modes=("fwd", "rev"), atol=1e-6, rtol=1e-6, eps=1e-6)
+    grad = jax.grad(loss)(policy)
+    assert float(jnp.sqrt(sum(jnp.sum(g**2) for g in jax.tree.leaves(grad)))) > 1e-3
+
+
+def test_obs_norm_matches_numpy():
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(2.0, 3.0, size=(100, 4)), rng.normal(-1.0, 0.5, size=(50, 4))
+    norm = ObsNorm.identity(4).updated(jnp.asarray(a)).updated(jnp.asarray(b))
+    both = np.concatenate([a, b])
+    np.testing.assert_allclose(norm.mean, both.mean(0), rtol=1e-4)
+    np.testing.assert_allclose(norm.var, both.var(0), rtol=1e-4)
+    assert float(norm.count) == 150
+
+
+def test_episode_stats():
+    stats = EpisodeStats.zeros(2)
+    for reward, done in (
+        ([1.0, 2.0], [False, False]),
+        ([1.0, 2.0], [True, False]),
+        ([5.0, 2.0], [False, True]),
+    ):
+        stats = stats.record(jnp.array(reward), jnp.array(done))
+    stats, m = stats.summary()
+    np.testing.assert_allclose(m["episode_return"], (2.0 + 6.0) / 2)
+    np.testing.assert_allclose(m["episode_length"], (2 + 3) / 2)
+    assert float(stats.done_count) == 0 and float(stats.ret[0]) == 5.0

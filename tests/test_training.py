@@ -1,0 +1,205 @@
+"""The training driver end to end through train.py's config path (Hydra's compose API):
+learning, seeds, resume, compiles, TensorBoard events, bad input."""
+
+import json
+import shutil
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+import train
+from agents.base import get_agent
+from agents.driver import Trainer
+
+CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
+
+
+def _cfg(*overrides: str) -> dict:
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["progress=false", *overrides])
+    cfg = OmegaConf.to_container(cfg, resolve=False)
+    cfg.pop("run_dir")  # an interpolation of Hydra's runtime, only set inside a Hydra run
+    return cfg
+
+
+APG_SMALL = (
+    "agent=apg",
+    "env=balance",
+    "num_envs=256",
+    "agent.horizon=100",
+    "total_steps=1_024_000",
+    "log_every=10",
+    "eval_envs=256",
+    "checkpoint_every=1",
+    "stop_when_solved=false",
+)
+PPO_SMALL = (
+    "agent=ppo",
+    "env=cartpole_v1",
+    "num_envs=8",
+    "agent.num_steps=64",
+    "total_steps=61_440",
+    "log_every=30",
+    "eval_envs=128",
+    "eval_every=4",
+)
+
+
+@pytest.fixture(scope="module")
+def apg_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("apg")
+    return run_dir, train.run(_cfg(*APG_SMALL), run_dir)
+
+
+def _final_params(run_dir: Path):
+    from agents import checkpoint
+
+    data = checkpoint.latest(run_dir / "checkpoints").read_bytes()
+    from flax import serialization
+
+    return jax.tree.leaves(serialization.msgpack_restore(data)["params"])
+
+
+def _untrained_eval(*overrides):
+    trainer = Trainer(*train.parse_config(_cfg(*overrides)))
+    state = trainer.init_fn()(trainer.seed_keys())
+    keys = jax.vmap(jax.random.key)(np.arange(1))
+    return jax.device_get(trainer.eval_fn()(state, keys))
+
+
+def test_apg_learns_balance(apg_run):
+    """The untrained policy's evaluation episodes last about 230 steps (measured); 40 APG
+    updates on 256 envs (1 M env steps) bring them to about 500 (measured 497.6)."""
+    run_dir, summary = apg_run
+    baseline = _untrained_eval(*APG_SMALL)
+    final = summary["final_eval"]
+    assert summary["env_steps"] == 1_024_000
+    assert baseline["length_mean"][0] < 300, baseline
+    assert final["length_mean"][0] > 450 and final["success"][0] > 0.5, final
+    assert json.loads((run_dir / "summary.json").read_text())["env_steps"] == 1_024_000
+
+
+def test_ppo_learns_cartpole(tmp_path):
+    """60k env steps of PPO on CartPole-v1: evaluation return far above the untrained
+    policy's."""
+    baseline = _untrained_eval(*PPO_SMALL)["return_mean"][0]
+    summary = train.run(_cfg(*PPO_SMALL), tmp_path)
+    final = summary["final_eval"]["return_mean"][0]
+    assert baseline < 60 and final > 150, (baseline, summary["final_eval"])
+
+
+def test_event_files_have_the_expected_tags(apg_run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run_dir, _ = apg_run
+    acc = EventAccumulator(str(run_dir / "tensorboard"))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    for tag in (
+        "train/episode_return",
+        "train/episode_length",
+        "train/grad_norm",
+        "train/params_norm",
+        "train/skipped_updates",
+        "loss/policy",
+        "eval/success",
+        "eval/return_mean",
+        "perf/env_steps_per_s",
+        "perf/compile_s",
+    ):
+        assert tag in tags, (tag, sorted(tags))
+    steps = [e.step for e in acc.Scalars("loss/policy")]
+    assert steps[0] == 256 * 100 and steps[-1] == 1_024_000  # indexed by env steps
+    hparams_dirs = list((run_dir / "tensorboard").glob("hparams*"))
+    assert hparams_dirs, "the run's hyperparameters are logged"
+
+
+def test_resume_equals_uninterrupted(apg_run, tmp_path):
+    """Kill after chunk 1 (keep only its checkpoint), resume: same final parameters."""
+    run_dir, _ = apg_run
+    resumed = tmp_path / "resumed"
+    shutil.copytree(run_dir / "checkpoints", resumed / "checkpoints")
+    for later in sorted((resumed / "checkpoints").glob("ckpt_*.msgpack"))[1:]:
+        later.unlink()
+    assert [p.name for p in (resumed / "checkpoints").glob("*.msgpack")] == [
+        "ckpt_000001.msgpack"
+    ]  # chunks 0..3; the last three checkpoints are kept
+    summary = train.run(_cfg(*APG_SMALL, "resume=true"), resumed)
+    assert summary["chunks_run"] == 2
+    for a, b in zip(_final_params(run_dir), _final_params(resumed), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_vmapped_seeds_equal_separate_runs(tmp_path):
+    common = (
+        "agent=apg",
+        "num_envs=32",
+        "agent.horizon=20",
+        "total_steps=1_280",
+        "log_every=2",
+        "eval_envs=16",
+        "stop_when_solved=false",
+    )
+    together = train.run(_cfg(*common, "num_seeds=2", "seed=5"), tmp_path / "both")
+    alone = [train.run(_cfg(*common, f"seed={s}"), tmp_path / f"s{s}") for s in (5, 6)]
+    both = _final_params(tmp_path / "both")
+    for k, s in enumerate((5, 6)):
+        single = _final_params(tmp_path / f"s{s}")
+        for a, b in zip(both, single, strict=True):
+            np.testing.assert_allclose(a[k], b[0], rtol=2e-5, atol=1e-6)
+        np.testing.assert_allclose(
+            together["final_eval"]["return_mean"][k],
+            alone[k]["final_eval"]["return_mean"][0],
+            rtol=1e-4,
+        )
+    assert (tmp_path / "both" / "tensorboard" / "seed_1").is_dir()
+
+
+def test_no_recompile_after_first_chunk():
+    train_config, spec, agent_config = train.parse_config(
+        _cfg("agent=apg", "num_envs=16", "agent.horizon=5", "total_steps=800", "log_every=2")
+    )
+    trainer = Trainer(train_config, spec, agent_config)
+    chunk = trainer.chunk_fn()
+    state = trainer.init_fn()(trainer.seed_keys())
+    for _ in range(3):
+        state, _ = chunk(state)
+    assert chunk._cache_size() == 1
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (("num_envs=0",), r"config.num_envs=0 is invalid; expected an integer >= 1"),
+        (
+            (
+                "agent=ppo",
+                "env=cartpole_v1",
+                "num_envs=6",
+                "agent.num_minibatches=4",
+                "agent.num_steps=3",
+            ),
+            r"num_minibatches=4 does not divide .* 6 \* 3 = 18",
+        ),
+        (("+agent.learnin_rate=1",), r"unknown key agent.learnin_rate; valid keys are:"),
+        (("+bogus=1",), r"unknown key config.bogus"),
+        (("agent.name=sac",), r"unknown agent 'sac'; registered agents are: apg, ppo"),
+        (("env.name=pendulum",), r"env.name='pendulum' is invalid; expected one of"),
+        (("+env.overrides.pole_mass=-1",), r"pole_mass=-1.0 is invalid"),
+        (("agent.horizon=2.5",), r"agent.horizon=2.5 is invalid; expected a finite int"),
+        (("agent=apg", "env=cartpole_v1"), r"agent=apg needs a continuous action"),
+        (("eval_envs=-3",), r"config.eval_envs=-3"),
+    ],
+)
+def test_bad_config_stops_before_compiling(overrides, message, tmp_path):
+    with pytest.raises(ValueError, match=message):
+        train.run(_cfg(*overrides), tmp_path)
+    assert not (tmp_path / "checkpoints").exists()
+
+
+def test_agent_registry_lists_builtins():
+    assert get_agent("apg").name == "apg" and get_agent("ppo").name == "ppo"
