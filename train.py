@@ -6,6 +6,7 @@ dataclasses once, here, and bad values stop the run before anything is compiled.
 
 from __future__ import annotations
 
+import json
 import logging
 import sys
 from pathlib import Path
@@ -58,8 +59,15 @@ def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
 
 
 def run(cfg: dict[str, Any], run_dir: Path) -> dict:
-    """Validate `cfg`, build the agent (which checks its sizes), train; the summary."""
+    """Validate `cfg`, build the agent (which checks its sizes), train; the summary.
+
+    The plain config is saved as run_dir/config.json (what evaluate.py rebuilds from).
+    """
     train_config, spec, agent_config = parse_config(cfg)
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    saved = {k: v for k, v in cfg.items() if k not in ("hydra", "run_dir")}
+    (run_dir / "config.json").write_text(json.dumps(saved, indent=2))
     hparams = {
         f"agent.{k}": str(v) if isinstance(v, tuple) else v for k, v in vars(agent_config).items()
     }

@@ -203,3 +203,14 @@ def test_bad_config_stops_before_compiling(overrides, message, tmp_path):
 
 def test_agent_registry_lists_builtins():
     assert get_agent("apg").name == "apg" and get_agent("ppo").name == "ppo"
+
+
+def test_evaluate_py_restores_the_policy(apg_run, tmp_path):
+    import evaluate
+
+    run_dir, summary = apg_run
+    result = evaluate.evaluate_run(run_dir, eval_envs=256)
+    assert result["env_steps"] == summary["env_steps"]
+    assert result["length_mean"][0] > 450  # the trained policy, not a fresh one
+    with pytest.raises(ValueError, match=r"has no config.json"):
+        evaluate.evaluate_run(tmp_path)

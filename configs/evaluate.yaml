@@ -1,0 +1,10 @@
+# `python evaluate.py run_dir=runs/...`: evaluate a trained run's last checkpoint.
+run_dir: ???        # a train.py run directory (with config.json and checkpoints/)
+eval_envs: 1024     # episodes per seed, from the task's reset distribution
+seed: 0             # evaluation key
+
+hydra:
+  run:
+    dir: ${run_dir}/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false
