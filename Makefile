@@ -26,6 +26,11 @@ test: setup
 
 bench: $(BENCH_STAMP)
 	$(BIN)/python bench/sim_throughput.py --out bench/results/sim_throughput.json
+	$(BIN)/python bench/train_bench.py --out bench/results/train_bench.json
+
+# The main job: APG on the seed's balance task with 4096 envs (see README).
+train: setup
+	$(BIN)/python train.py agent=apg num_envs=4096
 
 lint: setup
 	$(BIN)/ruff check .

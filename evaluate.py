@@ -26,8 +26,9 @@ def evaluate_run(run_dir: Path, eval_envs: int = 1024, seed: int = 0) -> dict:
     run_dir = Path(run_dir)
     config_path = run_dir / "config.json"
     if not config_path.is_file():
-        raise ValueError(f"run_dir={str(run_dir)!r} has no config.json; expected a train.py "
-                         "run directory")
+        raise ValueError(
+            f"run_dir={str(run_dir)!r} has no config.json; expected a train.py run directory"
+        )
     found = checkpoint.latest(run_dir / "checkpoints")
     if found is None:
         raise ValueError(f"run_dir={str(run_dir)!r} has no checkpoints/ckpt_*.msgpack")
@@ -37,8 +38,12 @@ def evaluate_run(run_dir: Path, eval_envs: int = 1024, seed: int = 0) -> dict:
     state, meta = checkpoint.restore(found, trainer.init_fn()(trainer.seed_keys()))
     keys = jax.vmap(lambda k: jax.random.fold_in(k, seed))(trainer.seed_keys())
     metrics = jax.device_get(trainer.eval_fn()(state, keys))
-    return {"checkpoint": found.name, "env_steps": meta["env_steps"], "eval_envs": eval_envs,
-            **{k: np.asarray(v).tolist() for k, v in metrics.items()}}
+    return {
+        "checkpoint": found.name,
+        "env_steps": meta["env_steps"],
+        "eval_envs": eval_envs,
+        **{k: np.asarray(v).tolist() for k, v in metrics.items()},
+    }
 
 
 @hydra.main(config_path="configs", config_name="evaluate", version_base="1.3")

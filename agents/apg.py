@@ -20,6 +20,7 @@ import rlcart
 from agents.base import Agent, register_agent, require
 from agents.common import (
     EpisodeStats,
+    ObsNorm,
     desynchronise_clocks,
     make_optimizer,
     params_norm,
@@ -33,15 +34,16 @@ class APGConfig:
     """APG hyperparameters. All are per-run constants."""
 
     horizon: int = 100  # steps per window (one update)
-    learning_rate: float = 3e-3  # Adam's initial step size
+    learning_rate: float = 1e-2  # Adam's initial step size
     lr_decay: float = 1.0  # multiplied into the step size after every update (Brax: 0.997)
-    b1: float = 0.9  # Adam's first-moment decay (Brax APG: 0.7)
-    b2: float = 0.999  # Adam's second-moment decay (Brax APG: 0.95)
+    b1: float = 0.7  # Adam's first-moment decay (Brax APG's)
+    b2: float = 0.95  # Adam's second-moment decay (Brax APG's)
     max_grad_norm: float = 1.0  # global-norm clip of the policy gradient
     discount: float = 1.0  # per-step discount of rewards inside a window
     hidden: tuple[int, ...] = (32, 32)  # policy MLP widths
     action_noise: float = 0.0  # std of Gaussian exploration noise on the pre-tanh action
     carry_state: bool = True  # continue from the last window (False: fresh starts)
+    normalize_obs: bool = True  # standardise policy inputs with running statistics
 
     def validate(self, where: str) -> None:
         require(self.horizon >= 1, f"{where}.horizon", self.horizon, "an integer >= 1")
@@ -64,6 +66,7 @@ class APGConfig:
 @struct.dataclass
 class APGState:
     params: dict
+    obs_norm: ObsNorm
     opt_state: optax.OptState
     env_state: rlcart.VecState
     obs: jax.Array
@@ -72,12 +75,15 @@ class APGState:
 
 
 def make_actor(config: APGConfig):
-    """(network, act): a deterministic tanh-MLP policy, obs [N, obs_size] -> action [N, 1]
-    in [-1, 1], with optional Gaussian exploration noise before the tanh."""
+    """(network, act): a deterministic tanh-MLP policy on standardised observations,
+    act((params, obs_norm), obs [N, obs_size], key, deterministic) -> action [N, 1] in
+    [-1, 1], with optional Gaussian exploration noise before the tanh."""
     network = MLP(config.hidden, 1)
 
-    def act(params, obs, key, deterministic):
-        u = network.apply(params, obs)
+    def act(policy_params, obs, key, deterministic):
+        params, obs_norm = policy_params
+        # The normalisation is differentiable in obs: the gradient still reaches the state.
+        u = network.apply(params, obs_norm.apply(obs))
         if not deterministic and config.action_noise > 0:
             u = u + config.action_noise * jax.random.normal(key, u.shape)
         return jnp.tanh(u)
@@ -109,12 +115,12 @@ def window_loss(
         # No stop_gradient: APG needs d reward / d action and d next state / d action.
         obs, env_state, reward, term, trunc, _ = venv.step(key_act, env_state, action, env_params)
         stats = stats.record(reward, term | trunc)
-        return (env_state, obs, stats), reward * config.discount**t
+        return (env_state, obs, stats), (reward * config.discount**t, obs)
 
-    (env_state, obs, stats), rewards = jax.lax.scan(
+    (env_state, obs, stats), (rewards, seen) = jax.lax.scan(
         env_step, (env_state, obs, stats), jnp.arange(config.horizon)
     )
-    return -rewards.sum(0).mean(), (env_state, obs, stats)
+    return -rewards.sum(0).mean(), (env_state, obs, stats, seen)
 
 
 @register_agent("apg", APGConfig)
@@ -136,7 +142,10 @@ def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, num_updates: in
         env_state = desynchronise_clocks(key_clock, env_state, env_params.max_steps)
         params = network.init(key_net, obs[:1])
         stats = EpisodeStats.zeros(venv.num_envs)
-        return APGState(params, optimizer.init(params), env_state, obs, stats, key)
+        obs_norm = ObsNorm.identity(obs.shape[-1])
+        if config.normalize_obs:
+            obs_norm = obs_norm.updated(obs)
+        return APGState(params, obs_norm, optimizer.init(params), env_state, obs, stats, key)
 
     def update(state: APGState):
         key, key_window, key_fresh = jax.random.split(state.key, 3)
@@ -150,16 +159,19 @@ def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, num_updates: in
                 venv,
                 env_params,
                 config,
-                params,
+                (params, state.obs_norm),
                 state.env_state,
                 state.obs,
                 state.stats,
                 key_window,
             )
 
-        (loss_value, (env_state, obs, stats)), grads = jax.value_and_grad(loss, has_aux=True)(
+        (loss_value, (env_state, obs, stats, seen)), grads = jax.value_and_grad(loss, has_aux=True)(
             state.params
         )
+        obs_norm = state.obs_norm
+        if config.normalize_obs:  # the statistics are data for the next window, not learned
+            obs_norm = obs_norm.updated(seen.reshape(-1, seen.shape[-1]))
         updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         stats, episode_metrics = stats.summary()
@@ -170,13 +182,13 @@ def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, num_updates: in
             "train/skipped_updates": skipped_updates(opt_state),
             **{f"train/{k}": v for k, v in episode_metrics.items()},
         }
-        new = APGState(params, opt_state, env_state, obs, stats, key)
+        new = APGState(params, obs_norm, opt_state, env_state, obs, stats, key)
         return new, metrics
 
     return Agent(
         init=init,
         update=update,
         act=act,
-        policy_params=lambda state: state.params,
+        policy_params=lambda state: (state.params, state.obs_norm),
         steps_per_update=venv.num_envs * config.horizon,
     )

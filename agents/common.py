@@ -49,6 +49,32 @@ class EpisodeStats:
         return self.replace(done_return=z, done_length=z, done_count=z), metrics
 
 
+@struct.dataclass
+class ObsNorm:
+    """Running mean and variance of observations [obs_size] over `count` samples."""
+
+    mean: jax.Array
+    var: jax.Array
+    count: jax.Array
+
+    @classmethod
+    def identity(cls, size: int) -> ObsNorm:
+        return cls(jnp.zeros(size), jnp.ones(size), jnp.zeros(()))
+
+    def apply(self, obs: jax.Array) -> jax.Array:
+        return jnp.clip((obs - self.mean) / jnp.sqrt(self.var + 1e-8), -10.0, 10.0)
+
+    def updated(self, batch: jax.Array) -> ObsNorm:
+        """Merge a batch [B, obs_size] (Chan et al.'s parallel variance update)."""
+        n = batch.shape[0]
+        b_mean, b_var = batch.mean(0), batch.var(0)
+        total = self.count + n
+        delta = b_mean - self.mean
+        mean = self.mean + delta * n / total
+        m2 = self.var * self.count + b_var * n + delta**2 * self.count * n / total
+        return ObsNorm(mean, m2 / total, total)
+
+
 def make_optimizer(learning_rate, max_grad_norm: float, b1: float = 0.9, b2: float = 0.999):
     """Adam after global-norm clipping; updates with a non-finite gradient are skipped
     (optax.apply_if_finite), and the skips are counted in its state."""

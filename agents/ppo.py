@@ -18,7 +18,13 @@ from flax import struct
 
 import rlcart
 from agents.base import Agent, register_agent, require
-from agents.common import EpisodeStats, desynchronise_clocks, make_optimizer, params_norm
+from agents.common import (
+    EpisodeStats,
+    ObsNorm,
+    desynchronise_clocks,
+    make_optimizer,
+    params_norm,
+)
 from agents.networks import ActorCritic, action_distribution, squash
 
 
@@ -75,32 +81,6 @@ class Transition(NamedTuple):
     terminated: jax.Array
     truncated: jax.Array
     final_value: jax.Array  # value of info["final_obs"], for truncation bootstraps
-
-
-@struct.dataclass
-class ObsNorm:
-    """Running mean and variance of observations [obs_size] over `count` samples."""
-
-    mean: jax.Array
-    var: jax.Array
-    count: jax.Array
-
-    @classmethod
-    def identity(cls, size: int) -> ObsNorm:
-        return cls(jnp.zeros(size), jnp.ones(size), jnp.zeros(()))
-
-    def apply(self, obs: jax.Array) -> jax.Array:
-        return jnp.clip((obs - self.mean) / jnp.sqrt(self.var + 1e-8), -10.0, 10.0)
-
-    def updated(self, batch: jax.Array) -> ObsNorm:
-        """Merge a batch [B, obs_size] (Chan et al.'s parallel variance update)."""
-        n = batch.shape[0]
-        b_mean, b_var = batch.mean(0), batch.var(0)
-        total = self.count + n
-        delta = b_mean - self.mean
-        mean = self.mean + delta * n / total
-        m2 = self.var * self.count + b_var * n + delta**2 * self.count * n / total
-        return ObsNorm(mean, m2 / total, total)
 
 
 @struct.dataclass

@@ -101,7 +101,8 @@ def test_ppo_loss_hand_worked():
 
 
 def test_apg_window_gradient_matches_finite_differences(x64):
-    """d(-return)/d(policy params) of a 30-step window through the simulator, float64."""
+    """d(-return)/d(policy params) of a 30-step window through the simulator and the
+    observation normalisation, float64."""
     config = APGConfig(horizon=30, hidden=(8,))
     venv, params = rlcart.make_vec("balance", 8)
     network, act = make_actor(config)

@@ -83,13 +83,16 @@ def plugin_dir(tmp_path_factory):
     (root / "rlcart_search_plugin.py").write_text(PLUGIN)
     dist = root / "rlcart_search_plugin-0.1.dist-info"
     dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: rlcart-search-plugin\n"
-                                   "Version: 0.1\n")
+    (dist / "METADATA").write_text(
+        "Metadata-Version: 2.1\nName: rlcart-search-plugin\nVersion: 0.1\n"
+    )
     (dist / "entry_points.txt").write_text(
-        "[rlcart.agents]\nrandom_search = rlcart_search_plugin\n")
+        "[rlcart.agents]\nrandom_search = rlcart_search_plugin\n"
+    )
     (root / "configs" / "agent").mkdir(parents=True)
     (root / "configs" / "agent" / "random_search.yaml").write_text(
-        "name: random_search\nsigma: 0.5\nhorizon: 50\n")
+        "name: random_search\nsigma: 0.5\nhorizon: 50\n"
+    )
     return root
 
 
@@ -102,11 +105,20 @@ def test_plugin_trains_through_the_driver(plugin_dir, tmp_path, monkeypatch):
     assert "random_search" in base.registered_agents()  # found through the entry point
     import train
 
-    cfg = {"agent": {"name": "random_search", "sigma": 0.5, "horizon": 50},
-           "env": {"name": "cartpole_v1", "overrides": {}, "solved_metric": "",
-                   "solved_threshold": 0.0},
-           "num_envs": 64, "total_steps": 64 * 50 * 20, "log_every": 10, "eval_envs": 64,
-           "progress": False}
+    cfg = {
+        "agent": {"name": "random_search", "sigma": 0.5, "horizon": 50},
+        "env": {
+            "name": "cartpole_v1",
+            "overrides": {},
+            "solved_metric": "",
+            "solved_threshold": 0.0,
+        },
+        "num_envs": 64,
+        "total_steps": 64 * 50 * 20,
+        "log_every": 10,
+        "eval_envs": 64,
+        "progress": False,
+    }
     summary = train.run(cfg, tmp_path)
     assert summary["agent"] == "random_search" and summary["env_steps"] == 64_000
     assert summary["final_eval"]["return_mean"][0] > 50  # a zero policy scores about 9
@@ -114,12 +126,20 @@ def test_plugin_trains_through_the_driver(plugin_dir, tmp_path, monkeypatch):
 
 def test_plugin_trains_through_train_py(plugin_dir, tmp_path):
     env = dict(os.environ, PYTHONPATH=f"{plugin_dir}{os.pathsep}{ROOT}")
-    cmd = [sys.executable, str(ROOT / "train.py"), "agent=random_search", "env=cartpole_v1",
-           f"hydra.searchpath=[file://{plugin_dir / 'configs'}]", "num_envs=64",
-           "total_steps=32_000", "log_every=5", "eval_envs=64", "progress=false",
-           f"run_dir={tmp_path / 'run'}"]
-    result = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path,
-                            timeout=300)
+    cmd = [
+        sys.executable,
+        str(ROOT / "train.py"),
+        "agent=random_search",
+        "env=cartpole_v1",
+        f"hydra.searchpath=[file://{plugin_dir / 'configs'}]",
+        "num_envs=64",
+        "total_steps=32_000",
+        "log_every=5",
+        "eval_envs=64",
+        "progress=false",
+        f"run_dir={tmp_path / 'run'}",
+    ]
+    result = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "random_search on cartpole_v1" in result.stdout
     assert (tmp_path / "run" / "summary.json").is_file()
