@@ -110,9 +110,12 @@ def test_apg_window_gradient_matches_finite_differences(x64):
     policy = network.init(jax.random.key(1), obs[:1])
     policy = jax.tree.map(lambda p: p.astype(jnp.float64), policy)
     stats = EpisodeStats.zeros(8)
+    obs_norm = ObsNorm.identity(4).updated(obs)  # standardised inputs, as in training
 
     def loss(p):
-        return window_loss(act, venv, params, config, p, vstate, obs, stats, jax.random.key(2))[0]
+        policy_params = (p, obs_norm)
+        key = jax.random.key(2)
+        return window_loss(act, venv, params, config, policy_params, vstate, obs, stats, key)[0]
 
     check_grads(loss, (policy,), order=1, modes=("fwd", "rev"), atol=1e-6, rtol=1e-6, eps=1e-6)
     grad = jax.grad(loss)(policy)
