@@ -148,6 +148,18 @@ class _Tracker:
             writer.close()
 
 
+def _compile_all(trainer: Trainer, seed_keys, eval_keys):
+    """The init, chunk and evaluation functions compiled ahead of time (the chunk and the
+    evaluation from abstract shapes, before anything runs); they cannot recompile later."""
+    init = trainer.init_fn()
+    abstract = jax.eval_shape(init, seed_keys)
+    return (
+        init.lower(seed_keys).compile(),
+        trainer.chunk_fn().lower(abstract).compile(),
+        trainer.eval_fn().lower(abstract, eval_keys).compile(),
+    )
+
+
 def train(
     config: TrainConfig, spec: AgentSpec, agent_config, run_dir: Path, hparams: dict | None = None
 ) -> dict:
@@ -157,7 +169,14 @@ def train(
     run_dir = Path(run_dir)
     trainer = Trainer(config, spec, agent_config)
     ckpt_dir = run_dir / "checkpoints"
-    state = trainer.init_fn()(trainer.seed_keys())
+    seed_keys = trainer.seed_keys()
+    # Each seed's evaluation key follows from its own seed, so a seed evaluates the same
+    # alone or among others.
+    eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, 0xE7A1))(seed_keys)
+    compile_start = time.perf_counter()
+    init, chunk, evaluate_ = _compile_all(trainer, seed_keys, eval_keys)
+    compile_s = time.perf_counter() - compile_start
+    state = init(seed_keys)
     first_chunk, env_steps_done, elapsed_before = 0, 0, 0.0
     found = checkpoint.latest(ckpt_dir) if config.resume else None
     if config.resume and found is None:
@@ -166,14 +185,6 @@ def train(
         state, meta = checkpoint.restore(found, state)
         first_chunk, env_steps_done = meta["chunk"] + 1, meta["env_steps"]
         elapsed_before = meta.get("elapsed_s", 0.0)
-
-    compile_start = time.perf_counter()
-    chunk = trainer.chunk_fn().lower(state).compile()
-    # Each seed's evaluation key follows from its own seed, so a seed evaluates the same
-    # alone or among others.
-    eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, 0xE7A1))(trainer.seed_keys())
-    evaluate_ = trainer.eval_fn().lower(state, eval_keys).compile()
-    compile_s = time.perf_counter() - compile_start
 
     tracker = _Tracker(run_dir, config.num_seeds)
     tracker.scalars(

@@ -24,7 +24,7 @@ hydra:
   run:
     dir: ${run_dir}
   sweep:
-    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}_${hydra:runtime.choices.agent}_${hydra:runtime.choices.env}
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
   job:
     chdir: false

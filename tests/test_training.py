@@ -214,3 +214,49 @@ def test_evaluate_py_restores_the_policy(apg_run, tmp_path):
     assert result["length_mean"][0] > 450  # the trained policy, not a fresh one
     with pytest.raises(ValueError, match=r"has no config.json"):
         evaluate.evaluate_run(tmp_path)
+
+
+def _train_py(*args, cwd):
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    return subprocess.run(
+        [sys.executable, str(root / "train.py"), *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=600,
+    )
+
+
+def test_train_py_sweep_and_bad_value(tmp_path):
+    """`python train.py -m ...` runs one job per value, each in its own directory; a bad
+    value exits with status 2 and a message naming it, before any run directory fills."""
+    tiny = (
+        "num_envs=16",
+        "agent.horizon=10",
+        "total_steps=640",
+        "log_every=2",
+        "eval_envs=16",
+        "progress=false",
+    )
+    result = _train_py(
+        "-m",
+        "agent.learning_rate=1e-3,3e-3",
+        *tiny,
+        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    summaries = sorted((tmp_path / "sweep").glob("*/summary.json"))
+    assert len(summaries) == 2
+    rates = [
+        json.loads((s.parent / "config.json").read_text())["agent"]["learning_rate"]
+        for s in summaries
+    ]
+    assert rates == [1e-3, 3e-3]
+    bad = _train_py("num_envs=0", f"run_dir={tmp_path / 'bad'}", cwd=tmp_path)
+    assert bad.returncode == 2
+    assert "config.num_envs=0 is invalid; expected an integer >= 1" in bad.stderr
+    assert not (tmp_path / "bad" / "checkpoints").exists()
