@@ -14,13 +14,13 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import optax
-from flax import struct
 
 import rlcart
 from agents.base import Agent, register_agent, require
 from agents.common import (
     EpisodeStats,
     ObsNorm,
+    TrainState,
     desynchronise_clocks,
     make_optimizer,
     params_norm,
@@ -61,17 +61,6 @@ class APGConfig:
             "a non-empty list of positive widths",
         )
         require(self.action_noise >= 0, f"{where}.action_noise", self.action_noise, ">= 0")
-
-
-@struct.dataclass
-class APGState:
-    params: dict
-    obs_norm: ObsNorm
-    opt_state: optax.OptState
-    env_state: rlcart.VecState
-    obs: jax.Array
-    stats: EpisodeStats
-    key: jax.Array
 
 
 def make_actor(config: APGConfig):
@@ -145,9 +134,9 @@ def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, num_updates: in
         obs_norm = ObsNorm.identity(obs.shape[-1])
         if config.normalize_obs:
             obs_norm = obs_norm.updated(obs)
-        return APGState(params, obs_norm, optimizer.init(params), env_state, obs, stats, key)
+        return TrainState(params, obs_norm, optimizer.init(params), env_state, obs, stats, key)
 
-    def update(state: APGState):
+    def update(state: TrainState):
         key, key_window, key_fresh = jax.random.split(state.key, 3)
         if not config.carry_state:
             obs, env_state = venv.reset(key_fresh, env_params)
@@ -182,7 +171,7 @@ def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, num_updates: in
             "train/skipped_updates": skipped_updates(opt_state),
             **{f"train/{k}": v for k, v in episode_metrics.items()},
         }
-        new = APGState(params, obs_norm, opt_state, env_state, obs, stats, key)
+        new = TrainState(params, obs_norm, opt_state, env_state, obs, stats, key)
         return new, metrics
 
     return Agent(

@@ -75,6 +75,21 @@ class ObsNorm:
         return ObsNorm(mean, m2 / total, total)
 
 
+@struct.dataclass
+class TrainState:
+    """What APG and PPO carry from update to update: the policy (and critic) parameters,
+    the observation statistics, the optimiser state, the envs' state and last
+    observations [N, obs_size], the episode statistics and the key."""
+
+    params: dict
+    obs_norm: ObsNorm
+    opt_state: optax.OptState
+    env_state: rlcart.VecState
+    obs: jax.Array
+    stats: EpisodeStats
+    key: jax.Array
+
+
 def make_optimizer(learning_rate, max_grad_norm: float, b1: float = 0.9, b2: float = 0.999):
     """Adam after global-norm clipping; updates with a non-finite gradient are skipped
     (optax.apply_if_finite), and the skips are counted in its state."""

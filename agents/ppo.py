@@ -14,13 +14,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import optax
-from flax import struct
 
 import rlcart
 from agents.base import Agent, register_agent, require
 from agents.common import (
     EpisodeStats,
     ObsNorm,
+    TrainState,
     desynchronise_clocks,
     make_optimizer,
     params_norm,
@@ -81,17 +81,6 @@ class Transition(NamedTuple):
     terminated: jax.Array
     truncated: jax.Array
     final_value: jax.Array  # value of info["final_obs"], for truncation bootstraps
-
-
-@struct.dataclass
-class PPOState:
-    params: dict
-    obs_norm: ObsNorm
-    opt_state: optax.OptState
-    env_state: rlcart.VecState
-    obs: jax.Array
-    stats: EpisodeStats
-    key: jax.Array
 
 
 def compute_gae(traj: Transition, last_value: jax.Array, gamma: float, lam: float):
@@ -190,7 +179,7 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: in
         params = network.init(key_net, obs[:1])
         stats = EpisodeStats.zeros(num_envs)
         obs_norm = ObsNorm.identity(obs.shape[-1])
-        return PPOState(params, obs_norm, optimizer.init(params), env_state, obs, stats, key)
+        return TrainState(params, obs_norm, optimizer.init(params), env_state, obs, stats, key)
 
     def _env_step(carry, key):
         params, obs_norm, env_state, obs, stats = carry
@@ -241,7 +230,7 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: in
         (params, opt_state), parts = jax.lax.scan(_update_minibatch, (params, opt_state), shuffled)
         return (params, opt_state, data), parts
 
-    def update(state: PPOState):
+    def update(state: TrainState):
         key, key_roll, key_epochs = jax.random.split(state.key, 3)
         carry = (state.params, state.obs_norm, state.env_state, state.obs, state.stats)
         (_, _, env_state, obs, stats), (traj, raw_obs) = jax.lax.scan(
@@ -262,7 +251,7 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: in
         metrics = {k: v.mean() for k, v in parts.items()}
         metrics.update({f"train/{k}": v for k, v in episode_metrics.items()})
         metrics["train/params_norm"] = params_norm(params)
-        return PPOState(params, obs_norm, opt_state, env_state, obs, stats, key), metrics
+        return TrainState(params, obs_norm, opt_state, env_state, obs, stats, key), metrics
 
     return Agent(
         init=init,

@@ -88,8 +88,8 @@ def rlcart_vec(num_envs, steps, pol, devices=None):
     return run
 
 
-def rlcart_vmap(num_envs, steps, pol):
-    env, params = rlcart.make("cartpole_v1")
+def _vmapped(env, params, num_envs, steps, pol):
+    """A gymnax-style rollout: `jax.vmap(env.step)` with one key per env per step."""
     step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
 
     def run(key):
@@ -102,34 +102,10 @@ def rlcart_vmap(num_envs, steps, pol):
             key, obs, state, total, episodes = carry
             key, key_step = jax.random.split(key)
             keys = jax.random.split(key_step, num_envs)
-            obs, state, reward, term, trunc, _ = step(keys, state, policy(pol, obs), params)
-            return (key, obs, state, total + reward, episodes + (term | trunc)), None
-
-        zeros = jnp.zeros(num_envs)
-        carry = (key, obs, state, zeros, zeros)
-        (_, _, state, total, episodes), _ = jax.lax.scan(one_step, carry, None, length=steps)
-        return state, total.sum(), episodes.sum()
-
-    return run
-
-
-def gymnax_vmap(num_envs, steps, pol):
-    import gymnax
-
-    env, params = gymnax.make("CartPole-v1")
-    step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
-
-    def run(key):
-        key, key_reset = jax.random.split(key)
-        obs, state = jax.vmap(env.reset, in_axes=(0, None))(
-            jax.random.split(key_reset, num_envs), params
-        )
-
-        def one_step(carry, _):
-            key, obs, state, total, episodes = carry
-            key, key_step = jax.random.split(key)
-            keys = jax.random.split(key_step, num_envs)
-            obs, state, reward, done, _ = step(keys, state, policy(pol, obs), params)[:5]
+            out = step(keys, state, policy(pol, obs), params)
+            obs, state, reward = out[:3]
+            # rlcart returns (terminated, truncated, info); gymnax 1.0 (done, info).
+            done = out[3] | out[4] if len(out) == 6 else out[3]
             return (key, obs, state, total + reward, episodes + done), None
 
         zeros = jnp.zeros(num_envs)
@@ -138,6 +114,16 @@ def gymnax_vmap(num_envs, steps, pol):
         return state, total.sum(), episodes.sum()
 
     return run
+
+
+def rlcart_vmap(num_envs, steps, pol):
+    return _vmapped(*rlcart.make("cartpole_v1"), num_envs, steps, pol)
+
+
+def gymnax_vmap(num_envs, steps, pol):
+    import gymnax
+
+    return _vmapped(*gymnax.make("CartPole-v1"), num_envs, steps, pol)
 
 
 def bench_jax(make_run, num_envs, steps, pol, repeats):
