@@ -48,8 +48,10 @@ class ActorCritic(nn.Module):
 
 def action_distribution(out: jax.Array, log_std: jax.Array, num_actions: int):
     """The policy's distrax distribution: Categorical over `num_actions`, or for a
-    continuous action a Normal over the pre-squash value u (the env action is tanh(u),
-    in [-1, 1]; see `squash`). Batch shape [...]; continuous events have shape [1]."""
+    continuous action a diagonal Normal over the pre-squash value u, whose tanh (`squash`)
+    is the env action in [-1, 1]. PPO keeps u: the tanh's Jacobian depends on u alone, so it
+    cancels in the probability ratio, and the Normal's entropy is analytic. Batch shape
+    [...]; continuous events have shape [1]."""
     if num_actions > 0:
         return distrax.Categorical(logits=out)
     return distrax.MultivariateNormalDiag(out, jnp.exp(log_std) * jnp.ones_like(out))
@@ -58,9 +60,3 @@ def action_distribution(out: jax.Array, log_std: jax.Array, num_actions: int):
 def squash(u: jax.Array) -> jax.Array:
     """Pre-squash Gaussian sample [..., 1] -> env action in [-1, 1]."""
     return jnp.tanh(u)
-
-
-def bounded_distribution(out: jax.Array, log_std: jax.Array):
-    """The continuous policy as a distribution over [-1, 1] (tanh-squashed Gaussian)."""
-    base = action_distribution(out, log_std, 0)
-    return distrax.Transformed(base, distrax.Block(distrax.Tanh(), 1))

@@ -144,3 +144,20 @@ def test_episode_stats():
     np.testing.assert_allclose(m["episode_return"], (2.0 + 6.0) / 2)
     np.testing.assert_allclose(m["episode_length"], (2 + 3) / 2)
     assert float(stats.done_count) == 0 and float(stats.ret[0]) == 5.0
+
+
+def test_non_finite_gradient_is_skipped_and_counted():
+    import optax
+
+    from agents.common import make_optimizer, skipped_updates
+
+    opt = make_optimizer(1e-2, max_grad_norm=1.0)
+    params = {"w": jnp.ones(3)}
+    state = opt.init(params)
+    bad = {"w": jnp.array([1.0, jnp.nan, 0.0])}
+    updates, state = opt.update(bad, state, params)
+    assert np.all(np.asarray(optax.apply_updates(params, updates)["w"]) == 1.0)
+    assert int(skipped_updates(state)) == 1
+    updates, state = opt.update({"w": jnp.ones(3)}, state, params)
+    assert np.all(np.asarray(optax.apply_updates(params, updates)["w"]) < 1.0)
+    assert int(skipped_updates(state)) == 1
