@@ -1,5 +1,6 @@
 """rlcart: a massively parallel, differentiable cart-pole world in JAX."""
 
+from rlcart.control import LQR, linearize, lqr, solve_dare
 from rlcart.env import Env, EnvState, Task
 from rlcart.math import sincos
 from rlcart.params import FIELD_NAMES, INTEGRATORS, EnvParams, make_params, validate
@@ -9,6 +10,10 @@ from rlcart.tasks import get_task, make, register, registered
 from rlcart.vec import VecEnv, VecState, make_vec, use_cpu_cores
 
 __all__ = [
+    "LQR",
+    "linearize",
+    "lqr",
+    "solve_dare",
     "FIELD_NAMES",
     "INTEGRATORS",
     "CartPoleState",

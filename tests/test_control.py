@@ -1,0 +1,105 @@
+"""LQR and linearisation: against REFERENCES.md's figures, float64 finite differences,
+and closed-loop rollouts."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+import rlcart
+from rlcart.control import linearize, lqr, solve_dare
+
+
+def test_gain_for_gymnasium_model(x64):
+    """REFERENCES.md: discrete LQR (Q = I, R = 1) gives K = [-0.91, -2.13, -30.6, -7.84]."""
+    _, params = rlcart.make("cartpole_v1")
+    controller = lqr(params)
+    np.testing.assert_allclose(controller.gain[0], [-0.91, -2.13, -30.6, -7.84], rtol=6e-3)
+    a, b = linearize(params)
+    p = controller.cost_matrix
+    residual = a.T @ p @ a - a.T @ p @ b @ jnp.linalg.solve(1 + b.T @ p @ b, b.T @ p @ a)
+    np.testing.assert_allclose(residual + jnp.eye(4), p, atol=1e-9)  # the Riccati equation
+    assert np.all(np.abs(np.linalg.eigvals(a - b @ controller.gain)) < 1)
+
+
+def test_unstable_eigenvalue_of_upright(x64):
+    """REFERENCES.md: about 3.97 1/s for Gymnasium's model, linearised about upright (the
+    continuous-time rate: measured through an RK4 step of 0.1 ms; Gymnasium's own Euler step
+    of 20 ms has log|lambda| / dt = log(1 + 0.02 * 3.97) / 0.02 = 3.82)."""
+    _, params = rlcart.make("cartpole_v1")
+    fine = params.replace(dt=1e-4, integrator="rk4")
+    rate = np.log(np.abs(np.linalg.eigvals(linearize(fine)[0]))).max() / fine.dt
+    assert abs(rate - 3.97) < 0.01, rate
+    euler = np.log(np.abs(np.linalg.eigvals(linearize(params)[0]))).max() / params.dt
+    np.testing.assert_allclose(euler, np.log(1 + 0.02 * rate) / 0.02, rtol=1e-3)
+
+
+def test_linearisation_matches_finite_differences(x64):
+    _, params = rlcart.make("balance", integrator="rk4", cart_friction=0.05, friction_smoothing=0.1)
+    state = rlcart.CartPoleState(*(jnp.asarray(v) for v in (0.1, 0.2, 0.05, -0.3)))
+    a, b = linearize(params, state, 1.5)
+
+    def step(x, u):
+        s = rlcart.physics_step(params, rlcart.CartPoleState(*x), u)
+        return np.array([s.x, s.x_dot, s.theta, s.theta_dot])
+
+    x0, eps = np.array([0.1, 0.2, 0.05, -0.3]), 1e-6
+    fd_a = np.stack(
+        [(step(x0 + eps * e, 1.5) - step(x0 - eps * e, 1.5)) / (2 * eps) for e in np.eye(4)], axis=1
+    )
+    fd_b = (step(x0, 1.5 + eps) - step(x0, 1.5 - eps)) / (2 * eps)
+    np.testing.assert_allclose(a, fd_a, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(b[:, 0], fd_b, rtol=1e-6, atol=1e-9)
+
+
+def test_lqr_cost_is_differentiable_in_physics(x64):
+    """d(optimal cost)/d(pole mass, half length) through linearisation and the Riccati
+    solve, against float64 finite differences."""
+    _, params = rlcart.make("cartpole_v1")
+    x0 = rlcart.CartPoleState(*(jnp.asarray(v) for v in (0.1, 0.0, 0.05, 0.0)))
+
+    def cost(pole_mass, length):
+        return lqr(params.replace(pole_mass=pole_mass, pole_half_length=length)).cost(x0)
+
+    check_grads(
+        cost,
+        (jnp.asarray(0.1), jnp.asarray(0.5)),
+        order=1,
+        modes=("fwd", "rev"),
+        atol=1e-5,
+        rtol=1e-5,
+        eps=1e-6,
+    )
+
+
+@pytest.mark.parametrize("name", ["cartpole_v1", "balance"])
+def test_lqr_balances_every_start(name):
+    """REFERENCES.md: even sign(-K x) * 10 N scores 500/500 on CartPole-v1; the continuous
+    LQR force (clipped to force_max) keeps balance up for 500 steps too."""
+    venv, params = rlcart.make_vec(name, 256)
+    controller = lqr(params)
+    _, state = venv.reset(jax.random.key(0), params)
+
+    def policy(env_state):
+        u = jax.vmap(controller.force)(env_state)
+        if venv.env.discrete:
+            return (u > 0).astype(jnp.int32)
+        return u / params.force_max
+
+    @jax.jit
+    def run(env_state):
+        def body(carry, _):
+            env_state, alive = carry
+            nxt, _, term, _ = venv.transition(env_state, policy(env_state), params)
+            return (nxt, alive & ~term), None
+
+        return jax.lax.scan(body, (env_state, jnp.ones(256, bool)), None, length=500)[0][1]
+
+    assert bool(run(state.env).all())
+
+
+def test_dare_rejects_bad_shapes():
+    a, b = jnp.eye(4), jnp.ones((4, 1))
+    with pytest.raises(ValueError, match=r"q has shape \(3, 3\); expected \(4, 4\)"):
+        solve_dare(a, b, jnp.eye(3), jnp.eye(1))
