@@ -6,10 +6,20 @@ from rlcart.math import sincos
 from rlcart.params import FIELD_NAMES, INTEGRATORS, EnvParams, make_params, validate
 from rlcart.physics import CartPoleState, accelerations, energy, physics_step
 from rlcart.randomize import randomize
+from rlcart.sensitivity import Sensitivity, rollout, rollout_sensitivity, step_sensitivity
 from rlcart.tasks import get_task, make, register, registered
+from rlcart.trajopt import MPC, optimize_forces, quadratic_cost, seed_cost
 from rlcart.vec import VecEnv, VecState, make_vec, use_cpu_cores
 
 __all__ = [
+    "MPC",
+    "Sensitivity",
+    "optimize_forces",
+    "quadratic_cost",
+    "rollout",
+    "rollout_sensitivity",
+    "seed_cost",
+    "step_sensitivity",
     "LQR",
     "linearize",
     "lqr",

@@ -1,0 +1,125 @@
+"""Sensitivity Jacobians and trajectory optimisation / MPC (issue 4, first parts)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+import rlcart
+from rlcart.sensitivity import rollout, rollout_sensitivity, step_sensitivity
+from rlcart.trajopt import MPC, optimize_forces, plan_cost, seed_cost
+
+SEED_STATE = (0.0, 0.0, 0.1, 0.0)
+
+
+def _state(values=SEED_STATE):
+    return rlcart.CartPoleState(*(jnp.asarray(v) for v in values))
+
+
+def _vec(s):
+    return np.array([s.x, s.x_dot, s.theta, s.theta_dot])
+
+
+def test_step_sensitivity_is_the_seed_figure():
+    _, params = rlcart.make("balance")
+    sens = step_sensitivity(params, _state(), 18.0)
+    np.testing.assert_allclose(
+        _vec(sens.force), [0.00019021, 0.01902054, -7.0970666e-05, -0.00709707], rtol=3e-5
+    )
+    # Pushing right moves the cart right and tips the pole left (theta decreases).
+    assert sens.force.x > 0 and sens.force.theta < 0
+
+
+def test_sensitivities_match_finite_differences(x64):
+    _, params = rlcart.make("balance", cart_friction=0.05, friction_smoothing=0.1)
+    state = _state((0.1, 0.3, 0.05, -0.2))
+    forces = jnp.linspace(-3.0, 4.0, 20)
+    sens = rollout_sensitivity(params, state, forces)
+    final = lambda p, s, f: _vec(rollout(p, s, f)[0])
+    eps = 1e-6
+    for i in (0, 7, 19):
+        bump = jnp.zeros(20).at[i].set(eps)
+        fd = (final(params, state, forces + bump) - final(params, state, forces - bump)) / (2 * eps)
+        np.testing.assert_allclose(_vec(sens.force)[:, i], fd, rtol=1e-5, atol=1e-9)
+    for field in ("x_dot", "theta"):
+        plus = state.replace(**{field: getattr(state, field) + eps})
+        minus = state.replace(**{field: getattr(state, field) - eps})
+        fd = (final(params, plus, forces) - final(params, minus, forces)) / (2 * eps)
+        got = np.array(
+            [
+                getattr(getattr(sens.state, out), field)
+                for out in ("x", "x_dot", "theta", "theta_dot")
+            ]
+        )
+        np.testing.assert_allclose(got, fd, rtol=1e-5, atol=1e-9)
+    for name in ("pole_mass", "pole_half_length", "cart_friction", "gravity"):
+        value = getattr(params, name)
+        fd = (
+            final(params.replace(**{name: value + eps}), state, forces)
+            - final(params.replace(**{name: value - eps}), state, forces)
+        ) / (2 * eps)
+        got = np.array(
+            [
+                getattr(getattr(sens.params, out), name)
+                for out in ("x", "x_dot", "theta", "theta_dot")
+            ]
+        )
+        np.testing.assert_allclose(got, fd, rtol=1e-5, atol=1e-9)
+
+
+def test_plan_cost_gradient(x64):
+    _, params = rlcart.make("balance")
+    z = 0.3 * jnp.sin(jnp.arange(30.0))
+    check_grads(
+        lambda z: plan_cost(params, _state(), z, seed_cost),
+        (z,),
+        order=1,
+        modes=("fwd", "rev"),
+        atol=1e-7,
+        rtol=1e-6,
+        eps=1e-6,
+    )
+
+
+def test_open_loop_optimisation_respects_limits():
+    """The seed's problem (theta0 = 0.1, 100 steps, mean(theta^2 + 0.1 x^2)), 18 N limit:
+    from the zero-force start's 0.0430 to 0.0083 in 300 steps (measured; 1,000 steps or a
+    50 N limit reach 0.0076 and 0.0071, so about 82% is this cost's optimum here)."""
+    _, params = rlcart.make("balance")
+    forces, history = jax.jit(lambda s: optimize_forces(params, s, iterations=300))(_state())
+    assert float(history[-1]) < 0.22 * float(history[0])
+    assert float(jnp.abs(forces).max()) <= params.force_max + 1e-6
+    assert forces.shape == (100,)
+
+
+def test_mpc_balances_from_the_reset_distribution():
+    venv, params = rlcart.make_vec("balance", 8)
+    mpc = MPC()
+    _, vstate = venv.reset(jax.random.key(0), params)
+
+    @jax.jit
+    def run(env_state):
+        plans = jnp.zeros((8, mpc.horizon))
+
+        def body(carry, _):
+            env_state, plans, alive = carry
+            force, plans = jax.vmap(lambda s, pl: mpc.act(params, s, pl))(env_state, plans)
+            nxt, _, term, _ = venv.transition(env_state, force / params.force_max, params)
+            return (nxt, plans, alive & ~term), None
+
+        return jax.lax.scan(body, (env_state, plans, jnp.ones(8, bool)), None, length=500)[0]
+
+    final, _, alive = run(vstate.env)
+    assert bool(alive.all())
+    assert float(jnp.abs(final.theta).max()) < 0.05
+
+
+def test_bad_input():
+    _, params = rlcart.make("balance")
+    with pytest.raises(ValueError, match=r"forces has shape \(0,\)"):
+        rollout_sensitivity(params, _state(), jnp.zeros(0))
+    with pytest.raises(ValueError, match=r"horizon=0 is invalid"):
+        optimize_forces(params, _state(), horizon=0)
+    with pytest.raises(ValueError, match=r"iterations=0 is invalid"):
+        MPC(iterations=0)
