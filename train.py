@@ -39,17 +39,26 @@ def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
     )
     overrides = env.pop("overrides", None) or {}
     rlcart.make(env_name, **overrides)  # checks every override now, on the host
+    ranges = {k: v for k, v in (env.pop("randomize", None) or {}).items() if v is not None}
+    for name, bounds in ranges.items():
+        require(
+            isinstance(bounds, list | tuple) and len(bounds) == 2,
+            f"env.randomize.{name}",
+            bounds,
+            "a pair [low, high]",
+        )
     top = {k: v for k, v in cfg.items() if k not in _NOT_TRAIN_KEYS}
     top.update(
         env=env_name,
         env_overrides=tuple(sorted(overrides.items())),
+        randomize=tuple(sorted((k, tuple(v)) for k, v in ranges.items())),
         solved_metric=env.pop("solved_metric", ""),
         solved_threshold=env.pop("solved_threshold", 0.0),
     )
     if env:
         raise ValueError(
             f"unknown key env.{sorted(env)[0]}; valid keys are: name, "
-            "overrides, solved_metric, solved_threshold"
+            "overrides, randomize, solved_metric, solved_threshold"
         )
     train_config = config_from_dict(TrainConfig, top, where="config")
     agent = dict(cfg.get("agent") or {})

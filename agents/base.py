@@ -134,8 +134,15 @@ def _cast(hint, value, key):
                 raise TypeError
             return value
         if origin is tuple:
-            (inner, *_) = typing.get_args(hint)
-            return tuple(_cast(inner, v, key) for v in value)
+            args = typing.get_args(hint)
+            if isinstance(value, str | bytes):
+                raise TypeError
+            value = tuple(value)
+            if len(args) == 2 and args[1] is Ellipsis:  # tuple[X, ...]
+                return tuple(_cast(args[0], v, key) for v in value)
+            if len(args) != len(value):
+                raise TypeError
+            return tuple(_cast(a, v, key) for a, v in zip(args, value, strict=True))
         if hint is str:
             if not isinstance(value, str):
                 raise TypeError

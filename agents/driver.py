@@ -33,6 +33,7 @@ class TrainConfig:
 
     env: str = "balance"  # registered task name
     env_overrides: tuple[tuple[str, Any], ...] = ()  # EnvParams keyword overrides
+    randomize: tuple[tuple[str, tuple[float, float]], ...] = ()  # per-env U(low, high) physics
     num_envs: int = 4096  # training envs per seed
     seed: int = 0  # seed k of num_seeds uses seed + k
     num_seeds: int = 1  # independent seeds trained together with vmap
@@ -85,15 +86,23 @@ class Trainer:
         env, self.env_params = rlcart.make(config.env, **dict(config.env_overrides))
         self.venv = rlcart.VecEnv(env, config.num_envs)
         self.eval_venv = rlcart.VecEnv(env, config.eval_envs)
+        # Domain randomisation: each training env keeps its own physics, drawn once from the
+        # ranges (checked here, on the host); evaluation uses the nominal parameters.
+        self.train_params = self.env_params
+        if config.randomize:
+            key = jax.random.key(config.seed + 0x0D0)
+            self.train_params = rlcart.randomize(
+                key, self.env_params, dict(config.randomize), config.num_envs
+            )
         steps_per_update = self._probe_steps(spec, agent_config)
         self.num_updates = max(1, math.ceil(config.total_steps / steps_per_update))
         self.num_chunks = math.ceil(self.num_updates / config.log_every)
-        self.agent = spec.factory(agent_config, self.venv, self.env_params, self.num_updates)
+        self.agent = spec.factory(agent_config, self.venv, self.train_params, self.num_updates)
         self.steps_per_update = self.agent.steps_per_update
 
     def _probe_steps(self, spec, agent_config) -> int:
         # The factory (and its config checks) runs before anything is compiled.
-        return spec.factory(agent_config, self.venv, self.env_params, 1).steps_per_update
+        return spec.factory(agent_config, self.venv, self.train_params, 1).steps_per_update
 
     def seed_keys(self):
         seeds = self.config.seed + jnp.arange(self.config.num_seeds)

@@ -1,5 +1,14 @@
 # Gymnasium's CartPole-v1, exactly. Solved: mean evaluation return >= 475.
 name: cartpole_v1
-overrides: {}
+overrides: {}         # EnvParams keyword overrides, e.g. {pole_mass: 0.2}
+randomize:            # domain randomisation: per training env U(low, high), e.g. [0.05, 0.3]
+  gravity: null
+  cart_mass: null
+  pole_mass: null
+  pole_half_length: null
+  pole_inertia: null
+  cart_friction: null
+  pole_friction: null
+  force_max: null
 solved_metric: return_mean
 solved_threshold: 475.0

@@ -1,0 +1,54 @@
+"""Every example under examples/ runs at reduced size (--small) and shows what it claims."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(name: str, *args: str) -> dict:
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / f"{name}.py"), "--small", *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def test_sensitivity_example():
+    out = _run("sensitivity")
+    assert out["force_jacobian"] == pytest.approx(
+        [0.00019021, 0.01902054, -7.0970666e-05, -0.00709707], rel=3e-5
+    )
+    assert out["early_vs_late"] > 5  # early pushes are amplified by the upright pole
+
+
+def test_control_example():
+    out = _run("control")
+    assert out["open_loop_drop"] > 0.8  # measured 82.2%, this cost's optimum with 18 N
+    assert out["mpc_alive"] == 1.0
+
+
+def test_sysid_example():
+    out = _run("sysid")
+    good, wrong = out["rk4 model"], out["semi-implicit model"]
+    assert max(good[f] for f in ("cart_mass", "pole_mass", "pole_half_length")) < 0.02
+    assert max(good["cart_friction"], good["pole_friction"]) < 0.10
+    assert wrong["pole_friction"] > 0.15  # the integrator mismatch lands in the friction
+
+
+def test_robustness_example(tmp_path):
+    out = _run("robustness", "--out", str(tmp_path / "grid.png"))
+    nominal, randomised = out["nominal"], out["randomised"]
+    assert randomised["min_success"] > nominal["min_success"] + 0.2
+    assert randomised["mean_success"] > nominal["mean_success"]
+    assert (tmp_path / "grid_randomised.png").is_file() and (
+        tmp_path / "grid_nominal.png"
+    ).is_file()
