@@ -1,0 +1,49 @@
+"""Gradient diagnostics: growth with the horizon follows the closed-loop unstable
+eigenvalue for a weak policy and stays bounded under LQR (float64)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import rlcart
+from rlcart.diagnostics import gradient_diagnostics
+
+
+@pytest.fixture(scope="module")
+def setup():
+    with jax.enable_x64(True):
+        # Wide limits: the diagnostics follow the dynamics, not the episode rules.
+        venv, params = rlcart.make_vec("balance", 32, theta_limit=100.0, x_limit=1e6)
+        yield venv, params
+
+
+def linear_policy(w, obs):
+    return jnp.tanh(obs @ w)
+
+
+def test_growth_follows_the_unstable_eigenvalue(setup, x64):
+    venv, params = setup
+    w = jnp.array([0.0, 0.0, 0.05, 0.0])  # too weak to hold the pole up
+    d = gradient_diagnostics(venv, params, linear_policy, w, jax.random.key(0), (64, 128))
+    a, b = rlcart.linearize(params)
+    closed = a + params.force_max * b @ w[None, :]  # tanh'(0) = 1 near upright
+    predicted = np.log(np.abs(np.linalg.eigvals(closed)).max()) / params.dt
+    measured = np.log(d[128]["jacobian_norm"] / d[64]["jacobian_norm"]) / (64 * params.dt)
+    assert abs(measured - predicted) < 0.05 * predicted, (measured, predicted)  # 1.91 1/s
+    assert d[128]["grad_norm"] > 3 * d[64]["grad_norm"]
+
+
+def test_bounded_under_lqr(setup, x64):
+    venv, params = setup
+    w = -rlcart.lqr(params).gain[0] / params.force_max
+    d = gradient_diagnostics(venv, params, linear_policy, w, jax.random.key(0), (16, 128, 512))
+    assert max(float(m["jacobian_norm"]) for m in d.values()) < 20
+    assert float(d[512]["grad_norm"]) < 5 * float(d[128]["grad_norm"])
+    assert all(float(m["snr"]) > 0.5 for m in d.values())
+
+
+def test_bad_horizons(setup):
+    venv, params = setup
+    with pytest.raises(ValueError, match=r"horizons=\(0,\) is invalid"):
+        gradient_diagnostics(venv, params, linear_policy, jnp.zeros(4), jax.random.key(0), (0,))
