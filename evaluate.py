@@ -18,6 +18,7 @@ from omegaconf import DictConfig
 
 import train
 from agents import checkpoint
+from agents.common import lqr_act, quadratic_cost
 from agents.driver import Trainer
 
 
@@ -38,12 +39,25 @@ def evaluate_run(run_dir: Path, eval_envs: int = 1024, seed: int = 0) -> dict:
     state, meta = checkpoint.restore(found, trainer.init_fn()(trainer.seed_keys()))
     keys = jax.vmap(lambda k: jax.random.fold_in(k, seed))(trainer.seed_keys())
     metrics = jax.device_get(trainer.eval_fn()(state, keys))
-    return {
+    result = {
         "checkpoint": found.name,
         "env_steps": meta["env_steps"],
         "eval_envs": eval_envs,
         **{k: np.asarray(v).tolist() for k, v in metrics.items()},
     }
+    if trainer.config.env == "balance":
+        result.update(lqr_comparison(trainer, state, jax.random.fold_in(keys[0], 1)))
+    return result
+
+
+def lqr_comparison(trainer: Trainer, state, key) -> dict:
+    """Seed 0's quadratic balance cost (Q = I, R = 1, until termination) against LQR's on
+    the same starts."""
+    venv, params = trainer.eval_venv, trainer.env_params
+    policy = jax.tree.map(lambda x: x[0], trainer.agent.policy_params(state))
+    cost = float(quadratic_cost(venv, params, trainer.agent.act, policy, key))
+    lqr_cost = float(quadratic_cost(venv, params, *lqr_act(params), key))
+    return {"cost": cost, "lqr_cost": lqr_cost, "cost_ratio_to_lqr": cost / lqr_cost}
 
 
 @hydra.main(config_path="configs", config_name="evaluate", version_base="1.3")

@@ -141,5 +141,49 @@ def evaluate(venv: rlcart.VecEnv, env_params, act, policy_params, key: jax.Array
     }
 
 
+def quadratic_cost(
+    venv: rlcart.VecEnv,
+    env_params,
+    act,
+    policy_params,
+    key: jax.Array,
+    q_diag=(1.0, 1.0, 1.0, 1.0),
+    r: float = 1.0,
+) -> jax.Array:
+    """Mean over episodes of sum_t x_t' Q x_t + r F_t^2 (F in newtons, x the physical state)
+    until termination or `max_steps`, deterministic actions from the reset distribution
+    of `key`: the balance cost that learned policies are scored by against LQR's."""
+    _, state = venv.reset(key, env_params)
+    q = jnp.asarray(q_diag)
+
+    def one_step(carry, _):
+        env_state, alive, cost = carry
+        obs = jax.vmap(venv.env.observation)(env_state)
+        action = act(policy_params, obs, key, True)
+        force = jax.vmap(venv.env.task.force, in_axes=(None, 0))(
+            env_params, jnp.reshape(action, (venv.num_envs,))
+        )
+        nxt, _, terminated, _ = venv.transition(env_state, action, env_params)
+        x = jnp.stack([nxt.x, nxt.x_dot, nxt.theta, nxt.theta_dot], axis=1)
+        cost = cost + jnp.where(alive, x**2 @ q + r * force**2, 0.0)
+        return (nxt, alive & ~terminated, cost), None
+
+    carry = (state.env, jnp.ones(venv.num_envs, bool), jnp.zeros(venv.num_envs))
+    (_, _, cost), _ = jax.lax.scan(one_step, carry, None, length=env_params.max_steps)
+    return cost.mean()
+
+
+def lqr_act(env_params):
+    """(act, policy_params) of the LQR controller (Q = I, R = 1) in `act`'s signature, for a
+    continuous task: action = -K x / force_max, clipped by the env."""
+    controller = rlcart.lqr(env_params)
+
+    def act(gain, obs, key, deterministic):
+        del key, deterministic
+        return -(obs[:, :4] @ gain[0]) / env_params.force_max
+
+    return act, controller.gain
+
+
 def params_norm(params) -> jax.Array:
     return optax.tree.norm(params)

@@ -47,6 +47,7 @@ class TrainConfig:
     solved_threshold: float = 0.0  # solved when solved_metric >= this
     stop_when_solved: bool = False  # end the run at the first solved evaluation
     progress: bool = True  # show a progress bar
+    diagnose_horizons: tuple[int, ...] = ()  # log gradient diagnostics at these horizons
 
     def validate(self, where: str = "") -> None:
         p = f"{where}." if where else ""
@@ -61,6 +62,12 @@ class TrainConfig:
         ):
             value = getattr(self, name)
             require(value >= minimum, f"{p}{name}", value, f"an integer >= {minimum}")
+        require(
+            all(h >= 1 for h in self.diagnose_horizons),
+            f"{p}diagnose_horizons",
+            self.diagnose_horizons,
+            "positive integers",
+        )
         metrics = ("", "return_mean", "length_mean", "success")
         require(
             self.solved_metric in metrics,
@@ -124,6 +131,30 @@ class Trainer:
             )
 
         return jax.jit(self._per_seed(chunk))
+
+    def diagnostics_fn(self):
+        """jitted (state, key) -> {tag: value} gradient diagnostics of seed 0's deterministic
+        policy (rlcart.diagnostics), differentiating everything `act` takes."""
+        from rlcart.diagnostics import gradient_diagnostics
+
+        def run(state, key):
+            policy_params = jax.tree.map(lambda x: x[0], self.agent.policy_params(state))
+            policy = lambda pp, obs: self.agent.act(pp, obs, key, True)
+            found = gradient_diagnostics(
+                self.eval_venv,
+                self.env_params,
+                policy,
+                policy_params,
+                key,
+                self.config.diagnose_horizons,
+            )
+            return {
+                f"{name}_h{h}": value
+                for h, values in found.items()
+                for name, value in values.items()
+            }
+
+        return jax.jit(run)
 
     def eval_fn(self):
         def run(state, key):
@@ -195,6 +226,7 @@ def train(
         first_chunk, env_steps_done = meta["chunk"] + 1, meta["env_steps"]
         elapsed_before = meta.get("elapsed_s", 0.0)
 
+    diagnose = trainer.diagnostics_fn() if config.diagnose_horizons else None
     tracker = _Tracker(run_dir, config.num_seeds)
     tracker.scalars(
         {"compile_s": np.full((config.num_seeds, 1), compile_s)},
@@ -238,6 +270,13 @@ def train(
                 )
             )
             tracker.scalars({k: v[:, None] for k, v in final_eval.items()}, steps[-1:], "eval/")
+            if diagnose is not None:
+                found = jax.device_get(diagnose(state, jax.random.fold_in(seed_keys[0], c)))
+                tracker.scalars(
+                    {k: np.full((config.num_seeds, 1), v) for k, v in found.items()},
+                    steps[-1:],
+                    "diagnostics/",
+                )
             if (
                 config.solved_metric
                 and solved_at is None

@@ -4,7 +4,8 @@ defaults, run exactly as a user runs them (`python train.py ...`, one process pe
 Reports per run: the process's wall-clock time, the driver's compile time, env steps/s
 while training, and the wall-clock time (from the start of training, compile included) and
 env steps at the first evaluation that meets the task's solved threshold (balance: 99% of
-1,024 evaluation episodes last 500 steps; cartpole_v1: mean evaluation return >= 475).
+1,024 evaluation episodes last 500 steps; cartpole_v1: mean evaluation return >= 475), and
+for balance the trained policy's quadratic cost as a ratio to LQR's on the same starts.
 Medians over `--seeds`. PureJaxRL's figure is the reference measured on this machine
 (REFERENCES.md: its default PPO on gymnax CartPole-v1, 4.9 s compile + 3.4 s run).
 
@@ -23,6 +24,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 PUREJAXRL_CARTPOLE_S = 4.9 + 3.4
 
 RUNS = {
@@ -47,6 +49,11 @@ def run_once(overrides: list[str], seed: int) -> dict:
         subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
         process_s = time.perf_counter() - start
         summary = json.loads((run_dir / "summary.json").read_text())
+        lqr = {}
+        if "env=balance" in overrides:  # the quadratic cost of the policy against LQR's
+            from evaluate import evaluate_run
+
+            lqr = evaluate_run(run_dir)
     solved = summary["solved"] or {}
     return {
         "seed": seed,
@@ -58,6 +65,7 @@ def run_once(overrides: list[str], seed: int) -> dict:
         "solved_s": solved.get("wall_s"),
         "solved_env_steps": solved.get("env_steps"),
         "final_eval": summary["final_eval"],
+        "cost_ratio_to_lqr": lqr.get("cost_ratio_to_lqr"),
     }
 
 
@@ -122,14 +130,15 @@ def _print_table(results, seeds):
     print(f"\nmedians over {seeds} seeds (2-core CPU); 'solved' times include compile")
     print(
         f"{'run':16s} {'solved s':>9s} {'solved steps':>13s} {'process s':>9s} "
-        f"{'compile s':>9s} {'M steps/s':>9s}"
+        f"{'compile s':>9s} {'M steps/s':>9s} {'cost/LQR':>9s}"
     )
     for name, r in results.items():
         steps_s = r["median_env_steps_per_s"]
         print(
             f"{name:16s} {_fmt(r['median_solved_s'], '9.1f')} "
             f"{_fmt(r['median_solved_env_steps'], '13,.0f')} {r['median_process_s']:9.1f} "
-            f"{r['median_compile_s']:9.1f} {_fmt(steps_s and steps_s / 1e6, '9.2f')}"
+            f"{r['median_compile_s']:9.1f} {_fmt(steps_s and steps_s / 1e6, '9.2f')} "
+            f"{_fmt(r['median_cost_ratio_to_lqr'], '9.1f')}"
         )
     ppo_cp = results.get("ppo_cartpole_v1")
     if ppo_cp and ppo_cp["median_solved_s"] is not None:

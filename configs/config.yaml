@@ -18,6 +18,7 @@ checkpoint_every: 10    # chunks between checkpoints (and one at the end); 0: en
 resume: false           # continue from run_dir's last checkpoint
 stop_when_solved: false # end at the first evaluation that meets env.solved_*
 progress: true          # progress bar
+diagnose_horizons: []   # e.g. [8,32,128]: log gradient diagnostics (diagnostics/) at each eval
 run_dir: runs/${now:%Y-%m-%d_%H-%M-%S}_${hydra:runtime.choices.agent}_${hydra:runtime.choices.env}
 
 hydra:

@@ -13,6 +13,7 @@ import rlcart
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--small", action="store_true")
+parser.add_argument("--swingup", action="store_true", help="also MPC on swingup (slower)")
 args = parser.parse_args()
 num_envs, steps = (8, 200) if args.small else (64, 500)
 
@@ -58,12 +59,39 @@ def survive(env_state):
 
 mpc_alive, mpc_cost = survive(vstate.env)
 print(f"MPC: {float(mpc_alive):.0%} of {num_envs} envs balanced for {steps} steps")
-print(
-    json.dumps(
-        {
-            "open_loop_drop": drop,
-            "lqr_gain": [float(k) for k in controller.gain[0]],
-            "mpc_alive": float(mpc_alive),
-        }
+results = {
+    "open_loop_drop": drop,
+    "lqr_gain": [float(k) for k in controller.gain[0]],
+    "mpc_alive": float(mpc_alive),
+}
+
+if args.swingup:  # 4. MPC on the swing-up task's own cost, 120-step (2 s) plans.
+    venv, params = rlcart.make_vec("swingup", 16)
+    _, vstate = venv.reset(jax.random.key(1), params)
+
+    def swingup_cost(t, forces):
+        wrapped = t.theta - 2 * jnp.pi * jnp.round(t.theta / (2 * jnp.pi))
+        return jnp.sum(wrapped**2 + 0.1 * t.theta_dot**2 + 0.05 * t.x**2 + 0.1 * t.x_dot**2)
+
+    swing = rlcart.MPC(horizon=120, iterations=20, cost=swingup_cost)
+
+    @jax.jit
+    def episode(env_state):
+        def body(carry, _):
+            env_state, plans, total = carry
+            force, plans = jax.vmap(lambda s, p: swing.act(params, s, p))(env_state, plans)
+            nxt, reward, _, _ = venv.transition(env_state, force / params.force_max, params)
+            return (nxt, plans, total + reward), jnp.cos(nxt.theta)
+
+        carry = (env_state, jnp.zeros((16, swing.horizon)), jnp.zeros(16))
+        (_, _, total), cos = jax.lax.scan(body, carry, None, length=params.max_steps)
+        return total, (cos[-40:] > 0.95).all(0)
+
+    total, up = episode(vstate.env)
+    print(
+        f"swing-up MPC: mean return {float(total.mean()):.0f} (REFERENCES.md: energy pumping "
+        f"+ LQR about -450, doing nothing about -1950); up for the last 40 steps in "
+        f"{float(up.mean()):.0%} of 16 starts"
     )
-)
+    results.update(swingup_return=float(total.mean()), swingup_up=float(up.mean()))
+print(json.dumps(results))

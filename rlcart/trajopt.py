@@ -101,7 +101,7 @@ def quadratic_cost(q_diag, r: float, terminal=None) -> Callable:
 class MPC:
     """Receding-horizon control: `iterations` Adam steps on an H-step plan per env step,
     on the quadratic cost diag(q_diag), r with the LQR cost-to-go of the same weights as
-    terminal cost (so a short horizon still sees the slow unstable mode).
+    terminal cost (so a short horizon still sees the slow unstable mode), or on `cost`.
 
     plan = mpc.init(params)            # [H] plan in units of force_max (zero force)
     force, plan = mpc.act(params, state, plan)
@@ -112,6 +112,7 @@ class MPC:
     learning_rate: float = 0.05
     q_diag: tuple[float, ...] = (0.1, 0.01, 1.0, 0.01)
     r: float = 1e-5
+    cost: Callable | None = None  # cost(trajectory, forces) replacing the quadratic one
 
     def __post_init__(self):
         _check_horizon(self.horizon)
@@ -130,8 +131,10 @@ class MPC:
         """(force in newtons, the re-optimised plan shifted by one step for next time)."""
         from rlcart.control import lqr
 
-        terminal = lqr(params, jnp.diag(jnp.asarray(self.q_diag)), self.r).cost_matrix
-        cost = quadratic_cost(self.q_diag, self.r, terminal)
+        cost = self.cost
+        if cost is None:
+            terminal = lqr(params, jnp.diag(jnp.asarray(self.q_diag)), self.r).cost_matrix
+            cost = quadratic_cost(self.q_diag, self.r, terminal)
         z, _ = _descend(
             params, _physics(state), plan, cost, self.iterations, optax.adam(self.learning_rate)
         )

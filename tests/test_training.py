@@ -260,3 +260,16 @@ def test_train_py_sweep_and_bad_value(tmp_path):
     assert bad.returncode == 2
     assert "config.num_envs=0 is invalid; expected an integer >= 1" in bad.stderr
     assert not (tmp_path / "bad" / "checkpoints").exists()
+
+
+def test_gradient_diagnostics_logged_when_asked(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    train.run(_cfg("agent=apg", "num_envs=16", "agent.horizon=10", "total_steps=320",
+                   "log_every=2", "eval_envs=16", "diagnose_horizons=[4,16]"), tmp_path)
+    acc = EventAccumulator(str(tmp_path / "tensorboard"))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    for h in (4, 16):
+        for name in ("grad_norm", "snr", "jacobian_norm"):
+            assert f"diagnostics/{name}_h{h}" in tags, sorted(tags)
