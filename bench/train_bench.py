@@ -101,6 +101,7 @@ def main() -> None:
                     "env_steps_per_s",
                     "solved_s",
                     "solved_env_steps",
+                    "cost_ratio_to_lqr",
                 )
             },
             "solved_all": all(r["solved_s"] is not None for r in rows),
