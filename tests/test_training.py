@@ -265,8 +265,18 @@ def test_train_py_sweep_and_bad_value(tmp_path):
 def test_gradient_diagnostics_logged_when_asked(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    train.run(_cfg("agent=apg", "num_envs=16", "agent.horizon=10", "total_steps=320",
-                   "log_every=2", "eval_envs=16", "diagnose_horizons=[4,16]"), tmp_path)
+    train.run(
+        _cfg(
+            "agent=apg",
+            "num_envs=16",
+            "agent.horizon=10",
+            "total_steps=320",
+            "log_every=2",
+            "eval_envs=16",
+            "diagnose_horizons=[4,16]",
+        ),
+        tmp_path,
+    )
     acc = EventAccumulator(str(tmp_path / "tensorboard"))
     acc.Reload()
     tags = set(acc.Tags()["scalars"])
