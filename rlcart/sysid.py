@@ -105,3 +105,42 @@ def fit(
     )
     fitted = params.replace(**{f: jnp.exp(v) for f, v in zip(fields, variables[0], strict=True)})
     return fitted, history
+
+
+def excitation_data(
+    params: EnvParams,
+    key: jax.Array,
+    num: int = 4,
+    steps: int = 400,
+    noise: float = 0.01,
+    amplitude: float = 6.0,
+):
+    """(observed [num, steps+1, 4], forces [num, steps]) for identification experiments.
+
+    Each trajectory starts near hanging (theta = pi +- 1, x +- 0.5, at rest) and is driven by
+    a sum of three sines of random frequencies in 0.3-2 Hz (`amplitude` newtons), which
+    swings the pole through large angles; the states are observed with Gaussian noise of
+    std `noise` on every component.
+    """
+    k_x, k_theta, k_freq, k_noise = jax.random.split(key, 4)
+    zeros = jnp.zeros(num)
+    starts = jnp.stack(
+        [
+            jax.random.uniform(k_x, (num,), minval=-0.5, maxval=0.5),
+            zeros,
+            jnp.pi + jax.random.uniform(k_theta, (num,), minval=-1, maxval=1),
+            zeros,
+        ],
+        1,
+    )
+    t = jnp.arange(steps) * params.dt
+    freq = jax.random.uniform(k_freq, (num, 3), minval=0.3, maxval=2.0)
+    forces = amplitude * (
+        jnp.sin(2 * jnp.pi * freq[:, :1] * t)
+        + jnp.sin(2 * jnp.pi * freq[:, 1:2] * t + 1.0)
+        + 0.5 * jnp.sin(2 * jnp.pi * freq[:, 2:] * t + 2.0)
+    )
+    clean = jax.vmap(lambda s, f: jnp.concatenate([s[None], simulate(params, s, f)]))(
+        starts, forces
+    )
+    return clean + noise * jax.random.normal(k_noise, clean.shape), forces

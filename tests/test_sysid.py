@@ -7,7 +7,7 @@ import pytest
 from jax.test_util import check_grads
 
 import rlcart
-from rlcart.sysid import fit, simulate
+from rlcart.sysid import excitation_data, fit, simulate
 
 FIELDS = ("cart_mass", "pole_mass", "pole_half_length", "cart_friction", "pole_friction")
 
@@ -19,27 +19,7 @@ def _data(noise: float):
     hidden = base.replace(
         cart_mass=0.7, pole_mass=0.15, pole_half_length=1.5, cart_friction=0.05, pole_friction=0.02
     )
-    k1, k2, k3, k4 = jax.random.split(jax.random.key(0), 4)
-    starts = jnp.stack(
-        [
-            jax.random.uniform(k1, (4,), minval=-0.5, maxval=0.5),
-            jnp.zeros(4),
-            jnp.pi + jax.random.uniform(k2, (4,), minval=-1, maxval=1),
-            jnp.zeros(4),
-        ],
-        1,
-    )
-    t = jnp.arange(400) * base.dt
-    freq = jax.random.uniform(k3, (4, 3), minval=0.3, maxval=2.0)
-    forces = 6.0 * (
-        jnp.sin(2 * jnp.pi * freq[:, :1] * t)
-        + jnp.sin(2 * jnp.pi * freq[:, 1:2] * t + 1.0)
-        + 0.5 * jnp.sin(2 * jnp.pi * freq[:, 2:] * t + 2.0)
-    )
-    clean = jax.vmap(lambda s, f: jnp.concatenate([s[None], simulate(hidden, s, f)]))(
-        starts, forces
-    )
-    observed = clean + noise * jax.random.normal(k4, clean.shape)
+    observed, forces = excitation_data(hidden, jax.random.key(0), noise=noise)
     guess = base.replace(
         cart_mass=1.0, pole_mass=0.1, pole_half_length=1.0, cart_friction=0.1, pole_friction=0.01
     )
