@@ -8,6 +8,7 @@ import json
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 import rlcart
 
@@ -25,6 +26,22 @@ drop = 1 - float(history[-1] / history[0])
 print(
     f"open loop: seed loss {float(history[0]):.4f} -> {float(history[-1]):.4f} "
     f"({drop:.1%} lower), max |force| {float(jnp.abs(forces).max()):.1f} N"
+)
+
+# The bound: on the linearised model with no force limit at all, the same loss is a least-
+# squares problem in the forces; its exact optimum bounds what any force sequence can do.
+a, b = (np.asarray(m, np.float64) for m in rlcart.linearize(params))
+x0, weights = np.array([0.0, 0.0, 0.1, 0.0]), np.sqrt([0.1, 0.0, 1.0, 0.0])
+free = np.stack([np.linalg.matrix_power(a, t + 1) @ x0 for t in range(100)]) * weights
+response = np.zeros((100, 4, 100))
+for t in range(100):
+    for k in range(t + 1):
+        response[t, :, k] = (np.linalg.matrix_power(a, t - k) @ b)[:, 0] * weights
+best, *_ = np.linalg.lstsq(response.reshape(-1, 100), -free.reshape(-1), rcond=None)
+bound = 1 - np.mean(np.sum((free + response @ best) ** 2, 1)) / np.mean(np.sum(free**2, 1))
+print(
+    f"  the linearised model's unconstrained optimum is {bound:.1%} lower "
+    f"(peak force {np.abs(best).max():.0f} N): 90% is out of reach for this loss"
 )
 
 # 2. LQR about upright (Q = I, R = 1) for Gymnasium's model, and for the seed's world.
@@ -61,6 +78,7 @@ mpc_alive, mpc_cost = survive(vstate.env)
 print(f"MPC: {float(mpc_alive):.0%} of {num_envs} envs balanced for {steps} steps")
 results = {
     "open_loop_drop": drop,
+    "unconstrained_linear_bound": float(bound),
     "lqr_gain": [float(k) for k in controller.gain[0]],
     "mpc_alive": float(mpc_alive),
 }

@@ -33,6 +33,8 @@ def test_sensitivity_example():
 def test_control_example():
     out = _run("control", "--swingup")
     assert out["open_loop_drop"] > 0.8  # measured 82.2%, this cost's optimum with 18 N
+    # No force sequence at all does better than the linearised least-squares bound (86.5%).
+    assert out["open_loop_drop"] < out["unconstrained_linear_bound"] < 0.9
     assert out["mpc_alive"] == 1.0
     # Swing-up MPC (measured -1398, 81% up): better than doing nothing (about -1950).
     assert out["swingup_return"] > -1800 and out["swingup_up"] > 0.5
