@@ -271,9 +271,9 @@ def train(
             )
             tracker.scalars({k: v[:, None] for k, v in final_eval.items()}, steps[-1:], "eval/")
             if diagnose is not None:
-                found = jax.device_get(diagnose(state, jax.random.fold_in(seed_keys[0], c)))
+                diag = jax.device_get(diagnose(state, jax.random.fold_in(seed_keys[0], c)))
                 tracker.scalars(
-                    {k: np.full((config.num_seeds, 1), v) for k, v in found.items()},
+                    {k: np.full((config.num_seeds, 1), v) for k, v in diag.items()},
                     steps[-1:],
                     "diagnostics/",
                 )
