@@ -283,3 +283,15 @@ def test_gradient_diagnostics_logged_when_asked(tmp_path):
     for h in (4, 16):
         for name in ("grad_norm", "snr", "jacobian_norm"):
             assert f"diagnostics/{name}_h{h}" in tags, sorted(tags)
+
+
+def test_robustness_grid_rejects_unknown_fields():
+    from agents.robustness import robustness_grid
+
+    trainer = Trainer(*train.parse_config(_cfg("agent=apg", "num_envs=16")))
+    with pytest.raises(ValueError, match=r"unknown grid field 'pole_lenght'"):
+        robustness_grid(
+            trainer, None, {"pole_mass": [0.1], "pole_lenght": [1.0]}, jax.random.key(0)
+        )
+    with pytest.raises(ValueError, match=r"expected two fields"):
+        robustness_grid(trainer, None, {"pole_mass": [0.1]}, jax.random.key(0))
