@@ -164,7 +164,7 @@ def quadratic_cost(
             env_params, jnp.reshape(action, (venv.num_envs,))
         )
         nxt, _, terminated, _ = venv.transition(env_state, action, env_params)
-        x = jnp.stack([nxt.x, nxt.x_dot, nxt.theta, nxt.theta_dot], axis=1)
+        x = rlcart.state_vector(nxt)
         cost = cost + jnp.where(alive, x**2 @ q + r * force**2, 0.0)
         return (nxt, alive & ~terminated, cost), None
 

@@ -4,7 +4,7 @@ from rlcart.control import LQR, linearize, lqr, solve_dare
 from rlcart.env import Env, EnvState, Task
 from rlcart.math import sincos
 from rlcart.params import FIELD_NAMES, INTEGRATORS, EnvParams, make_params, validate
-from rlcart.physics import CartPoleState, accelerations, energy, physics_step
+from rlcart.physics import CartPoleState, accelerations, energy, physics_step, state_vector
 from rlcart.randomize import randomize
 from rlcart.sensitivity import Sensitivity, rollout, rollout_sensitivity, step_sensitivity
 from rlcart.tasks import get_task, make, register, registered
@@ -44,6 +44,7 @@ __all__ = [
     "register",
     "registered",
     "sincos",
+    "state_vector",
     "use_cpu_cores",
     "validate",
 ]

@@ -13,11 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from rlcart.params import EnvParams
-from rlcart.physics import CartPoleState, physics_step
-
-
-def _vec(s) -> jax.Array:
-    return jnp.stack([s.x, s.x_dot, s.theta, s.theta_dot])
+from rlcart.physics import CartPoleState, physics_step, state_vector
 
 
 def linearize(params: EnvParams, state: CartPoleState | None = None, force=0.0):
@@ -29,9 +25,9 @@ def linearize(params: EnvParams, state: CartPoleState | None = None, force=0.0):
     force = jnp.asarray(force, zero.dtype)
 
     def step(x, u):
-        return _vec(physics_step(params, CartPoleState(*x), u[0]))
+        return state_vector(physics_step(params, CartPoleState(*x), u[0]))
 
-    x0, u0 = _vec(state), jnp.reshape(force, (1,))
+    x0, u0 = state_vector(state), jnp.reshape(force, (1,))
     return jax.jacfwd(step, argnums=0)(x0, u0), jax.jacfwd(step, argnums=1)(x0, u0)
 
 
@@ -66,12 +62,12 @@ class LQR(NamedTuple):
 
     def force(self, state) -> jax.Array:
         """u = -K x for a state (any object with the four fields, scalars or [N])."""
-        return -(self.gain @ _vec(state))[0]
+        return -(state_vector(state) @ self.gain[0])
 
     def cost(self, state) -> jax.Array:
         """Optimal infinite-horizon cost x' P x of the linear model from `state`."""
-        x = _vec(state)
-        return jnp.einsum("i...,ij,j...->...", x, self.cost_matrix, x)
+        x = state_vector(state)
+        return jnp.einsum("...i,ij,...j->...", x, self.cost_matrix, x)
 
 
 def lqr(params: EnvParams, q=None, r=None) -> LQR:

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from rlcart.params import EnvParams
+from rlcart.physics import state_vector
 from rlcart.vec import VecEnv
 
 
@@ -43,7 +44,7 @@ def _final_state(venv, params, policy, policy_params, x0: jax.Array, template, h
         return nxt, None
 
     s, _ = jax.lax.scan(body, state, None, length=horizon)
-    return jnp.stack([s.x, s.x_dot, s.theta, s.theta_dot])
+    return state_vector(s)
 
 
 def gradient_diagnostics(
@@ -64,7 +65,7 @@ def gradient_diagnostics(
         raise ValueError(f"horizons={tuple(horizons)!r} is invalid; expected integers >= 1")
     _, vstate = venv.reset(key, params)
     env_state = vstate.env
-    x0 = jnp.stack([env_state.x, env_state.x_dot, env_state.theta, env_state.theta_dot], 1)
+    x0 = state_vector(env_state)
     template = jax.tree.map(lambda leaf: leaf[0], env_state)
     out = {}
     for horizon in horizons:

@@ -29,6 +29,11 @@ class CartPoleState:
     theta_dot: jax.Array
 
 
+def state_vector(state) -> jax.Array:
+    """[..., 4] array [x, x_dot, theta, theta_dot] of any object with those fields."""
+    return jnp.stack([state.x, state.x_dot, state.theta, state.theta_dot], axis=-1)
+
+
 def inertia_factor(params: EnvParams):
     """1 + I / (m_p l^2): 4/3 for a uniform rod, the default when `pole_inertia` is None."""
     if params.pole_inertia is None:

@@ -18,19 +18,13 @@ import jax.numpy as jnp
 import optax
 
 from rlcart.params import EnvParams, check_field_names
-from rlcart.physics import CartPoleState
+from rlcart.physics import CartPoleState, state_vector
 from rlcart.sensitivity import rollout
-
-_STATE_FIELDS = ("x", "x_dot", "theta", "theta_dot")
-
-
-def _stack(s) -> jax.Array:
-    return jnp.stack([getattr(s, f) for f in _STATE_FIELDS], axis=-1)
 
 
 def simulate(params: EnvParams, start: jax.Array, forces: jax.Array) -> jax.Array:
     """States [H, 4] after each of the forces [H] (newtons) from start [4]."""
-    return _stack(rollout(params, CartPoleState(*start), forces)[1])
+    return state_vector(rollout(params, CartPoleState(*start), forces)[1])
 
 
 def _segments(observed: jax.Array, forces: jax.Array, segment: int):

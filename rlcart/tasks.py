@@ -10,7 +10,7 @@ import jax.numpy as jnp
 from rlcart.env import Env, Task
 from rlcart.math import sincos
 from rlcart.params import EnvParams, make_params
-from rlcart.physics import CartPoleState
+from rlcart.physics import CartPoleState, state_vector
 
 _REGISTRY: dict[str, Task] = {}
 
@@ -57,10 +57,6 @@ def uniform_start(key: jax.Array, low, high, params: EnvParams) -> CartPoleState
     return CartPoleState(u[0], u[1], u[2], u[3])
 
 
-def _state_vector(state) -> jax.Array:
-    return jnp.stack([state.x, state.x_dot, state.theta, state.theta_dot], axis=-1)
-
-
 def _outside_limits(params: EnvParams, s) -> jax.Array:
     return (jnp.abs(s.x) > params.x_limit) | (jnp.abs(s.theta) > params.theta_limit)
 
@@ -102,7 +98,7 @@ BALANCE = register(
         num_actions=0,
         obs_size=4,
         force=_continuous_force,
-        observation=_state_vector,
+        observation=state_vector,
         reward=_balance_reward,
         terminated=_outside_limits,
         sample_start=_gymnasium_start,
@@ -190,7 +186,7 @@ CARTPOLE_V1 = register(
         num_actions=2,
         obs_size=4,
         force=_discrete_force,
-        observation=_state_vector,
+        observation=state_vector,
         reward=_one,
         terminated=_outside_limits,
         sample_start=_gymnasium_start,

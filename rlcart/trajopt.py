@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import optax
 
 from rlcart.params import EnvParams
-from rlcart.physics import CartPoleState
+from rlcart.physics import CartPoleState, state_vector
 from rlcart.sensitivity import _physics, rollout
 
 
@@ -86,9 +86,7 @@ def quadratic_cost(q_diag, r: float, terminal=None) -> Callable:
     q = jnp.asarray(q_diag)
 
     def cost(trajectory: CartPoleState, forces: jax.Array) -> jax.Array:
-        x = jnp.stack(
-            [trajectory.x, trajectory.x_dot, trajectory.theta, trajectory.theta_dot], axis=-1
-        )
+        x = state_vector(trajectory)
         total = jnp.sum(x**2 * q) + r * jnp.sum(forces**2)
         if terminal is not None:
             total = total + x[-1] @ terminal @ x[-1]
