@@ -83,15 +83,19 @@ results = {
     "mpc_alive": float(mpc_alive),
 }
 
-if args.swingup:  # 4. MPC on the swing-up task's own cost, 120-step (2 s) plans.
+if args.swingup:  # 4. MPC on swingup: 75-step (1.25 s) plans, 30 Adam steps per env step.
     venv, params = rlcart.make_vec("swingup", 16)
     _, vstate = venv.reset(jax.random.key(1), params)
 
     def swingup_cost(t, forces):
-        wrapped = t.theta - 2 * jnp.pi * jnp.round(t.theta / (2 * jnp.pi))
-        return jnp.sum(wrapped**2 + 0.1 * t.theta_dot**2 + 0.05 * t.x**2 + 0.1 * t.x_dot**2)
+        # The task's cost with the wrapped theta^2 replaced by 4 (1 - cos theta): smooth
+        # everywhere (the wrap jumps at the bottom) and with a gradient that grows as the
+        # pole rises, which is where the plan has to be right.
+        del forces
+        angle = 4 * (1 - jnp.cos(t.theta))
+        return jnp.sum(angle + 0.1 * t.theta_dot**2 + 0.05 * t.x**2 + 0.1 * t.x_dot**2)
 
-    swing = rlcart.MPC(horizon=120, iterations=20, cost=swingup_cost)
+    swing = rlcart.MPC(horizon=75, iterations=30, learning_rate=0.1, cost=swingup_cost)
 
     @jax.jit
     def episode(env_state):

@@ -36,7 +36,7 @@ def test_control_example():
     # No force sequence at all does better than the linearised least-squares bound (86.5%).
     assert out["open_loop_drop"] < out["unconstrained_linear_bound"] < 0.9
     assert out["mpc_alive"] == 1.0
-    # Swing-up MPC (measured -1398, 81% up): better than doing nothing (about -1950).
+    # Swing-up MPC (measured -712, 16 of 16 up): better than doing nothing (about -1950).
     assert out["swingup_return"] > -1800 and out["swingup_up"] > 0.5
 
 
@@ -56,3 +56,15 @@ def test_robustness_example(tmp_path):
     assert (tmp_path / "grid_randomised.png").is_file() and (
         tmp_path / "grid_nominal.png"
     ).is_file()
+
+
+def test_diagnostics_example():
+    out = _run("diagnostics")
+    weak, actor, lqr = out["too-weak linear"], out["random-init APG actor"], out["LQR"]
+    # Growth follows the closed-loop unstable rate (measured 1.96 against 1.89 1/s) ...
+    assert abs(weak["measured_rate"] - weak["predicted_rate"]) < 0.1 * weak["predicted_rate"]
+    assert actor["measured_rate"] > 0.7 * actor["predicted_rate"] > 0  # 1.75 against 2.20
+    assert actor["grad_norm"]["128"] > 10 * actor["grad_norm"]["8"]
+    # ... and stays bounded under LQR.
+    assert max(lqr["jacobian_norm"].values()) < 20 and lqr["predicted_rate"] < 0
+    assert lqr["grad_norm"]["128"] < 10 * max(lqr["grad_norm"]["32"], 0.1)
