@@ -1,0 +1,225 @@
+"""Learning curves of train.py runs: read their TensorBoard event files, draw one PNG.
+
+A run directory holds one event stream per seed, written by the driver's tensorboardX
+writers: `tensorboard/` when num_seeds == 1, `tensorboard/seed_k/` otherwise (the
+`hparams/` subfolders hold only the final hyperparameter summary and are not read). Every
+scalar is indexed by env steps per seed. The driver logs no time tag, so wall-clock
+seconds are each event's `wall_time` minus the run's first event (the writer opening,
+just after compilation): compile time is not on the axis, and a resumed run's pause is.
+
+The image has two panels side by side, the metric against env steps (left) and against
+wall-clock seconds (right); each run is one line, the mean over its seeds, with a shaded
+band over seeds (min to max, or mean +- one standard deviation) when it has several.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+from tensorboard.backend.event_processing import event_accumulator
+
+from agents.base import require
+
+DEFAULT_METRIC = "eval/return_mean"  # the driver's evaluation return (agents.common.evaluate)
+SPREADS = ("minmax", "std")
+FIGSIZE = (11.0, 4.0)  # inches; the image is FIGSIZE * dpi pixels
+_FORMATS = tuple(sorted(Figure().canvas.get_supported_filetypes()))
+
+
+@dataclasses.dataclass(frozen=True)
+class PlotConfig:
+    """What plot.py draws (configs/plot.yaml)."""
+
+    runs: tuple[str, ...]  # train.py run directories
+    out: str = "curves.png"  # output image; the format follows the suffix
+    labels: tuple[str, ...] = ()  # one legend label per run; (): agent names from config.json
+    metric: str = DEFAULT_METRIC  # scalar tag to plot
+    spread: str = "minmax"  # band over seeds: "minmax" or "std" (mean +- one std)
+    dpi: int = 100  # pixels per inch
+
+    def validate(self, where: str = "") -> None:
+        p = f"{where}." if where else ""
+        require(len(self.runs) >= 1, f"{p}runs", list(self.runs), "at least one run directory")
+        require(len(set(self.runs)) == len(self.runs), f"{p}runs", list(self.runs), "distinct")
+        require(
+            not self.labels or len(self.labels) == len(self.runs),
+            f"{p}labels",
+            list(self.labels),
+            f"one label per run ({len(self.runs)}), or none",
+        )
+        require(
+            len(set(self.labels)) == len(self.labels), f"{p}labels", list(self.labels), "distinct"
+        )
+        require(self.spread in SPREADS, f"{p}spread", self.spread, f"one of {', '.join(SPREADS)}")
+        require(1 <= self.dpi <= 1000, f"{p}dpi", self.dpi, "an integer in [1, 1000]")
+        suffix = Path(self.out).suffix.lower().lstrip(".")
+        require(
+            suffix in _FORMATS,
+            f"{p}out",
+            self.out,
+            f"a file name ending in one of .{', .'.join(_FORMATS)}",
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class Curve:
+    """One run's curve at the env steps that every one of its S seeds logged (N of them).
+
+    steps: [N] int64 env steps per seed, increasing.
+    seconds: [N] float64 wall-clock seconds since each seed's first event, mean over seeds.
+    values: [S, N] float64 the metric of each seed.
+    mean, low, high: [N] float64 the mean over seeds and the band's edges.
+    """
+
+    run_dir: Path
+    metric: str
+    steps: np.ndarray
+    seconds: np.ndarray
+    values: np.ndarray
+    mean: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+    @property
+    def num_seeds(self) -> int:
+        return self.values.shape[0]
+
+
+def event_dirs(run_dir: Path) -> list[Path]:
+    """The run's per-seed event folders, in seed order; ValueError if there are none."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ValueError(f"run directory {str(run_dir)!r} does not exist")
+    base = run_dir / "tensorboard"
+    seeds = [p for p in base.glob("seed_*") if p.name.removeprefix("seed_").isdigit()]
+    seeds.sort(key=lambda p: int(p.name.removeprefix("seed_")))
+    found = [d for d in (seeds or [base]) if any(d.glob("events.out.tfevents.*"))]
+    if not found:
+        raise ValueError(
+            f"run directory {str(run_dir)!r} has no TensorBoard event files; expected "
+            "tensorboard/events.out.tfevents.* or tensorboard/seed_*/events.out.tfevents.* "
+            "(a train.py run directory)"
+        )
+    return found
+
+
+def run_label(run_dir: Path) -> str:
+    """The run's agent name (config.json, else summary.json), else the folder's name."""
+    for name, read in (("config.json", lambda c: c["agent"]["name"]), ("summary.json", None)):
+        path = Path(run_dir) / name
+        try:
+            saved = json.loads(path.read_text())
+            return str(read(saved) if read else saved["agent"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return Path(run_dir).resolve().name
+
+
+def _load(event_dir: Path) -> event_accumulator.EventAccumulator:
+    # size 0 keeps every scalar (the default keeps a reservoir sample of 10,000 per tag).
+    acc = event_accumulator.EventAccumulator(
+        str(event_dir), size_guidance={event_accumulator.SCALARS: 0}
+    )
+    acc.Reload()
+    return acc
+
+
+def read_scalars(event_dir: Path, metric: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(steps [n] int64, seconds since the first event [n], values [n]) of `metric` in one
+    seed's event folder, by increasing step; a step logged twice (a resumed run redoing a
+    chunk) keeps its latest value. ValueError listing the scalar tags if `metric` is absent."""
+    acc = _load(event_dir)
+    tags = sorted(acc.Tags()["scalars"])
+    if metric not in tags:
+        raise ValueError(
+            f"metric={metric!r} is not logged in {str(event_dir)!r}; its scalar tags are: "
+            f"{', '.join(tags) or '(none)'}"
+        )
+    latest = {e.step: e for e in sorted(acc.Scalars(metric), key=lambda e: e.wall_time)}
+    events = [latest[s] for s in sorted(latest)]
+    start = acc.FirstEventTimestamp()
+    steps = np.array([e.step for e in events], dtype=np.int64)
+    seconds = np.array([e.wall_time - start for e in events], dtype=np.float64)
+    return steps, seconds, np.array([e.value for e in events], dtype=np.float64)
+
+
+def _band(values: np.ndarray, spread: str) -> tuple[np.ndarray, np.ndarray]:
+    """values [S, N] -> (low [N], high [N]) over seeds."""
+    if spread == "std":
+        mean, std = values.mean(axis=0), values.std(axis=0)
+        return mean - std, mean + std
+    return values.min(axis=0), values.max(axis=0)
+
+
+def load_curve(run_dir: Path, metric: str, spread: str = "minmax") -> Curve:
+    """`metric` of every seed of `run_dir`, at the steps all seeds logged (a seed skips a
+    step whose value was not finite), with the mean and band over seeds."""
+    dirs = event_dirs(run_dir)
+    per_seed = [read_scalars(d, metric) for d in dirs]
+    common = per_seed[0][0]
+    for steps, _, _ in per_seed[1:]:
+        common = np.intersect1d(common, steps)
+    if common.size == 0:
+        raise ValueError(f"the seeds of {str(run_dir)!r} share no step with {metric!r} logged")
+    rows = [np.isin(steps, common) for steps, _, _ in per_seed]
+    seconds = np.stack([s[r] for (_, s, _), r in zip(per_seed, rows, strict=True)])
+    values = np.stack([v[r] for (_, _, v), r in zip(per_seed, rows, strict=True)])
+    low, high = _band(values, spread)
+    return Curve(
+        Path(run_dir), metric, common, seconds.mean(axis=0), values, values.mean(0), low, high
+    )
+
+
+def _labels(runs: Sequence[str], labels: Sequence[str]) -> list[str]:
+    """The given labels, or agent names, with the run's path added where two coincide."""
+    if labels:
+        return list(labels)
+    names = [run_label(Path(r)) for r in runs]
+    return [f"{n} ({r})" if names.count(n) > 1 else n for n, r in zip(names, runs, strict=True)]
+
+
+def draw(curves: dict[str, Curve], out: Path, spread: str = "minmax", dpi: int = 100) -> None:
+    """Save the two-panel figure (vs env steps, vs wall-clock seconds) of `curves` to `out`."""
+    fig = Figure(figsize=FIGSIZE, layout="constrained")
+    ax_steps, ax_time = fig.subplots(1, 2, sharey=True)
+    metric = next(iter(curves.values())).metric
+    for label, curve in curves.items():
+        seeds = f"{curve.num_seeds} seed{'s' if curve.num_seeds > 1 else ''}"
+        marker = "o" if curve.steps.size <= 40 else None
+        for ax, x in ((ax_steps, curve.steps), (ax_time, curve.seconds)):
+            (line,) = ax.plot(x, curve.mean, marker=marker, ms=3, label=f"{label} ({seeds})")
+            if curve.num_seeds > 1:
+                ax.fill_between(x, curve.low, curve.high, color=line.get_color(), alpha=0.2)
+    band = "min to max" if spread == "minmax" else "mean ± 1 std"
+    fig.suptitle(f"{metric}: mean over seeds, shaded {band}")
+    ax_steps.set(xlabel="env steps (per seed)", ylabel=metric)
+    ax_time.set(xlabel="wall-clock seconds since the run's first event (after compiling)")
+    for ax in (ax_steps, ax_time):
+        ax.set_xlim(left=0)
+        ax.grid(alpha=0.3)
+    ax_steps.legend(loc="best", fontsize="small")
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+
+
+def plot_runs(config: PlotConfig) -> dict[str, Curve]:
+    """Check every run, read its curves, draw them to `config.out`; label -> Curve.
+
+    All run directories are checked for event files before any is read, and every run's
+    metric is read before anything is drawn; bad input raises ValueError.
+    """
+    config.validate()
+    for run in config.runs:
+        event_dirs(Path(run))
+    labels = _labels(config.runs, config.labels)
+    curves = {
+        label: load_curve(Path(run), config.metric, config.spread)
+        for label, run in zip(labels, config.runs, strict=True)
+    }
+    draw(curves, Path(config.out), config.spread, config.dpi)
+    return curves
