@@ -141,6 +141,29 @@ def evaluate(venv: rlcart.VecEnv, env_params, act, policy_params, key: jax.Array
     }
 
 
+def record_episode(env: rlcart.Env, env_params, act, policy_params, key: jax.Array):
+    """One deterministic episode from the reset distribution of `key`, for rendering.
+
+    Returns (states, forces, length): an EnvState of [max_steps + 1] (the start, then each
+    step's state, frozen after termination), forces [max_steps] in newtons (0 after
+    termination) and the episode's length in steps.
+    """
+    _, state = env.reset(key, env_params)
+
+    def one_step(carry, _):
+        state, alive = carry
+        action = act(policy_params, env.observation(state)[None], key, True)[0]
+        force = env.task.force(env_params, jnp.reshape(action, ()))
+        nxt, _, terminated, _ = env.transition(state, action, env_params)
+        nxt = jax.tree.map(lambda new, old: jnp.where(alive, new, old), nxt, state)
+        return (nxt, alive & ~terminated), (nxt, jnp.where(alive, force, 0.0), alive)
+
+    carry = (state, jnp.ones((), bool))
+    _, (states, forces, alive) = jax.lax.scan(one_step, carry, None, length=env_params.max_steps)
+    states = jax.tree.map(lambda first, rest: jnp.concatenate([first[None], rest]), state, states)
+    return states, forces, alive.sum()
+
+
 def quadratic_cost(
     venv: rlcart.VecEnv,
     env_params,

@@ -25,6 +25,7 @@ import rlcart
 from agents import checkpoint
 from agents.base import AgentSpec, require
 from agents.common import evaluate
+from agents.video import episode_frames, episode_recorder, image_strip, write_video
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +49,7 @@ class TrainConfig:
     stop_when_solved: bool = False  # end the run at the first solved evaluation
     progress: bool = True  # show a progress bar
     diagnose_horizons: tuple[int, ...] = ()  # log gradient diagnostics at these horizons
+    video_every: int = 0  # evaluations between rollout videos (TensorBoard + videos/); 0: none
 
     def validate(self, where: str = "") -> None:
         p = f"{where}." if where else ""
@@ -59,6 +61,7 @@ class TrainConfig:
             ("eval_every", 1),
             ("eval_envs", 1),
             ("checkpoint_every", 0),
+            ("video_every", 0),
         ):
             value = getattr(self, name)
             require(value >= minimum, f"{p}{name}", value, f"an integer >= {minimum}")
@@ -181,11 +184,25 @@ class _Tracker:
                     if np.isfinite(value):
                         writer.add_scalar(prefix + name, float(value), int(step))
 
+    def image(self, tag: str, image: np.ndarray, step: int):
+        """An [H, W, 3] uint8 image in seed 0's log."""
+        self.writers[0].add_image(tag, image, int(step), dataformats="HWC")
+
     def close(self, hparams: dict, final: dict[str, np.ndarray]):
         for k, writer in enumerate(self.writers):
             metrics = {f"hparam/{n}": float(np.asarray(v)[k]) for n, v in final.items()}
             writer.add_hparams(hparams, metrics, name="hparams")
             writer.close()
+
+
+def _log_rollout(record, trainer: Trainer, tracker: _Tracker, state, key, run_dir: Path, step):
+    """Seed 0's deterministic episode (`record`: agents.video.episode_recorder): an image
+    strip in TensorBoard (eval/rollout) and a GIF in run_dir/videos/."""
+    policy = _squeeze(trainer.agent.policy_params(state))
+    states, forces, length = record(policy, jax.random.fold_in(key, step))
+    frames = episode_frames(trainer.env_params, states, forces, length)
+    tracker.image("eval/rollout", image_strip(frames[:, ::2, ::2]), step)
+    write_video(frames, run_dir / "videos" / f"step_{step:012d}.gif", trainer.env_params)
 
 
 def _compile_all(trainer: Trainer, seed_keys, eval_keys):
@@ -227,6 +244,9 @@ def train(
         elapsed_before = meta.get("elapsed_s", 0.0)
 
     diagnose = trainer.diagnostics_fn() if config.diagnose_horizons else None
+    record = None
+    if config.video_every:
+        record = episode_recorder(trainer.venv.env, trainer.env_params, trainer.agent.act)
     tracker = _Tracker(run_dir, config.num_seeds)
     tracker.scalars(
         {"compile_s": np.full((config.num_seeds, 1), compile_s)},
@@ -242,7 +262,7 @@ def train(
         disable=not config.progress,
         dynamic_ncols=True,
     )
-    solved_at, final_eval, last_chunk = None, None, first_chunk - 1
+    solved_at, final_eval, last_chunk, evaluations = None, None, first_chunk - 1, 0
     train_s = 0.0
     for c in range(first_chunk, trainer.num_chunks):
         t0 = time.perf_counter()
@@ -270,6 +290,9 @@ def train(
                 )
             )
             tracker.scalars({k: v[:, None] for k, v in final_eval.items()}, steps[-1:], "eval/")
+            evaluations += 1
+            if config.video_every and evaluations % config.video_every == 0:
+                _log_rollout(record, trainer, tracker, state, seed_keys[0], run_dir, env_steps_done)
             if diagnose is not None:
                 diag = jax.device_get(diagnose(state, jax.random.fold_in(seed_keys[0], c)))
                 tracker.scalars(

@@ -19,6 +19,7 @@ resume: false           # continue from run_dir's last checkpoint
 stop_when_solved: false # end at the first evaluation that meets env.solved_*
 progress: true          # progress bar
 diagnose_horizons: []   # e.g. [8,32,128]: log gradient diagnostics (diagnostics/) at each eval
+video_every: 0          # every k-th eval: seed 0 episode strip (eval/rollout) + videos/*.gif
 run_dir: runs/${now:%Y-%m-%d_%H-%M-%S}_${hydra:runtime.choices.agent}_${hydra:runtime.choices.env}
 
 hydra:

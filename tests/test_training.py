@@ -295,3 +295,57 @@ def test_robustness_grid_rejects_unknown_fields():
         )
     with pytest.raises(ValueError, match=r"expected two fields"):
         robustness_grid(trainer, None, {"pole_mass": [0.1]}, jax.random.key(0))
+
+
+def test_evaluate_renders_the_trained_policy(apg_run):
+    """evaluate.py render=true: one episode of the trained policy as a GIF at the env's real
+    time (balance's 100 steps/s played as every 2nd state at 50 fps) and as an MP4."""
+    import imageio.v3 as iio
+    from PIL import Image
+
+    import evaluate
+
+    run_dir, _ = apg_run
+    result = evaluate.evaluate_run(run_dir, eval_envs=64, render=True)
+    gif = Path(result["videos"][0])
+    assert gif.name == "balance_seed0.gif"
+    with Image.open(gif) as image:
+        frames = image.n_frames  # the start + 500 steps of a balanced episode, every 2nd
+        durations = []
+        for k in range(frames):
+            image.seek(k)
+            durations.append(image.info["duration"])
+    assert frames == 251 and sum(durations) == pytest.approx(5020, abs=10)
+    result = evaluate.evaluate_run(run_dir, eval_envs=64, render=True, video_format="mp4")
+    mp4 = Path(result["videos"][0])
+    assert iio.imread(mp4, plugin="FFMPEG").shape == (501, 320, 480, 3)
+    assert iio.immeta(mp4, plugin="FFMPEG")["fps"] == pytest.approx(100)
+    with pytest.raises(ValueError, match=r"video_format='avi' is invalid; expected one of"):
+        evaluate.evaluate_run(run_dir, render=True, video_format="avi")
+
+
+def test_rollout_video_logged_every_video_every_evaluations(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    train.run(
+        _cfg(
+            "agent=apg",
+            "num_envs=16",
+            "agent.horizon=10",
+            "total_steps=640",
+            "log_every=1",
+            "eval_envs=16",
+            "eval_every=1",
+            "video_every=2",
+        ),
+        tmp_path,
+    )
+    acc = EventAccumulator(str(tmp_path / "tensorboard"), size_guidance={"images": 0})
+    acc.Reload()
+    strips = acc.Images("eval/rollout")
+    assert [s.step for s in strips] == [320, 640]  # 4 evaluations, every 2nd one
+    assert strips[0].width == 8 * 240 and strips[0].height == 160
+    assert sorted(p.name for p in (tmp_path / "videos").glob("*.gif")) == [
+        "step_000000000320.gif",
+        "step_000000000640.gif",
+    ]
