@@ -41,6 +41,7 @@ class PlotConfig:
     metric: str = DEFAULT_METRIC  # scalar tag to plot
     spread: str = "minmax"  # band over seeds: "minmax" or "std" (mean +- one std)
     dpi: int = 100  # pixels per inch
+    log_steps: bool = False  # env steps on a log axis (agents whose budgets differ 10x)
 
     def validate(self, where: str = "") -> None:
         p = f"{where}." if where else ""
@@ -183,7 +184,13 @@ def _labels(runs: Sequence[str], labels: Sequence[str]) -> list[str]:
     return [f"{n} ({r})" if names.count(n) > 1 else n for n, r in zip(names, runs, strict=True)]
 
 
-def draw(curves: dict[str, Curve], out: Path, spread: str = "minmax", dpi: int = 100) -> None:
+def draw(
+    curves: dict[str, Curve],
+    out: Path,
+    spread: str = "minmax",
+    dpi: int = 100,
+    log_steps: bool = False,
+) -> None:
     """Save the two-panel figure (vs env steps, vs wall-clock seconds) of `curves` to `out`."""
     fig = Figure(figsize=FIGSIZE, layout="constrained")
     ax_steps, ax_time = fig.subplots(1, 2, sharey=True)
@@ -200,8 +207,12 @@ def draw(curves: dict[str, Curve], out: Path, spread: str = "minmax", dpi: int =
     ax_steps.set(xlabel="env steps (per seed)", ylabel=metric)
     ax_time.set(xlabel="wall-clock seconds since the run's first event (after compiling)")
     for ax in (ax_steps, ax_time):
-        ax.set_xlim(left=0)
         ax.grid(alpha=0.3)
+    ax_time.set_xlim(left=0)
+    if log_steps:
+        ax_steps.set_xscale("log")
+    else:
+        ax_steps.set_xlim(left=0)
     ax_steps.legend(loc="best", fontsize="small")
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=dpi)
@@ -221,5 +232,5 @@ def plot_runs(config: PlotConfig) -> dict[str, Curve]:
         label: load_curve(Path(run), config.metric, config.spread)
         for label, run in zip(labels, config.runs, strict=True)
     }
-    draw(curves, Path(config.out), config.spread, config.dpi)
+    draw(curves, Path(config.out), config.spread, config.dpi, config.log_steps)
     return curves

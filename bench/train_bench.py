@@ -10,6 +10,11 @@ Medians over `--seeds`. PureJaxRL's figure is the reference measured on this mac
 (REFERENCES.md: its default PPO on gymnax CartPole-v1, 4.9 s compile + 3.4 s run).
 
     python bench/train_bench.py [--seeds 0 1 2]
+    python bench/train_bench.py --runs --figure docs/media/balance_apg_vs_ppo.png
+
+`--figure` also trains APG and PPO on balance with the same settings, three seeds each
+(vmapped in one process, `num_seeds=3`) and without stopping at the solved threshold, and
+draws their evaluation curves with plot.py's library (agents/plotting.py).
 """
 
 from __future__ import annotations
@@ -77,9 +82,14 @@ def _median(rows, key):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--runs", nargs="+", default=list(RUNS))
+    parser.add_argument("--runs", nargs="*", default=list(RUNS))
     parser.add_argument("--out", default="bench/results/train_bench.json")
+    parser.add_argument("--figure", help="also save the APG-against-PPO learning curves here")
     args = parser.parse_args()
+    if args.figure:
+        learning_curves(Path(args.figure))
+    if not args.runs:
+        return
 
     results = {}
     for name in args.runs:
@@ -120,6 +130,24 @@ def main() -> None:
             indent=2,
         )
     )
+    print(f"wrote {out}")
+
+
+def learning_curves(out: Path) -> None:
+    """APG and PPO on balance, 3 seeds each, the full budget; their curves to `out`."""
+    from agents.plotting import PlotConfig, plot_runs
+
+    with tempfile.TemporaryDirectory() as tmp:
+        dirs = []
+        for name in ("apg_balance", "ppo_balance"):
+            run_dir = Path(tmp) / name
+            cmd = [sys.executable, str(ROOT / "train.py"), *RUNS[name], "num_seeds=3"]
+            cmd += ["stop_when_solved=false", "progress=false", f"run_dir={run_dir}"]
+            subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
+            dirs.append(str(run_dir))
+        config = PlotConfig(tuple(dirs), str(out), labels=("APG", "PPO"), log_steps=True)
+        for label, curve in plot_runs(config).items():
+            print(f"{label}: eval return {curve.mean[-1]:.1f} at {curve.steps[-1]:,} steps")
     print(f"wrote {out}")
 
 

@@ -8,6 +8,7 @@ labels: []               # one legend label per run, e.g. [APG,PPO]; []: agent n
 metric: eval/return_mean # scalar tag to plot, e.g. train/episode_return, eval/success
 spread: minmax           # band over seeds: minmax (min to max) or std (mean +- one std)
 dpi: 100                 # pixels per inch; the image is 11 x 4 inches
+log_steps: false         # env steps on a log axis (for agents whose budgets differ 10x)
 
 defaults:
   - _self_
