@@ -48,3 +48,7 @@ __all__ = [
     "use_cpu_cores",
     "validate",
 ]
+
+from rlcart.gym_adapter import register_gymnasium_envs  # noqa: E402
+
+register_gymnasium_envs()  # gymnasium.make("rlcart/CartPole-v1"), "rlcart/Balance-v0", ...

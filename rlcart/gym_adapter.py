@@ -1,0 +1,537 @@
+"""Gymnasium adapters: rlcart's tasks as a `gymnasium.Env` and a `gymnasium.vector.VectorEnv`.
+
+    register_gymnasium_envs()  # idempotent; `import rlcart` calls it
+    env = gymnasium.make("rlcart/CartPole-v1")                   # GymEnv
+    env = gymnasium.make("rlcart/Balance-v0", pole_mass=0.2)      # EnvParams overrides
+    envs = gymnasium.make_vec("rlcart/CartPole-v1", num_envs=64)  # GymVectorEnv
+
+| id                   | task          | action space              | observation [size]         |
+|----------------------|---------------|---------------------------|----------------------------|
+| `rlcart/CartPole-v1` | `cartpole_v1` | Discrete(2)               | x, x_dot, theta, theta_dot |
+| `rlcart/Balance-v0`  | `balance`     | Box(-1, 1, (1,), float32) | x, x_dot, theta, theta_dot |
+| `rlcart/SwingUp-v0`  | `swingup`     | Box(-1, 1, (1,), float32) | x, x_dot, sin, cos, theta_dot |
+
+`GymEnv` takes one jitted transition per `step`. Its `reset` draws the start from
+Gymnasium's `self.np_random`: tasks with Gymnasium CartPole's start distribution draw it
+exactly as `CartPoleEnv.reset` does, so `rlcart/CartPole-v1` reproduces Gymnasium's
+`CartPole-v1` for the same seed and actions (to round-off with x64 enabled; float32 by
+default). Other tasks draw a JAX key from `np_random` and use the task's sampler.
+
+`GymVectorEnv` steps all N envs with one jitted, vmapped `Env.step`, which auto-resets in
+the same step (`AutoresetMode.SAME_STEP`, see the class).
+
+Episodes end as Gymnasium defines: `terminated` when the task's termination holds,
+`truncated` when `params.max_steps` steps have been taken (500 for CartPole-v1, the step
+at which Gymnasium's TimeLimit truncates). The env truncates itself, so the ids register
+no `max_episode_steps`: change the length with `max_steps=...`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from gymnasium import logger, spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from rlcart.env import Env, EnvState, Task
+from rlcart.params import EnvParams
+from rlcart.physics import state_vector
+from rlcart.tasks import CARTPOLE_V1, make
+
+ENV_IDS: dict[str, str] = {
+    "rlcart/CartPole-v1": "cartpole_v1",
+    "rlcart/Balance-v0": "balance",
+    "rlcart/SwingUp-v0": "swingup",
+}
+RENDER_MODES = ("rgb_array",)
+_REWARD_THRESHOLDS = {"rlcart/CartPole-v1": 475.0}  # Gymnasium's CartPole-v1 value
+_SEED_LIMIT = 2**32
+
+
+def register_gymnasium_envs() -> tuple[str, ...]:
+    """Register the ids in `ENV_IDS` with Gymnasium (`make` and `make_vec`); ids already in
+    `gymnasium.registry` are left alone. Returns the ids this call registered."""
+    added = []
+    for env_id, task in ENV_IDS.items():
+        if env_id in gymnasium.registry:
+            continue
+        gymnasium.register(
+            id=env_id,
+            entry_point="rlcart.gym_adapter:GymEnv",
+            vector_entry_point="rlcart.gym_adapter:GymVectorEnv",
+            kwargs={"task": task},
+            reward_threshold=_REWARD_THRESHOLDS.get(env_id),
+        )
+        added.append(env_id)
+    return tuple(added)
+
+
+# --- spaces ---------------------------------------------------------------------------
+
+
+def _limit_high(params: EnvParams) -> list[float]:
+    # Twice the termination limits, as Gymnasium's CartPole: the observation an episode
+    # ends on lies past the limit but still inside the space.
+    x_limit = float(np.max(params.x_limit))
+    theta_limit = float(np.max(params.theta_limit))
+    return [2 * x_limit, np.inf, 2 * theta_limit, np.inf]
+
+
+def _swingup_high(params: EnvParams) -> list[float]:
+    # The track's walls are soft (the cart can pass x_limit), so x is unbounded.
+    del params
+    return [np.inf, np.inf, 1.0, 1.0, np.inf]
+
+
+_OBS_HIGH: dict[str, Callable[[EnvParams], list[float]]] = {
+    "cartpole_v1": _limit_high,
+    "balance": _limit_high,
+    "swingup": _swingup_high,
+}
+
+
+def observation_space(task: Task, params: EnvParams) -> spaces.Box:
+    """Box [obs_size] float32, symmetric; unbounded (inf) where the task sets no bound
+    (every component of a task this module does not know)."""
+    bound = _OBS_HIGH.get(task.name)
+    high = np.array(bound(params) if bound else [np.inf] * task.obs_size, np.float32)
+    return spaces.Box(-high, high, dtype=np.float32)
+
+
+def action_space(task: Task) -> spaces.Space:
+    """Discrete(num_actions) for a discrete task, else Box(-1, 1, (1,), float32)."""
+    if task.num_actions > 0:
+        return spaces.Discrete(task.num_actions)
+    return spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+
+def _short(value: Any) -> str:
+    if isinstance(value, np.ndarray):
+        return f"array({np.array2string(value, threshold=8)}, dtype={value.dtype})"
+    return repr(value)
+
+
+def as_action(space: spaces.Space, action: Any) -> np.ndarray:
+    """`action` as the array the jitted step takes: int32 for Discrete/MultiDiscrete spaces
+    (shape () or [N]), float32 for Box spaces ([1] or [N, 1]). A Box action of any real
+    dtype is accepted if its float32 value is in the space. ValueError if it is not in
+    `space`."""
+    if isinstance(space, (spaces.Discrete, spaces.MultiDiscrete)):
+        if space.contains(action):
+            return np.asarray(action, np.int32)
+    elif np.asarray(action).dtype.kind in "biuf":
+        cast = np.asarray(action, np.float32)
+        if space.contains(cast):
+            return cast
+    raise ValueError(f"action {_short(action)} is not in the action space {space}")
+
+
+# --- reset distributions drawn on the host ----------------------------------------------
+
+
+def gymnasium_cartpole_start(np_random: np.random.Generator) -> np.ndarray:
+    """[4] float64 start [x, x_dot, theta, theta_dot], drawn exactly as Gymnasium's
+    `CartPoleEnv.reset` draws it: one `uniform(-0.05, 0.05, size=(4,))` call."""
+    return np_random.uniform(low=-0.05, high=0.05, size=(4,))
+
+
+# Tasks whose JAX sampler is Gymnasium CartPole's distribution (cartpole_v1, balance)
+# draw their starts from `np_random` on the host, so seeds give Gymnasium's own starts.
+_HOST_STARTS: dict[Callable, Callable[[np.random.Generator], np.ndarray]] = {
+    CARTPOLE_V1.sample_start: gymnasium_cartpole_start
+}
+
+
+def _key_from(np_random: np.random.Generator) -> jax.Array:
+    """A JAX PRNG key drawn from a numpy generator."""
+    return jax.random.key(int(np_random.integers(_SEED_LIMIT)))
+
+
+# --- jitted functions, compiled once per task and parameter structure -----------------
+#
+# A jitted call costs a few microseconds per argument buffer, more than the cart-pole step
+# itself, so the adapters pass the state and the parameters packed: the physical state as
+# one [4] (or [N, 4]) array and every float field of EnvParams stacked in one [k] (or
+# [N, k]) array, and each step returns one array to copy to the host.
+
+
+def _flatten_params(params: EnvParams) -> tuple[jax.Array, Any]:
+    """(values, treedef): the leaves of `params` as floats stacked on the last axis, [k], or
+    [N, k] when some leaf is per env [N]; `_unflatten_params` inverts it inside `jit`."""
+    leaves, treedef = jax.tree.flatten(params)
+    leaves = [jnp.asarray(leaf, float) for leaf in leaves]
+    shape = jnp.broadcast_shapes(*(leaf.shape for leaf in leaves))
+    return jnp.stack([jnp.broadcast_to(leaf, shape) for leaf in leaves], axis=-1), treedef
+
+
+def _unflatten_params(values: jax.Array, treedef: Any) -> EnvParams:
+    """EnvParams from one env's `values` [k]."""
+    return jax.tree.unflatten(treedef, [values[i] for i in range(values.shape[-1])])
+
+
+def _env_state(x: jax.Array, time: jax.Array) -> EnvState:
+    """EnvState from [..., 4] physical states and [...] step counts."""
+    return EnvState(x[..., 0], x[..., 1], x[..., 2], x[..., 3], time)
+
+
+class _SingleFns(NamedTuple):
+    start: Callable  # (x [4], values [k]) -> obs [obs_size]
+    reset: Callable  # (key, values) -> (obs, x [4], time)
+    # (x, time, action, values) -> (x, time, [obs..., reward, terminated, truncated, force])
+    step: Callable
+
+
+class _VecFns(NamedTuple):
+    reset: Callable  # (key_data [N, ...], episodes [N], values) -> (obs [N, obs], _VecState)
+    # (state, actions, values) -> (state, [N, obs, final obs, reward, term, trunc, force])
+    step: Callable
+
+
+_CACHE: dict[tuple, tuple[Task, NamedTuple]] = {}
+
+
+def _cached(build: Callable[[Env, Any], NamedTuple], env: Env, treedef: Any) -> NamedTuple:
+    """`build(env, treedef)`, once per task object and parameter structure: new envs of a
+    task reuse its compiled steps."""
+    key = (build.__name__, id(env.task), treedef)
+    entry = _CACHE.get(key)
+    if entry is None or entry[0] is not env.task:
+        entry = _CACHE[key] = (env.task, build(env, treedef))
+    return entry[1]
+
+
+def _single_fns(env: Env, treedef: Any) -> _SingleFns:
+    def start(x, values):
+        del values
+        return env.observation(_env_state(x, jnp.int32(0)))
+
+    def reset(key, values):
+        obs, state = env.reset(key, _unflatten_params(values, treedef))
+        return obs, state_vector(state), state.time
+
+    def step(x, time, action, values):
+        params = _unflatten_params(values, treedef)
+        state, reward, terminated, truncated = env.transition(_env_state(x, time), action, params)
+        force = env.task.force(params, jnp.reshape(action, ()))
+        obs = env.observation(state)
+        rest = jnp.stack([reward, terminated, truncated, force]).astype(obs.dtype)
+        return state_vector(state), state.time, jnp.concatenate([obs, rest])
+
+    return _SingleFns(jax.jit(start), jax.jit(reset), jax.jit(step))
+
+
+@struct.dataclass
+class _VecState:
+    """N envs: `x` [N, 4] physical states, `time` [N] steps into the episode; `key_data`
+    [N, ...] uint32, the raw data of one PRNG key per env (a typed key array costs a
+    Python-side check on every call); `episodes` [N] int32, the current episode's number in
+    each env's stream (episode k starts from fold_in(key[i], k))."""
+
+    x: jax.Array
+    time: jax.Array
+    key_data: jax.Array
+    episodes: jax.Array
+
+    @property
+    def env(self) -> EnvState:
+        return _env_state(self.x, self.time)
+
+
+def _vec_fns(env: Env, treedef: Any) -> _VecFns:
+    def params_axis(values):
+        return 0 if values.ndim == 2 else None  # per-env or shared parameters
+
+    def reset(key_data, episodes, values):
+        def one(key, values):
+            return env.reset(key, _unflatten_params(values, treedef))
+
+        keys = jax.random.wrap_key_data(key_data)
+        start_keys = jax.vmap(jax.random.fold_in)(keys, episodes)
+        obs, state = jax.vmap(one, in_axes=(0, params_axis(values)))(start_keys, values)
+        return obs, _VecState(state_vector(state), state.time, key_data, episodes)
+
+    def step(state, actions, values):
+        def one(key, x, time, action, values):
+            params = _unflatten_params(values, treedef)
+            obs, s, reward, term, trunc, info = env.step(key, _env_state(x, time), action, params)
+            force = env.task.force(params, jnp.reshape(action, ()))
+            rest = jnp.stack([reward, term, trunc, force]).astype(obs.dtype)
+            return state_vector(s), s.time, jnp.concatenate([obs, info["final_obs"], rest])
+
+        keys = jax.random.wrap_key_data(state.key_data)
+        reset_keys = jax.vmap(jax.random.fold_in)(keys, state.episodes + 1)
+        axes = (0, 0, 0, 0, params_axis(values))
+        x, time, out = jax.vmap(one, in_axes=axes)(reset_keys, state.x, state.time, actions, values)
+        done = out[:, -3] + out[:, -2] > 0
+        return state.replace(x=x, time=time, episodes=state.episodes + done), out
+
+    return _VecFns(jax.jit(reset), jax.jit(step))
+
+
+def _render(params: EnvParams, state: EnvState, force) -> np.ndarray:
+    """[*batch, 400, 600, 3] uint8 frames of `state` under `force` (newtons, [*batch]),
+    labelled with the step count; rlcart.render is imported on first use."""
+    from rlcart.render import render
+
+    return render(params, state, force=force)
+
+
+def _check_render_mode(render_mode: str | None) -> None:
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ValueError(
+            f"render_mode={render_mode!r} is not supported; accepted render modes: None, "
+            f"{', '.join(repr(m) for m in RENDER_MODES)}"
+        )
+
+
+def _check_no_options(options: dict | None) -> None:
+    if options:
+        raise ValueError(f"reset options are not supported; got {sorted(options)}")
+
+
+# --- the single env ---------------------------------------------------------------------
+
+
+class GymEnv(gymnasium.Env):
+    """One rlcart task as a `gymnasium.Env`, one jitted transition per `step`.
+
+    Args:
+      task: the rlcart task name ("cartpole_v1", "balance", "swingup" or a registered one).
+      render_mode: None or "rgb_array" (`render()` -> [400, 600, 3] uint8).
+      params: base `EnvParams` (default: the task's); `**overrides` replace its fields, as
+        in `rlcart.make` (ValueError naming an unknown field).
+
+    Observations are [obs_size] float32 numpy arrays, rewards Python floats; `state` is the
+    current `EnvState` of JAX scalars (float64 when x64 is enabled), None before `reset`.
+    """
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 50}
+
+    def __init__(
+        self,
+        task: str = "cartpole_v1",
+        render_mode: str | None = None,
+        params: EnvParams | None = None,
+        **overrides,
+    ):
+        _check_render_mode(render_mode)
+        self.env, self.params = make(task, params, **overrides)
+        self._values, treedef = _flatten_params(self.params)
+        if self._values.ndim != 1:
+            raise ValueError("GymEnv takes shared parameters; per-env ones need GymVectorEnv")
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / float(self.params.dt)}
+        self.observation_space = observation_space(self.env.task, self.params)
+        self.action_space = action_space(self.env.task)
+        self._fns = _cached(_single_fns, self.env, treedef)
+        self._host_start = _HOST_STARTS.get(self.env.task.sample_start)
+        self._x = self._time = None  # physical state [4] and step count, on the device
+        self._force, self._ended = 0.0, False
+
+    @property
+    def state(self) -> EnvState | None:
+        return None if self._x is None else _env_state(self._x, self._time)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict | None = None
+    ) -> tuple[np.ndarray, dict]:
+        """(obs [obs_size] float32, {}) of a new episode; `seed` reseeds `np_random`."""
+        _check_no_options(options)
+        super().reset(seed=seed)
+        if self._host_start is not None:
+            self._x, self._time = jnp.asarray(self._host_start(self.np_random)), jnp.int32(0)
+            obs = self._fns.start(self._x, self._values)
+        else:
+            key = _key_from(self.np_random)
+            obs, self._x, self._time = self._fns.reset(key, self._values)
+        self._force, self._ended = 0.0, False
+        return np.array(obs, np.float32), {}
+
+    def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """(obs [obs_size] float32, reward, terminated, truncated, {}) after one step."""
+        if self._x is None:
+            raise gymnasium.error.ResetNeeded("call reset() before step()")
+        action = as_action(self.action_space, action)
+        if self._ended:
+            logger.warn(
+                "step() called after the episode ended (terminated or truncated); "
+                "call reset(): the physics goes on but the episode is over"
+            )
+        self._x, self._time, out = self._fns.step(self._x, self._time, action, self._values)
+        out, n = np.asarray(out), self.env.obs_size
+        reward, terminated, truncated, self._force = out[n:].tolist()
+        self._ended = bool(terminated or truncated)
+        return out[:n].astype(np.float32), reward, bool(terminated), bool(truncated), {}
+
+    def render(self) -> np.ndarray | None:
+        """[400, 600, 3] uint8 frame of the current state (None without a render mode)."""
+        if self.render_mode is None:
+            logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        if self._x is None:
+            raise gymnasium.error.ResetNeeded("call reset() before render()")
+        return _render(self.params, self.state, self._force)
+
+
+# --- the vector env ---------------------------------------------------------------------
+
+
+def _check_seed(seed: Any, what: str) -> int | None:
+    if seed is None:
+        return None
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        if 0 <= seed < _SEED_LIMIT:
+            return int(seed)
+    raise ValueError(f"{what}={seed!r} is invalid; expected None or an integer in [0, 2**32)")
+
+
+def _per_env_seeds(seed: int | Sequence[int | None] | None, num_envs: int) -> list[int | None]:
+    """One seed (or None: not reseeded) per env: `seed` + i for an int, as SyncVectorEnv."""
+    if seed is None:
+        return [None] * num_envs
+    if isinstance(seed, (int, np.integer)):
+        _check_seed(seed, "seed")
+        return [_check_seed(seed + i, f"seed + {i}") for i in range(num_envs)]
+    seeds = list(seed)
+    if len(seeds) != num_envs:
+        raise ValueError(f"seed has {len(seeds)} entries; expected num_envs={num_envs}")
+    return [_check_seed(s, f"seed[{i}]") for i, s in enumerate(seeds)]
+
+
+def _final_infos(done: np.ndarray, final_obs: np.ndarray) -> dict:
+    """SyncVectorEnv's SAME_STEP infos for the envs that finished (`done` [N] bool), from
+    the observations the episodes ended on (`final_obs` [N, obs_size])."""
+    if not done.any():
+        return {}
+    final = np.full(done.shape[0], None, dtype=object)
+    index = np.flatnonzero(done)
+    for i, row in zip(index.tolist(), final_obs[index].astype(np.float32), strict=True):
+        final[i] = row
+    return {"final_obs": final, "_final_obs": done, "final_info": {}, "_final_info": done.copy()}
+
+
+class GymVectorEnv(VectorEnv):
+    """`num_envs` copies of an rlcart task as a `gymnasium.vector.VectorEnv`, all stepped by
+    one jitted, vmapped `Env.step`.
+
+    Autoreset: `AutoresetMode.SAME_STEP`, the functional env's own. An env that terminates
+    or truncates is reset within the same `step`: the returned observation is its new
+    episode's first; reward, terminated and truncated are the finished episode's last. As in
+    Gymnasium's SyncVectorEnv in SAME_STEP mode, `infos` then holds "final_obs" (object
+    array [N]: the [obs_size] float32 observation the episode ended on, None for envs that
+    did not finish), "_final_obs" (bool [N] mask), "final_info" ({}) and "_final_info";
+    on a step where no env finished, `infos` is {}.
+
+    Seeding: `reset(seed=s)` seeds env i with s + i (as SyncVectorEnv does);
+    `reset(seed=[s_0, ..., s_{N-1}])` seeds each env, None leaving that env unseeded.
+    Env i's k-th episode since its seed starts from fold_in(key(s_i), k), so its starts
+    depend only on its own seed, not on N or on when it or other envs reset.
+    `reset()` starts a new episode in every env from its own stream (random seeds, drawn
+    from `np_random`, for envs never seeded).
+
+    Spaces: `single_observation_space` is `GymEnv`'s, `observation_space` it batched
+    ([N, obs_size] float32); `single_action_space` Discrete(2) or Box(-1, 1, (1,)),
+    `action_space` MultiDiscrete([2] * N) or Box(-1, 1, (N, 1)). Rewards are [N] float32,
+    terminations and truncations [N] bool. Params may be per env (leaves [N], e.g. from
+    `rlcart.randomize`); the observation bounds then cover every env.
+
+    Render: with render_mode="rgb_array", `render()` returns a tuple of N frames
+    [400, 600, 3] uint8.
+    """
+
+    metadata = {
+        "render_modes": list(RENDER_MODES),
+        "render_fps": 50,
+        "autoreset_mode": AutoresetMode.SAME_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        task: str = "cartpole_v1",
+        render_mode: str | None = None,
+        params: EnvParams | None = None,
+        max_episode_steps: int | None = None,
+        **overrides,
+    ):
+        """As `GymEnv`; `max_episode_steps` (the name Gymnasium's vector envs take) is an
+        alias of the `max_steps` override."""
+        if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ValueError(f"num_envs={num_envs!r} is invalid; expected an integer >= 1")
+        _check_render_mode(render_mode)
+        if max_episode_steps is not None:
+            overrides["max_steps"] = max_episode_steps
+        self.env, self.params = make(task, params, **overrides)
+        self._values, treedef = _flatten_params(self.params)
+        if self._values.ndim == 2 and self._values.shape[0] != num_envs:
+            raise ValueError(
+                f"per-env params have {self._values.shape[0]} rows; expected num_envs={num_envs}"
+            )
+        self.num_envs = num_envs
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / float(np.max(self.params.dt))}
+        self.single_observation_space = observation_space(self.env.task, self.params)
+        self.single_action_space = action_space(self.env.task)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self._fns = _cached(_vec_fns, self.env, treedef)
+        self.state: _VecState | None = None
+        self._force = np.zeros(num_envs)
+
+    def _streams(self, seeds: list[int | None]) -> tuple[jax.Array, jax.Array]:
+        """(key data [N, ...], episode numbers [N]) for the episodes a reset starts: seeded
+        envs restart their stream at 0, the others go on to their next episode."""
+        if self.state is None:  # never reset: draw seeds for the unseeded envs
+            seeds = [int(self.np_random.integers(_SEED_LIMIT)) if s is None else s for s in seeds]
+        reseed = np.array([s is not None for s in seeds])
+        keys = jax.vmap(jax.random.key)(np.array([s or 0 for s in seeds], np.uint32))
+        key_data, episodes = jax.random.key_data(keys), jnp.zeros(self.num_envs, jnp.int32)
+        if not reseed.all():
+            old = self.state
+            key_data = jnp.where(reseed[:, None], key_data, old.key_data)
+            episodes = jnp.where(reseed, 0, old.episodes + 1)
+        return key_data, episodes
+
+    def reset(
+        self,
+        *,
+        seed: int | Sequence[int | None] | None = None,
+        options: dict | None = None,
+    ) -> tuple[np.ndarray, dict]:
+        """(obs [N, obs_size] float32, {}) of N new episodes; see the class for `seed`."""
+        _check_no_options(options)
+        seeds = _per_env_seeds(seed, self.num_envs)
+        if isinstance(seed, (int, np.integer)):
+            super().reset(seed=int(seed))
+        obs, self.state = self._fns.reset(*self._streams(seeds), self._values)
+        self._force = np.zeros(self.num_envs)
+        return np.array(obs, np.float32), {}
+
+    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """(obs [N, obs_size] float32, rewards [N] float32, terminations [N] bool,
+        truncations [N] bool, infos) with same-step autoreset (see the class)."""
+        if self.state is None:
+            raise gymnasium.error.ResetNeeded("call reset() before step()")
+        actions = as_action(self.action_space, actions)
+        self.state, out = self._fns.step(self.state, actions, self._values)
+        out, n = np.asarray(out), self.env.obs_size
+        term, trunc = out[:, 2 * n + 1] > 0, out[:, 2 * n + 2] > 0
+        self._force = out[:, 2 * n + 3].copy()
+        infos = _final_infos(term | trunc, out[:, n : 2 * n])
+        return out[:, :n].astype(np.float32), out[:, 2 * n].astype(np.float32), term, trunc, infos
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """N frames [400, 600, 3] uint8 of the current states (None without a render mode)."""
+        if self.render_mode is None:
+            logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        if self.state is None:
+            raise gymnasium.error.ResetNeeded("call reset() before render()")
+        return tuple(_render(self.params, self.state.env, self._force))
