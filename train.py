@@ -19,7 +19,50 @@ from omegaconf import DictConfig, OmegaConf
 from agents.base import AgentSpec, config_from_dict, get_agent, require
 from agents.driver import TrainConfig, train
 
-_NOT_TRAIN_KEYS = ("agent", "env", "run_dir")
+_NOT_TRAIN_KEYS = ("agent", "env", "run_dir", "distributed")
+_DISTRIBUTED_KEYS = ("enabled", "coordinator_address", "num_processes", "process_id")
+
+
+def start_runtime(cfg: dict[str, Any]) -> None:
+    """What must happen before JAX starts: on a CPU, one device per core when `devices` is
+    set (rlcart.use_cpu_cores; only the CPU backend's count, so harmless on a GPU), and
+    `jax.distributed.initialize` when `distributed.enabled` (the fields left null are
+    found by JAX from the cluster's environment: Slurm, Open MPI, Kubernetes, ...)."""
+    import os
+
+    import jax
+
+    import rlcart
+
+    dist = dict(cfg.get("distributed") or {})
+    unknown = sorted(set(dist) - set(_DISTRIBUTED_KEYS))
+    if unknown:
+        raise ValueError(
+            f"unknown key distributed.{unknown[0]}; valid keys are: {', '.join(_DISTRIBUTED_KEYS)}"
+        )
+    enabled = dist.get("enabled", False)
+    require(isinstance(enabled, bool), "distributed.enabled", enabled, "true or false")
+    kwargs = {}
+    for key in ("num_processes", "process_id"):
+        value = dist.get(key)
+        if value is not None:
+            require(str(value).isdigit(), f"distributed.{key}", value, "an integer >= 0")
+            kwargs[key] = int(value)
+    if dist.get("coordinator_address") is not None:
+        kwargs["coordinator_address"] = str(dist["coordinator_address"])
+    forced = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
+    if cfg.get("devices") is not None and not forced:
+        rlcart.use_cpu_cores()
+    if enabled:
+        try:
+            jax.distributed.initialize(**kwargs)
+        except ValueError as err:
+            raise ValueError(
+                f"distributed.enabled=true but jax.distributed.initialize({kwargs}) failed: "
+                f"{err} Set distributed.coordinator_address, num_processes and process_id "
+                "(or RLCART_COORDINATOR_ADDRESS, RLCART_NUM_PROCESSES, RLCART_PROCESS_ID), or "
+                "run under a scheduler JAX detects (Slurm, Open MPI, Kubernetes)"
+            ) from None
 
 
 def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
@@ -72,11 +115,14 @@ def run(cfg: dict[str, Any], run_dir: Path) -> dict:
 
     The plain config is saved as run_dir/config.json (what evaluate.py rebuilds from).
     """
+    import jax
+
     train_config, spec, agent_config = parse_config(cfg)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    saved = {k: v for k, v in cfg.items() if k not in ("hydra", "run_dir")}
-    (run_dir / "config.json").write_text(json.dumps(saved, indent=2))
+    saved = {k: v for k, v in cfg.items() if k not in ("hydra", "run_dir", "distributed")}
+    if jax.process_index() == 0:
+        (run_dir / "config.json").write_text(json.dumps(saved, indent=2))
     hparams = {
         f"agent.{k}": str(v) if isinstance(v, tuple) else v for k, v in vars(agent_config).items()
     }
@@ -108,11 +154,15 @@ def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     logging.getLogger("jax").setLevel(logging.WARNING)  # Hydra sets the root logger to INFO
     try:
-        summary = run(OmegaConf.to_container(cfg, resolve=True), run_dir)
+        plain = OmegaConf.to_container(cfg, resolve=True)
+        start_runtime(plain)
+        summary = run(plain, run_dir)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     print(_one_line(summary))
+    if summary["processes"] > 1:  # identical in every process: they train one model together
+        print(f"policy checksum: {summary['policy_checksum']}")
     print(f"run directory: {run_dir}")
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import jax
 import numpy as np
 from flax import serialization
+from jax.experimental import multihost_utils
 
 
 def _is_key(leaf) -> bool:
@@ -23,12 +24,24 @@ def _to_raw(tree):
     return jax.tree.map(lambda x: jax.random.key_data(x) if _is_key(x) else x, tree)
 
 
-def save(directory: Path, index: int, state, meta: dict) -> Path:
-    """Write checkpoint `index` atomically (temporary file, then rename); keep the last 3."""
-    directory.mkdir(parents=True, exist_ok=True)
+def _on_host(tree):
+    """numpy copies of every leaf; arrays split across processes are gathered first (a
+    collective: every process must call this)."""
+    if jax.process_count() == 1:
+        return jax.device_get(tree)
+    return multihost_utils.process_allgather(tree, tiled=True)
+
+
+def save(directory: Path, index: int, state, meta: dict, write: bool = True) -> Path:
+    """Write checkpoint `index` atomically (temporary file, then rename); keep the last 3.
+    With several processes, all call this and the one with `write` writes."""
+    host = _on_host(_to_raw(state))
     path = directory / f"ckpt_{index:06d}.msgpack"
+    if not write:
+        return path
+    directory.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    tmp.write_bytes(serialization.to_bytes(jax.device_get(_to_raw(state))))
+    tmp.write_bytes(serialization.to_bytes(host))
     os.replace(tmp, path)
     meta_path = path.with_suffix(".json")
     meta_path.write_text(json.dumps(meta, indent=2))

@@ -9,6 +9,7 @@ depends on which agent is trained.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import time
@@ -26,6 +27,7 @@ from agents import checkpoint
 from agents.base import AgentSpec, require
 from agents.common import evaluate
 from agents.video import episode_frames, episode_recorder, image_strip, write_video
+from rlcart.vec import device_count
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +52,7 @@ class TrainConfig:
     progress: bool = True  # show a progress bar
     diagnose_horizons: tuple[int, ...] = ()  # log gradient diagnostics at these horizons
     video_every: int = 0  # evaluations between rollout videos (TensorBoard + videos/); 0: none
+    devices: Any = None  # None: one device; "all": every device (all processes); or a count
 
     def validate(self, where: str = "") -> None:
         p = f"{where}." if where else ""
@@ -71,6 +74,14 @@ class TrainConfig:
             self.diagnose_horizons,
             "positive integers",
         )
+        require(
+            self.devices in (None, "all")
+            or (isinstance(self.devices, int) and not isinstance(self.devices, bool))
+            and self.devices >= 1,
+            f"{p}devices",
+            self.devices,
+            "null, 'all' or an integer >= 1",
+        )
         metrics = ("", "return_mean", "length_mean", "success")
         require(
             self.solved_metric in metrics,
@@ -78,6 +89,23 @@ class TrainConfig:
             self.solved_metric,
             f"one of {', '.join(repr(m) for m in metrics)}",
         )
+
+
+def _check_devices(config: TrainConfig) -> int:
+    """The device count of `config.devices`; ValueError unless the batches divide into it."""
+    try:
+        count = device_count(config.devices)
+    except ValueError as err:
+        raise ValueError(f"config.{err}") from None
+    for name in ("num_envs", "eval_envs"):
+        value = getattr(config, name)
+        require(
+            value % count == 0,
+            f"config.{name}",
+            value,
+            f"a multiple of the {count} devices of devices={config.devices!r}",
+        )
+    return count
 
 
 def _squeeze(tree):
@@ -94,8 +122,13 @@ class Trainer:
     def __init__(self, config: TrainConfig, spec: AgentSpec, agent_config):
         self.config = config
         env, self.env_params = rlcart.make(config.env, **dict(config.env_overrides))
-        self.venv = rlcart.VecEnv(env, config.num_envs)
-        self.eval_venv = rlcart.VecEnv(env, config.eval_envs)
+        self.device_count = _check_devices(config)
+        # The env batch is split across the devices (rlcart.VecEnv's shard_map); parameters
+        # and optimiser state stay replicated: they are small, and every device needs all
+        # of them for its envs' forward and backward passes. XLA reduces the gradients and
+        # metrics (means over envs) across devices inside the jitted update.
+        self.venv = rlcart.VecEnv(env, config.num_envs, config.devices)
+        self.eval_venv = rlcart.VecEnv(env, config.eval_envs, config.devices)
         # Domain randomisation: each training env keeps its own physics, drawn once from the
         # ranges (checked here, on the host); evaluation uses the nominal parameters.
         self.train_params = self.env_params
@@ -127,13 +160,21 @@ class Trainer:
     def init_fn(self):
         return jax.jit(self._per_seed(self.agent.init))
 
-    def chunk_fn(self):
+    def chunk_fn(self, shardings=None):
+        """jitted state -> (state, metrics) over `log_every` updates; with `shardings` (the
+        initial state's), the state keeps them from chunk to chunk (the env batch split
+        across devices, the rest replicated)."""
+
         def chunk(state):
             return jax.lax.scan(
                 lambda s, _: self.agent.update(s), state, None, length=self.config.log_every
             )
 
-        return jax.jit(self._per_seed(chunk))
+        if shardings is None:
+            return jax.jit(self._per_seed(chunk))
+        return jax.jit(
+            self._per_seed(chunk), in_shardings=(shardings,), out_shardings=(shardings, None)
+        )
 
     def diagnostics_fn(self):
         """jitted (state, key) -> {tag: value} gradient diagnostics of seed 0's deterministic
@@ -170,13 +211,15 @@ class Trainer:
 class _Tracker:
     """TensorBoard writers (one per seed), on the host side of the loop."""
 
-    def __init__(self, run_dir: Path, num_seeds: int):
+    def __init__(self, run_dir: Path, num_seeds: int, enabled: bool = True):
         base = run_dir / "tensorboard"
         names = [base] if num_seeds == 1 else [base / f"seed_{k}" for k in range(num_seeds)]
-        self.writers = [SummaryWriter(str(n)) for n in names]
+        self.writers = [SummaryWriter(str(n)) for n in names] if enabled else []
 
     def scalars(self, metrics: dict[str, np.ndarray], steps: np.ndarray, prefix: str = ""):
         """metrics: name -> [num_seeds, len(steps)] values, written at `steps`."""
+        if not self.writers:
+            return
         for name, values in metrics.items():
             values = np.asarray(values).reshape(len(self.writers), -1)
             for writer, row in zip(self.writers, values, strict=True):
@@ -186,7 +229,8 @@ class _Tracker:
 
     def image(self, tag: str, image: np.ndarray, step: int):
         """An [H, W, 3] uint8 image in seed 0's log."""
-        self.writers[0].add_image(tag, image, int(step), dataformats="HWC")
+        if self.writers:
+            self.writers[0].add_image(tag, image, int(step), dataformats="HWC")
 
     def close(self, hparams: dict, final: dict[str, np.ndarray]):
         for k, writer in enumerate(self.writers):
@@ -200,21 +244,28 @@ def _log_rollout(record, trainer: Trainer, tracker: _Tracker, state, key, run_di
     strip in TensorBoard (eval/rollout) and a GIF in run_dir/videos/."""
     policy = _squeeze(trainer.agent.policy_params(state))
     states, forces, length = record(policy, jax.random.fold_in(key, step))
+    if not tracker.writers:  # not process 0: it recorded (a jitted call spans processes)
+        return
     frames = episode_frames(trainer.env_params, states, forces, length)
     tracker.image("eval/rollout", image_strip(frames[:, ::2, ::2]), step)
     write_video(frames, run_dir / "videos" / f"step_{step:012d}.gif", trainer.env_params)
 
 
 def _compile_all(trainer: Trainer, seed_keys, eval_keys):
-    """The init, chunk and evaluation functions compiled ahead of time (the chunk and the
-    evaluation from abstract shapes, before anything runs); they cannot recompile later."""
-    init = trainer.init_fn()
-    abstract = jax.eval_shape(init, seed_keys)
-    return (
-        init.lower(seed_keys).compile(),
-        trainer.chunk_fn().lower(abstract).compile(),
-        trainer.eval_fn().lower(abstract, eval_keys).compile(),
-    )
+    """The initial state and the chunk and evaluation functions compiled ahead of time for
+    its shapes and shardings (the env batch split across devices); they cannot recompile."""
+    state = trainer.init_fn().lower(seed_keys).compile()(seed_keys)
+    shardings = jax.tree.map(lambda leaf: leaf.sharding, state)
+    chunk = trainer.chunk_fn(shardings).lower(state).compile()
+    return state, chunk, trainer.eval_fn().lower(state, eval_keys).compile()
+
+
+def policy_checksum(trainer: Trainer, state) -> str:
+    """sha256 of every seed's policy parameters: equal across processes of one run."""
+    digest = hashlib.sha256()
+    for leaf in jax.tree.leaves(jax.device_get(trainer.agent.policy_params(state))):
+        digest.update(np.ascontiguousarray(leaf).tobytes())
+    return digest.hexdigest()
 
 
 def train(
@@ -224,6 +275,13 @@ def train(
     `run_dir`; return the summary."""
     start = time.perf_counter()
     run_dir = Path(run_dir)
+    require(
+        not (config.resume and jax.process_count() > 1),
+        "config.resume",
+        config.resume,
+        "false with several processes (a restore onto devices of several processes is not "
+        "implemented)",
+    )
     trainer = Trainer(config, spec, agent_config)
     ckpt_dir = run_dir / "checkpoints"
     seed_keys = trainer.seed_keys()
@@ -231,9 +289,11 @@ def train(
     # alone or among others.
     eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, 0xE7A1))(seed_keys)
     compile_start = time.perf_counter()
-    init, chunk, evaluate_ = _compile_all(trainer, seed_keys, eval_keys)
+    state, chunk, evaluate_ = _compile_all(trainer, seed_keys, eval_keys)
     compile_s = time.perf_counter() - compile_start
-    state = init(seed_keys)
+    # With several processes (jax.distributed) every process runs the same loop, since each
+    # jitted call spans all of them; only process 0 writes logs, videos and checkpoints.
+    lead = jax.process_index() == 0
     first_chunk, env_steps_done, elapsed_before = 0, 0, 0.0
     found = checkpoint.latest(ckpt_dir) if config.resume else None
     if config.resume and found is None:
@@ -247,7 +307,7 @@ def train(
     record = None
     if config.video_every:
         record = episode_recorder(trainer.venv.env, trainer.env_params, trainer.agent.act)
-    tracker = _Tracker(run_dir, config.num_seeds)
+    tracker = _Tracker(run_dir, config.num_seeds, enabled=lead)
     tracker.scalars(
         {"compile_s": np.full((config.num_seeds, 1), compile_s)},
         np.array([env_steps_done]),
@@ -259,7 +319,7 @@ def train(
         initial=env_steps_done,
         unit="step",
         unit_scale=True,
-        disable=not config.progress,
+        disable=not (config.progress and lead),
         dynamic_ncols=True,
     )
     solved_at, final_eval, last_chunk, evaluations = None, None, first_chunk - 1, 0
@@ -317,7 +377,7 @@ def train(
         }
         stop = config.stop_when_solved and solved_at is not None
         if (config.checkpoint_every and (c + 1) % config.checkpoint_every == 0) or is_last or stop:
-            checkpoint.save(ckpt_dir, c, state, meta)
+            checkpoint.save(ckpt_dir, c, state, meta, write=lead)
         if stop:
             break
     bar.close()
@@ -338,7 +398,11 @@ def train(
         / max(train_s, 1e-9),
         "solved": solved_at,
         "final_eval": {k: np.asarray(v).tolist() for k, v in final_eval.items()},
+        "devices": trainer.device_count,
+        "processes": jax.process_count(),
+        "policy_checksum": policy_checksum(trainer, state),
     }
     tracker.close(hparams or {}, final_eval)
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    if lead:
+        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

@@ -34,6 +34,8 @@ PUREJAXRL_CARTPOLE_S = 4.9 + 3.4
 
 RUNS = {
     "apg_balance": ["agent=apg", "env=balance", "num_envs=4096"],
+    # The same on every device (on a CPU: one per core), the env batch split across them.
+    "apg_balance_all_devices": ["agent=apg", "env=balance", "num_envs=4096", "devices=all"],
     "ppo_balance": ["agent=ppo", "env=balance"],
     "ppo_cartpole_v1": ["agent=ppo", "env=cartpole_v1"],
 }
@@ -158,13 +160,13 @@ def _fmt(value, spec):
 def _print_table(results, seeds):
     print(f"\nmedians over {seeds} seeds (2-core CPU); 'solved' times include compile")
     print(
-        f"{'run':16s} {'solved s':>9s} {'solved steps':>13s} {'process s':>9s} "
+        f"{'run':24s} {'solved s':>9s} {'solved steps':>13s} {'process s':>9s} "
         f"{'compile s':>9s} {'M steps/s':>9s} {'cost/LQR':>9s}"
     )
     for name, r in results.items():
         steps_s = r["median_env_steps_per_s"]
         print(
-            f"{name:16s} {_fmt(r['median_solved_s'], '9.1f')} "
+            f"{name:24s} {_fmt(r['median_solved_s'], '9.1f')} "
             f"{_fmt(r['median_solved_env_steps'], '13,.0f')} {r['median_process_s']:9.1f} "
             f"{r['median_compile_s']:9.1f} {_fmt(steps_s and steps_s / 1e6, '9.2f')} "
             f"{_fmt(r['median_cost_ratio_to_lqr'], '9.1f')}"

@@ -20,6 +20,12 @@ stop_when_solved: false # end at the first evaluation that meets env.solved_*
 progress: true          # progress bar
 diagnose_horizons: []   # e.g. [8,32,128]: log gradient diagnostics (diagnostics/) at each eval
 video_every: 0          # every k-th eval: seed 0 episode strip (eval/rollout) + videos/*.gif
+devices: null           # null: one device; all: every device (a CPU: one per core); or a count
+distributed:            # several processes or hosts: jax.distributed.initialize before JAX starts
+  enabled: false        # the fields left null are found from Slurm / Open MPI / Kubernetes
+  coordinator_address: ${oc.env:RLCART_COORDINATOR_ADDRESS,null}  # host:port of process 0
+  num_processes: ${oc.env:RLCART_NUM_PROCESSES,null}
+  process_id: ${oc.env:RLCART_PROCESS_ID,null}
 run_dir: runs/${now:%Y-%m-%d_%H-%M-%S}_${hydra:runtime.choices.agent}_${hydra:runtime.choices.env}
 
 hydra:

@@ -12,9 +12,12 @@ Env i's k-th start is drawn from `fold_in(fold_in(key, i), k)`, with `key` the k
 `reset`: every reset gets its own independent start, and the starts do not depend on when
 the refills happen, on the batch size around env i, or on how many devices share the batch.
 
-With `devices="all"` (or a count) the batch is split across local devices with
-`shard_map`; each device steps its own envs with no communication. On a CPU, call
-`rlcart.use_cpu_cores()` before JAX starts to get one device per core.
+With `devices="all"` (or a count) the batch is split across devices with `shard_map` on a
+one-axis mesh ("envs"); each device steps its own envs with no communication, and whatever
+the caller computes from the sharded results (a mean return, its gradient) is reduced
+across devices by XLA inside the same jit. "all" means every device of every process once
+`jax.distributed.initialize` has run. On a CPU, call `rlcart.use_cpu_cores()` before JAX
+starts to get one device per core.
 
 Parameters may be shared (scalar leaves) or per env (leaves with a leading [N] axis, e.g.
 from `rlcart.randomize`).
@@ -56,6 +59,32 @@ def params_axes(params: EnvParams):
     return jax.tree.map(lambda leaf: 0 if jnp.ndim(leaf) > 0 else None, params)
 
 
+def device_count(devices: int | str | None) -> int:
+    """How many devices `devices` (None: one; "all": every device, across processes; or a
+    count) means here; ValueError for anything else."""
+    available = jax.device_count()
+    if devices is None:
+        return 1
+    if devices == "all":
+        return available
+    if isinstance(devices, int) and not isinstance(devices, bool) and 1 <= devices <= available:
+        if jax.process_count() > 1 and devices != available:
+            raise ValueError(
+                f"devices={devices!r} is invalid with {jax.process_count()} processes; "
+                "expected 'all' (each process must hold part of the batch)"
+            )
+        return devices
+    raise ValueError(
+        f"devices={devices!r} is invalid; expected None, 'all' or an integer in "
+        f"1..{available} (devices: {available})"
+    )
+
+
+def env_mesh(count: int) -> Mesh:
+    """The one-axis mesh ("envs") of the first `count` devices that batches are split on."""
+    return Mesh(np.array(jax.devices()[:count]), (_AXIS,))
+
+
 def use_cpu_cores(count: int | None = None) -> int:
     """Expose `count` (default: all) CPU cores as separate JAX devices, so that
     `VecEnv(..., devices="all")` steps one slice of the batch per core. Must run before
@@ -92,17 +121,7 @@ class VecEnv:
 
     @property
     def device_count(self) -> int:
-        available = jax.local_device_count()
-        if self.devices is None:
-            return 1
-        if self.devices == "all":
-            return available
-        if isinstance(self.devices, int) and 1 <= self.devices <= available:
-            return self.devices
-        raise ValueError(
-            f"devices={self.devices!r} is invalid; expected None, 'all' or an integer in "
-            f"1..{available} (local devices: {available})"
-        )
+        return device_count(self.devices)
 
     # --- one device's envs --------------------------------------------------------------
 
@@ -164,7 +183,7 @@ class VecEnv:
     def _sharded(self, fn, in_specs, out_specs):
         if self.device_count == 1:
             return fn
-        mesh = Mesh(np.array(jax.local_devices()[: self.device_count]), (_AXIS,))
+        mesh = env_mesh(self.device_count)
         return jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False)
 
     def _params_spec(self, params):

@@ -50,3 +50,82 @@ def test_one_two_four_devices_agree():
         [sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=600
     )
     assert result.returncode == 0 and "ok" in result.stdout, result.stderr[-3000:]
+
+
+TRAIN_SCRIPT = textwrap.dedent(
+    """
+    import sys, tempfile
+    from pathlib import Path
+    import jax, numpy as np
+    from flax import serialization
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+    import train
+    from agents import checkpoint
+    assert jax.device_count() == 4
+
+    def cfg(*overrides):
+        with initialize_config_dir(config_dir=sys.argv[1], version_base="1.3"):
+            c = compose(config_name="config", overrides=["progress=false", *overrides])
+        c = OmegaConf.to_container(c, resolve=False)
+        c.pop("run_dir")
+        return c
+
+    APG = ("agent=apg", "env=balance", "num_envs=64", "agent.horizon=20", "total_steps=6400",
+           "log_every=5", "eval_envs=64", "stop_when_solved=false", "agent.normalize_obs=false")
+    JOBS = {
+        "apg": (APG, ("null", "2", "4")),
+        "apg 2 seeds": ((*APG, "num_seeds=2", "num_envs=16", "total_steps=1600"), ("null", "4")),
+        "ppo": (("agent=ppo", "env=cartpole_v1", "num_envs=8", "agent.num_steps=32",
+                 "total_steps=2560", "log_every=5", "eval_envs=64"), ("null", "4")),
+    }
+    for name, (overrides, device_counts) in JOBS.items():
+        runs = {}
+        for devices in device_counts:
+            with tempfile.TemporaryDirectory() as tmp:
+                summary = train.run(cfg(*overrides, f"devices={devices}"), Path(tmp))
+                data = checkpoint.latest(Path(tmp) / "checkpoints").read_bytes()
+                params = jax.tree.leaves(serialization.msgpack_restore(data)["params"])
+            assert summary["devices"] == (1 if devices == "null" else int(devices))
+            runs[devices] = (params, summary)
+        ref_params, ref = runs["null"]
+        for devices, (params, summary) in runs.items():
+            # Splitting the env batch changes only the order of the sums over envs (partial
+            # sums per device, then across devices): a few float32 ulps, measured 6e-8 on
+            # parameters of size 0.7 after 5 updates.
+            for a, b in zip(ref_params, params, strict=True):
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-6, err_msg=f"{name} {devices}")
+            for k, v in ref["final_eval"].items():
+                np.testing.assert_allclose(v, summary["final_eval"][k], rtol=1e-5, err_msg=k)
+        print(name, "ok")
+    from agents.driver import Trainer
+    try:
+        Trainer(*train.parse_config(cfg("num_envs=66", "devices=4")))
+    except ValueError as err:
+        assert "config.num_envs=66 is invalid; expected a multiple of the 4 devices" in str(err)
+    else:
+        raise AssertionError("66 envs on 4 devices should be refused")
+    print("ok")
+    """
+)
+
+
+def test_training_on_one_two_four_devices_agrees():
+    """APG (one seed and two vmapped seeds) and PPO train to the same parameters and
+    evaluation on 1, 2 and 4 devices. APG runs with normalize_obs=false: with it, the
+    batch statistics' last bit depends on the split, and a random-init high-gain policy's
+    20-step gradient amplifies that (a 1e-7 change of the mean on one device moves the
+    gradient by 0.7%, measured), so runs agree in distribution but not to the ulp."""
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    result = subprocess.run(
+        [sys.executable, "-c", TRAIN_SCRIPT, os.path.join(root, "configs")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+        cwd=root,
+    )
+    assert result.returncode == 0 and result.stdout.strip().endswith("ok"), (
+        result.stdout[-2000:] + result.stderr[-3000:]
+    )

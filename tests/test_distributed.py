@@ -1,0 +1,113 @@
+"""Two processes on this machine train one model together through jax.distributed (the
+coordinator on 127.0.0.1), each holding half of the env batch on its one CPU device: both
+end with identical parameters, equal to a one-process run on two devices, and only
+process 0 writes logs and checkpoints."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = (
+    "agent=apg",
+    "num_envs=64",
+    "agent.horizon=20",
+    "total_steps=6400",
+    "log_every=5",
+    "eval_envs=64",
+    "agent.normalize_obs=false",
+    "stop_when_solved=false",
+    "progress=false",
+    "devices=all",
+)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _env(devices: int, **extra) -> dict:
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **extra)
+    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    return env
+
+
+def _checksum(stdout: str) -> str:
+    lines = [x for x in stdout.splitlines() if x.startswith("policy checksum: ")]
+    assert len(lines) == 1, stdout[-2000:]
+    return lines[0].split(": ")[1]
+
+
+def test_two_processes_train_identical_parameters(tmp_path):
+    run_dir = tmp_path / "two"
+    address = f"127.0.0.1:{_free_port()}"
+    procs = [
+        subprocess.Popen(
+            [sys.executable, str(ROOT / "train.py"), *TINY, "distributed.enabled=true"]
+            + [f"run_dir={run_dir}"],
+            env=_env(
+                1,
+                RLCART_COORDINATOR_ADDRESS=address,
+                RLCART_NUM_PROCESSES="2",
+                RLCART_PROCESS_ID=str(i),
+            ),
+            cwd=tmp_path,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    outputs = []
+    try:
+        for p in procs:
+            outputs.append(p.communicate(timeout=600))
+    finally:
+        for p in procs:
+            p.kill()
+    for p, (out, err) in zip(procs, outputs, strict=True):
+        assert p.returncode == 0, out[-2000:] + err[-3000:]
+    sums = [_checksum(out) for out, _ in outputs]
+    assert sums[0] == sums[1]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["processes"] == 2 and summary["devices"] == 2
+    assert len(list((run_dir / "tensorboard").glob("events.out.tfevents.*"))) == 1
+    assert list((run_dir / "checkpoints").glob("ckpt_*.msgpack"))
+
+    # The same run in one process on two devices.
+    one = subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), *TINY, f"run_dir={tmp_path / 'one'}"],
+        env=_env(2),
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert one.returncode == 0, one.stderr[-3000:]
+    single = json.loads((tmp_path / "one" / "summary.json").read_text())
+    assert single["devices"] == 2 and single["processes"] == 1
+    for k, v in single["final_eval"].items():
+        assert abs(v[0] - summary["final_eval"][k][0]) <= 1e-5 * max(1.0, abs(v[0])), k
+
+
+def test_bad_distributed_settings_stop_with_a_message(tmp_path):
+    for args, message in (
+        (["distributed.enabled=true"], "distributed.enabled=true but jax.distributed.initialize"),
+        (["distributed.enabled=true", "distributed.num_processes=two"], "num_processes='two'"),
+        (["+distributed.port=1"], "unknown key distributed.port"),
+    ):
+        result = subprocess.run(
+            [sys.executable, str(ROOT / "train.py"), *args, f"run_dir={tmp_path / 'bad'}"],
+            env=_env(1),
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert result.returncode == 2 and message in result.stderr, result.stderr[-2000:]
+        assert not (tmp_path / "bad" / "checkpoints").exists()
