@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -32,6 +30,7 @@ from pathlib import Path
 import gymnasium
 import jax
 import numpy as np
+from machine_info import machine
 
 from rlcart.gym_adapter import register_gymnasium_envs
 
@@ -80,28 +79,6 @@ def bench_vector(env_id: str, mode: str | None, num_envs: int, steps: int, repea
     seconds = _median_seconds(run, repeats)
     envs.close()
     return {"run_s": seconds, "steps_per_s": num_envs * steps / seconds}
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def machine() -> dict:
-    return {
-        "platform": platform.platform(),
-        "processor": _cpu_model(),
-        "cpu_count": os.cpu_count(),
-        "jax": jax.__version__,
-        "gymnasium": gymnasium.__version__,
-        "backend": jax.default_backend(),
-        "x64": bool(jax.config.jax_enable_x64),
-    }
 
 
 def run_all(args) -> list[dict]:
@@ -157,7 +134,18 @@ def main() -> None:
     print_table(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"machine": machine(), "args": vars(args), "rows": rows}, indent=2))
+    out.write_text(
+        json.dumps(
+            {
+                "machine": machine(
+                    gymnasium=gymnasium.__version__, x64=bool(jax.config.jax_enable_x64)
+                ),
+                "args": vars(args),
+                "rows": rows,
+            },
+            indent=2,
+        )
+    )
     print(f"wrote {out}")
 
 

@@ -84,7 +84,8 @@ results = {
 }
 
 if args.swingup:  # 4. MPC on swingup: 75-step (1.25 s) plans, 30 Adam steps per env step.
-    venv, params = rlcart.make_vec("swingup", 16)
+    swing_envs = 4 if args.small else 16
+    venv, params = rlcart.make_vec("swingup", swing_envs)
     _, vstate = venv.reset(jax.random.key(1), params)
 
     def swingup_cost(t, forces):
@@ -105,7 +106,7 @@ if args.swingup:  # 4. MPC on swingup: 75-step (1.25 s) plans, 30 Adam steps per
             nxt, reward, _, _ = venv.transition(env_state, force / params.force_max, params)
             return (nxt, plans, total + reward), jnp.cos(nxt.theta)
 
-        carry = (env_state, jnp.zeros((16, swing.horizon)), jnp.zeros(16))
+        carry = (env_state, jnp.zeros((swing_envs, swing.horizon)), jnp.zeros(swing_envs))
         (_, _, total), cos = jax.lax.scan(body, carry, None, length=params.max_steps)
         return total, (cos[-40:] > 0.95).all(0)
 
@@ -113,7 +114,7 @@ if args.swingup:  # 4. MPC on swingup: 75-step (1.25 s) plans, 30 Adam steps per
     print(
         f"swing-up MPC: mean return {float(total.mean()):.0f} (REFERENCES.md: energy pumping "
         f"+ LQR about -450, doing nothing about -1950); up for the last 40 steps in "
-        f"{float(up.mean()):.0%} of 16 starts"
+        f"{float(up.mean()):.0%} of {swing_envs} starts"
     )
     results.update(swingup_return=float(total.mean()), swingup_up=float(up.mean()))
 print(json.dumps(results))

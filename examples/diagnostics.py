@@ -29,8 +29,8 @@ from rlcart.diagnostics import gradient_diagnostics  # noqa: E402
 parser = argparse.ArgumentParser()
 parser.add_argument("--small", action="store_true")
 args = parser.parse_args()
-horizons = (8, 32, 128) if args.small else (8, 16, 32, 64, 128, 256, 512)
-num_envs = 16 if args.small else 64
+horizons = (32, 128) if args.small else (8, 16, 32, 64, 128, 256, 512)
+num_envs = 8 if args.small else 64
 
 # Wide limits: the diagnostics follow the dynamics, not the episode's termination rules.
 venv, params = rlcart.make_vec("balance", num_envs, theta_limit=100.0, x_limit=1e6)

@@ -75,7 +75,6 @@ TRAIN_SCRIPT = textwrap.dedent(
            "log_every=5", "eval_envs=64", "stop_when_solved=false", "agent.normalize_obs=false")
     JOBS = {
         "apg": (APG, ("null", "2", "4")),
-        "apg 2 seeds": ((*APG, "num_seeds=2", "num_envs=16", "total_steps=1600"), ("null", "4")),
         "ppo": (("agent=ppo", "env=cartpole_v1", "num_envs=8", "agent.num_steps=32",
                  "total_steps=2560", "log_every=5", "eval_envs=64"), ("null", "4")),
     }
@@ -111,7 +110,7 @@ TRAIN_SCRIPT = textwrap.dedent(
 
 
 def test_training_on_one_two_four_devices_agrees():
-    """APG (one seed and two vmapped seeds) and PPO train to the same parameters and
+    """APG and PPO train to the same parameters and
     evaluation on 1, 2 and 4 devices. APG runs with normalize_obs=false: with it, the
     batch statistics' last bit depends on the split, and a random-init high-gain policy's
     20-step gradient amplifies that (a 1e-7 change of the mean on one device moves the

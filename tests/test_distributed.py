@@ -43,7 +43,7 @@ def _checksum(stdout: str) -> str:
     return lines[0].split(": ")[1]
 
 
-def test_two_processes_train_identical_parameters(tmp_path):
+def test_two_processes_train_identical_parameters(tmp_path, run_script):
     run_dir = tmp_path / "two"
     address = f"127.0.0.1:{_free_port()}"
     procs = [
@@ -80,14 +80,7 @@ def test_two_processes_train_identical_parameters(tmp_path):
     assert list((run_dir / "checkpoints").glob("ckpt_*.msgpack"))
 
     # The same run in one process on two devices.
-    one = subprocess.run(
-        [sys.executable, str(ROOT / "train.py"), *TINY, f"run_dir={tmp_path / 'one'}"],
-        env=_env(2),
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    one = run_script("train.py", *TINY, f"run_dir={tmp_path / 'one'}", cwd=tmp_path, env=_env(2))
     assert one.returncode == 0, one.stderr[-3000:]
     single = json.loads((tmp_path / "one" / "summary.json").read_text())
     assert single["devices"] == 2 and single["processes"] == 1
@@ -95,19 +88,22 @@ def test_two_processes_train_identical_parameters(tmp_path):
         assert abs(v[0] - summary["final_eval"][k][0]) <= 1e-5 * max(1.0, abs(v[0])), k
 
 
-def test_bad_distributed_settings_stop_with_a_message(tmp_path):
-    for args, message in (
-        (["distributed.enabled=true"], "distributed.enabled=true but jax.distributed.initialize"),
-        (["distributed.enabled=true", "distributed.num_processes=two"], "num_processes='two'"),
-        (["+distributed.port=1"], "unknown key distributed.port"),
+def test_bad_distributed_settings_stop_with_a_message(tmp_path, run_script):
+    import pytest
+
+    import train
+
+    for dist, message in (
+        ({"enabled": True, "num_processes": "two"}, "distributed.num_processes='two'"),
+        ({"port": 1}, "unknown key distributed.port"),
+        ({"enabled": "yes"}, "distributed.enabled='yes' is invalid"),
     ):
-        result = subprocess.run(
-            [sys.executable, str(ROOT / "train.py"), *args, f"run_dir={tmp_path / 'bad'}"],
-            env=_env(1),
-            cwd=tmp_path,
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
-        assert result.returncode == 2 and message in result.stderr, result.stderr[-2000:]
-        assert not (tmp_path / "bad" / "checkpoints").exists()
+        with pytest.raises(ValueError, match=message):
+            train.start_runtime({"distributed": dist})
+    # Enabled with nothing to find the coordinator by: JAX's own error, exit status 2.
+    result = run_script(
+        "train.py", "distributed.enabled=true", f"run_dir={tmp_path / 'bad'}", cwd=tmp_path
+    )
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert "distributed.enabled=true but jax.distributed.initialize" in result.stderr
+    assert not (tmp_path / "bad" / "checkpoints").exists()

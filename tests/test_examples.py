@@ -46,6 +46,7 @@ def test_sysid_example():
     assert max(good[f] for f in ("cart_mass", "pole_mass", "pole_half_length")) < 0.02
     assert max(good["cart_friction"], good["pole_friction"]) < 0.10
     assert wrong["pole_friction"] > 0.15  # the integrator mismatch lands in the friction
+    assert max(wrong[f] for f in ("cart_mass", "pole_mass", "pole_half_length")) < 0.02
 
 
 def test_robustness_example(tmp_path):
@@ -64,7 +65,7 @@ def test_diagnostics_example():
     # Growth follows the closed-loop unstable rate (measured 1.96 against 1.89 1/s) ...
     assert abs(weak["measured_rate"] - weak["predicted_rate"]) < 0.1 * weak["predicted_rate"]
     assert actor["measured_rate"] > 0.7 * actor["predicted_rate"] > 0  # 1.75 against 2.20
-    assert actor["grad_norm"]["128"] > 10 * actor["grad_norm"]["8"]
+    assert actor["grad_norm"]["128"] > 3 * actor["grad_norm"]["32"]  # measured 5x
     # ... and stays bounded under LQR.
     assert max(lqr["jacobian_norm"].values()) < 20 and lqr["predicted_rate"] < 0
     assert lqr["grad_norm"]["128"] < 10 * max(lqr["grad_norm"]["32"], 0.1)

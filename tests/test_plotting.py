@@ -2,8 +2,6 @@
 image, the curves read back against what the driver wrote, and bad input."""
 
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -170,26 +168,18 @@ def test_parse_config_needs_runs_and_takes_one_as_text():
         plot.parse_config({"runs": ["runs/a"], "lables": ["A"]})
 
 
-def _plot_py(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / "plot.py"), *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=120,
-    )
-
-
-def test_plot_py_writes_the_image_and_nothing_else(runs, tmp_path):
+def test_plot_py_writes_the_image_and_nothing_else(runs, tmp_path, run_script):
     dirs = ",".join(str(runs[n][0]) for n in ("apg", "ppo"))
-    result = _plot_py(f"runs=[{dirs}]", "out=curves.png", "labels=[APG,PPO]", cwd=tmp_path)
+    result = run_script(
+        "plot.py", f"runs=[{dirs}]", "out=curves.png", "labels=[APG,PPO]", cwd=tmp_path
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     assert "APG: eval/return_mean" in result.stdout and "6 points" in result.stdout
     assert sorted(p.name for p in tmp_path.iterdir()) == ["curves.png"]  # no .hydra/, no log
 
 
-def test_plot_py_bad_input_exits_2(runs, tmp_path):
-    result = _plot_py(f"runs=[{runs['apg'][0]}]", "metric=bogus", cwd=tmp_path)
+def test_plot_py_bad_input_exits_2(runs, tmp_path, run_script):
+    result = run_script("plot.py", f"runs=[{runs['apg'][0]}]", "metric=bogus", cwd=tmp_path)
     assert result.returncode == 2
     assert "error: metric='bogus' is not logged" in result.stderr
     assert "eval/return_mean" in result.stderr  # lists what is there

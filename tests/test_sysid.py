@@ -1,59 +1,14 @@
-"""System identification from noisy trajectories (float64)."""
+"""System identification: the simulator's gradients (float64) and bad input. Recovery from
+noisy trajectories, and the wrong-integrator bias, are checked by tests/test_examples.py
+running examples/sysid.py, which reports them."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from jax.test_util import check_grads
 
 import rlcart
-from rlcart.sysid import excitation_data, fit, simulate
-
-FIELDS = ("cart_mass", "pole_mass", "pole_half_length", "cart_friction", "pole_friction")
-
-
-def _data(noise: float):
-    """4 trajectories of 400 steps (4 s) swinging from near hanging under sums of sines,
-    generated with hidden parameters by RK4, observed with Gaussian noise."""
-    _, base = rlcart.make("balance", integrator="rk4", friction_smoothing=0.05)
-    hidden = base.replace(
-        cart_mass=0.7, pole_mass=0.15, pole_half_length=1.5, cart_friction=0.05, pole_friction=0.02
-    )
-    observed, forces = excitation_data(hidden, jax.random.key(0), noise=noise)
-    guess = base.replace(
-        cart_mass=1.0, pole_mass=0.1, pole_half_length=1.0, cart_friction=0.1, pole_friction=0.01
-    )
-    return hidden, guess, observed, forces
-
-
-def _errors(hidden, fitted):
-    return {f: abs(float(getattr(fitted, f)) / float(getattr(hidden, f)) - 1) for f in FIELDS}
-
-
-def test_recovers_hidden_parameters_from_noisy_trajectories(x64):
-    """Noise std 0.01 on every state component, starts treated as unknown, guesses 33-100%
-    off: measured errors 0.02% (cart), 0.5% (pole mass), 0.04% (length), 0.6% and 5.1%
-    (cart and pivot friction)."""
-    hidden, guess, observed, forces = _data(noise=1e-2)
-    fitted, history = jax.jit(lambda o, f: fit(guess, o, f, FIELDS, iterations=3000))(
-        observed, forces
-    )
-    err = _errors(hidden, fitted)
-    assert float(history[-1]) < 0.01 * float(history[0])  # down to the noise floor
-    assert max(err["cart_mass"], err["pole_mass"], err["pole_half_length"]) < 0.02, err
-    assert max(err["cart_friction"], err["pole_friction"]) < 0.10, err
-
-
-def test_wrong_integrator_biases_the_friction(x64):
-    """Fitting a semi-implicit model to RK4 data: the masses and length still come out
-    within 0.2%, but the pivot friction absorbs the integrators' difference in energy
-    behaviour (measured 33% off), which is how a model error shows up."""
-    hidden, guess, observed, forces = _data(noise=1e-3)
-    wrong = guess.replace(integrator="semi_implicit")
-    fitted, _ = jax.jit(lambda o, f: fit(wrong, o, f, FIELDS, iterations=3000))(observed, forces)
-    err = _errors(hidden, fitted)
-    assert max(err["cart_mass"], err["pole_mass"], err["pole_half_length"]) < 0.02, err
-    assert err["pole_friction"] > 0.15, err
+from rlcart.sysid import fit, simulate
 
 
 def test_simulate_gradients(x64):

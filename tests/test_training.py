@@ -216,21 +216,7 @@ def test_evaluate_py_restores_the_policy(apg_run, tmp_path):
         evaluate.evaluate_run(tmp_path)
 
 
-def _train_py(*args, cwd):
-    import subprocess
-    import sys
-
-    root = Path(__file__).resolve().parents[1]
-    return subprocess.run(
-        [sys.executable, str(root / "train.py"), *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=600,
-    )
-
-
-def test_train_py_sweep_and_bad_value(tmp_path):
+def test_train_py_sweep_and_bad_value(tmp_path, run_script):
     """`python train.py -m ...` runs one job per value, each in its own directory; a bad
     value exits with status 2 and a message naming it, before any run directory fills."""
     tiny = (
@@ -241,7 +227,8 @@ def test_train_py_sweep_and_bad_value(tmp_path):
         "eval_envs=16",
         "progress=false",
     )
-    result = _train_py(
+    result = run_script(
+        "train.py",
         "-m",
         "agent.learning_rate=1e-3,3e-3",
         *tiny,
@@ -256,7 +243,7 @@ def test_train_py_sweep_and_bad_value(tmp_path):
         for s in summaries
     ]
     assert rates == [1e-3, 3e-3]
-    bad = _train_py("num_envs=0", f"run_dir={tmp_path / 'bad'}", cwd=tmp_path)
+    bad = run_script("train.py", "num_envs=0", f"run_dir={tmp_path / 'bad'}", cwd=tmp_path)
     assert bad.returncode == 2
     assert "config.num_envs=0 is invalid; expected an integer >= 1" in bad.stderr
     assert not (tmp_path / "bad" / "checkpoints").exists()
