@@ -33,6 +33,20 @@ SCRIPT = textwrap.dedent(
         results[devices] = np.asarray(obs)
     for devices, obs in results.items():
         np.testing.assert_array_equal(obs, results[None], err_msg=str(devices))
+    # The sharded step's gradients (through shard_map, across resets) against float64
+    # finite differences, in the policy weights and the shared physics parameters.
+    from jax.test_util import check_grads
+    with jax.enable_x64(True):
+        venv, params = rlcart.make_vec("balance", 16, devices=4, max_steps=25)  # resets
+        def ret(w, p):
+            obs, state = venv.reset(jax.random.key(3), p)
+            def body(carry, _):
+                obs, state = carry
+                obs, state, reward, *_ = venv.step(None, state, jnp.tanh(obs @ w)[:, None], p)
+                return (obs, state), reward
+            return jax.lax.scan(body, (obs, state), None, length=60)[1].mean()
+        w = jnp.array([0.1, 0.3, 2.0, 0.5])
+        check_grads(jax.jit(ret), (w, params), order=1, modes=("fwd", "rev"), eps=1e-6)
     try:
         rlcart.make_vec("cartpole_v1", 66, devices=4)
     except ValueError as err:
