@@ -74,14 +74,6 @@ class TrainConfig:
             self.diagnose_horizons,
             "positive integers",
         )
-        require(
-            self.devices in (None, "all")
-            or (isinstance(self.devices, int) and not isinstance(self.devices, bool))
-            and self.devices >= 1,
-            f"{p}devices",
-            self.devices,
-            "null, 'all' or an integer >= 1",
-        )
         metrics = ("", "return_mean", "length_mean", "success")
         require(
             self.solved_metric in metrics,

@@ -41,19 +41,19 @@ RUNS = {
 }
 
 
+def _train_py(run_dir: Path, *overrides: str) -> None:
+    """`python train.py overrides... progress=false run_dir=...`, as a user runs it."""
+    cmd = [sys.executable, str(ROOT / "train.py"), *overrides, "progress=false"]
+    subprocess.run(
+        [*cmd, f"run_dir={run_dir}"], check=True, capture_output=True, text=True, cwd=ROOT
+    )
+
+
 def run_once(overrides: list[str], seed: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "run"
-        cmd = [
-            sys.executable,
-            str(ROOT / "train.py"),
-            *overrides,
-            f"seed={seed}",
-            "progress=false",
-            f"run_dir={run_dir}",
-        ]
         start = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
+        _train_py(run_dir, *overrides, f"seed={seed}")
         process_s = time.perf_counter() - start
         summary = json.loads((run_dir / "summary.json").read_text())
         lqr = {}
@@ -143,9 +143,7 @@ def learning_curves(out: Path) -> None:
         dirs = []
         for name in ("apg_balance", "ppo_balance"):
             run_dir = Path(tmp) / name
-            cmd = [sys.executable, str(ROOT / "train.py"), *RUNS[name], "num_seeds=3"]
-            cmd += ["stop_when_solved=false", "progress=false", f"run_dir={run_dir}"]
-            subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
+            _train_py(run_dir, *RUNS[name], "num_seeds=3", "stop_when_solved=false")
             dirs.append(str(run_dir))
         config = PlotConfig(tuple(dirs), str(out), labels=("APG", "PPO"), log_steps=True)
         for label, curve in plot_runs(config).items():

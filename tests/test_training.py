@@ -193,6 +193,8 @@ def test_no_recompile_after_first_chunk():
         (("agent.horizon=2.5",), r"agent.horizon=2.5 is invalid; expected a finite int"),
         (("agent=apg", "env=cartpole_v1"), r"agent=apg needs a continuous action"),
         (("eval_envs=-3",), r"config.eval_envs=-3"),
+        (("devices=0",), r"config.devices=0 is invalid; expected None, 'all' or an integer"),
+        (("devices=most",), r"config.devices='most' is invalid"),
     ],
 )
 def test_bad_config_stops_before_compiling(overrides, message, tmp_path):
