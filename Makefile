@@ -28,7 +28,7 @@ bench: $(BENCH_STAMP)
 	$(BIN)/python bench/sim_throughput.py --out bench/results/sim_throughput.json
 	$(BIN)/python bench/train_bench.py --out bench/results/train_bench.json
 
-# The main job: APG on the seed's balance task with 4096 envs (see README).
+# The main job: APG on the article's balance task with 4096 envs (see README).
 train: setup
 	$(BIN)/python train.py agent=apg num_envs=4096
 

@@ -48,15 +48,10 @@ class ActorCritic(nn.Module):
 
 def action_distribution(out: jax.Array, log_std: jax.Array, num_actions: int):
     """The policy's distrax distribution: Categorical over `num_actions`, or for a
-    continuous action a diagonal Normal over the pre-squash value u, whose tanh (`squash`)
-    is the env action in [-1, 1]. PPO keeps u: the tanh's Jacobian depends on u alone, so it
+    continuous action a diagonal Normal over the pre-squash value u, whose tanh is the env
+    action in [-1, 1]. PPO keeps u: the tanh's Jacobian depends on u alone, so it
     cancels in the probability ratio, and the Normal's entropy is analytic. Batch shape
     [...]; continuous events have shape [1]."""
     if num_actions > 0:
         return distrax.Categorical(logits=out)
     return distrax.MultivariateNormalDiag(out, jnp.exp(log_std) * jnp.ones_like(out))
-
-
-def squash(u: jax.Array) -> jax.Array:
-    """Pre-squash Gaussian sample [..., 1] -> env action in [-1, 1]."""
-    return jnp.tanh(u)

@@ -32,9 +32,7 @@ import jax
 import numpy as np
 from machine_info import machine
 
-from rlcart.gym_adapter import register_gymnasium_envs
-
-register_gymnasium_envs()
+import rlcart.adapters.gym  # noqa: F401  (registers rlcart/CartPole-v1)
 
 
 def _median_seconds(run, repeats: int) -> float:

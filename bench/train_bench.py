@@ -14,7 +14,7 @@ Medians over `--seeds`. PureJaxRL's figure is the reference measured on this mac
 
 `--figure` also trains APG and PPO on balance with the same settings, three seeds each
 (vmapped in one process, `num_seeds=3`) and without stopping at the solved threshold, and
-draws their evaluation curves with plot.py's library (agents/plotting.py).
+draws their evaluation curves with plot.py's library (agents/training/plotting.py).
 """
 
 from __future__ import annotations
@@ -28,8 +28,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from agents.training.plotting import PlotConfig, plot_runs
+from agents.training.saved_run import evaluate_run
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 PUREJAXRL_CARTPOLE_S = 4.9 + 3.4
 
 RUNS = {
@@ -58,8 +60,6 @@ def run_once(overrides: list[str], seed: int) -> dict:
         summary = json.loads((run_dir / "summary.json").read_text())
         lqr = {}
         if "env=balance" in overrides:  # the quadratic cost of the policy against LQR's
-            from evaluate import evaluate_run
-
             lqr = evaluate_run(run_dir)
     solved = summary["solved"] or {}
     return {
@@ -137,8 +137,6 @@ def main() -> None:
 
 def learning_curves(out: Path) -> None:
     """APG and PPO on balance, 3 seeds each, the full budget; their curves to `out`."""
-    from agents.plotting import PlotConfig, plot_runs
-
     with tempfile.TemporaryDirectory() as tmp:
         dirs = []
         for name in ("apg_balance", "ppo_balance"):

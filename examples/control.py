@@ -1,4 +1,4 @@
-"""Control through the differentiable step: the seed's open-loop problem, LQR, and MPC.
+"""Control through the differentiable step: the article's open-loop problem, LQR, and MPC.
 
 python examples/control.py [--small]
 """
@@ -18,13 +18,13 @@ parser.add_argument("--swingup", action="store_true", help="also MPC on swingup 
 args = parser.parse_args()
 num_envs, steps = (8, 200) if args.small else (64, 500)
 
-# 1. Open loop: the seed's trajectory loss from theta0 = 0.1, forces within +-18 N.
+# 1. Open loop: the article's trajectory loss from theta0 = 0.1, forces within +-18 N.
 _, params = rlcart.make("balance")
 start = rlcart.CartPoleState(x=0.0, x_dot=0.0, theta=0.1, theta_dot=0.0)
 forces, history = jax.jit(lambda s: rlcart.optimize_forces(params, s, iterations=1000))(start)
 drop = 1 - float(history[-1] / history[0])
 print(
-    f"open loop: seed loss {float(history[0]):.4f} -> {float(history[-1]):.4f} "
+    f"open loop: article loss {float(history[0]):.4f} -> {float(history[-1]):.4f} "
     f"({drop:.1%} lower), max |force| {float(jnp.abs(forces).max()):.1f} N"
 )
 
@@ -44,7 +44,7 @@ print(
     f"(peak force {np.abs(best).max():.0f} N): 90% is out of reach for this loss"
 )
 
-# 2. LQR about upright (Q = I, R = 1) for Gymnasium's model, and for the seed's world.
+# 2. LQR about upright (Q = I, R = 1) for Gymnasium's model, and for the article's world.
 _, gym_params = rlcart.make("cartpole_v1")
 print("LQR gain, Gymnasium's model:", rlcart.lqr(gym_params).gain[0])
 controller = rlcart.lqr(params)

@@ -22,9 +22,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import rlcart  # noqa: E402
-from agents.apg import APGConfig, make_actor  # noqa: E402
-from agents.common import ObsNorm  # noqa: E402
-from rlcart.diagnostics import gradient_diagnostics  # noqa: E402
+from agents.algorithms.apg import APGConfig, make_actor  # noqa: E402
+from agents.parts import ObsNorm  # noqa: E402
+from rlcart.toolbox.diagnostics import gradient_diagnostics  # noqa: E402
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--small", action="store_true")

@@ -8,19 +8,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 from pathlib import Path
 
 import jax
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import train  # noqa: E402
-from agents import checkpoint  # noqa: E402
-from agents.driver import Trainer  # noqa: E402
-from agents.robustness import format_table, robustness_grid, save_heatmap  # noqa: E402
+from agents.training.driver import run
+from agents.training.robustness import format_table, robustness_grid, save_heatmap
+from agents.training.saved_run import load_run
 
 MASSES = [0.05, 0.1, 0.3, 0.6, 1.0]
 LENGTHS = [0.3, 0.6, 1.0, 2.0, 3.0]
@@ -29,13 +25,7 @@ LENGTHS = [0.3, 0.6, 1.0, 2.0, 3.0]
 def config(randomize: dict, small: bool) -> dict:
     return {
         "agent": {"name": "apg"},
-        "env": {
-            "name": "balance",
-            "overrides": {},
-            "randomize": randomize,
-            "solved_metric": "",
-            "solved_threshold": 0.0,
-        },
+        "env": {"name": "balance", "overrides": {}, "randomize": randomize},
         "num_envs": 1024 if small else 4096,
         "total_steps": (2 if small else 16) * 1_024_000,
         "log_every": 5,
@@ -45,10 +35,8 @@ def config(randomize: dict, small: bool) -> dict:
 
 
 def train_and_grid(cfg: dict, run_dir: Path) -> dict:
-    train.run(cfg, run_dir)
-    trainer = Trainer(*train.parse_config(cfg))
-    template = trainer.init_fn()(trainer.seed_keys())
-    state, _ = checkpoint.restore(checkpoint.latest(run_dir / "checkpoints"), template)
+    run(cfg, run_dir)
+    trainer, state, _ = load_run(run_dir)
     grid = {"pole_mass": MASSES, "pole_half_length": LENGTHS}
     return robustness_grid(trainer, state, grid, jax.random.key(123))
 

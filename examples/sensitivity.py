@@ -1,4 +1,4 @@
-"""The seed's figure: how one step of the balance world responds to the force, and how an
+"""The article's figure: how one step of the balance world responds to the force, and how an
 H-step rollout responds to each force, the start and the physics.
 
     python examples/sensitivity.py [--small]
@@ -15,7 +15,7 @@ parser = argparse.ArgumentParser()
 parser.add_argument("--small", action="store_true")
 args = parser.parse_args()
 
-_, params = rlcart.make("balance")  # the seed's constants: dt 0.01, g 9.81, 0.5 kg, 0.1 kg
+_, params = rlcart.make("balance")  # the article's constants: dt 0.01, g 9.81, 0.5 kg, 0.1 kg
 state = rlcart.CartPoleState(x=0.0, x_dot=0.0, theta=0.1, theta_dot=0.0)
 one = rlcart.step_sensitivity(params, state, 18.0)
 print("d next state / d force:", one.force)

@@ -10,7 +10,7 @@ import json
 import jax
 
 import rlcart
-from rlcart.sysid import excitation_data, fit
+from rlcart.toolbox.sysid import excitation_data, fit
 
 jax.config.update("jax_enable_x64", True)
 parser = argparse.ArgumentParser()

@@ -1,36 +1,63 @@
-"""rlcart: a massively parallel, differentiable cart-pole world in JAX."""
+"""rlcart: a massively parallel, differentiable cart-pole world in JAX.
 
-from rlcart.control import LQR, linearize, lqr, solve_dare
+`import rlcart` loads the core (parameters, physics, tasks, the functional and batched envs,
+domain randomisation, closed-loop rollouts). The toolbox (`rlcart.toolbox`: sensitivity,
+trajectory optimisation and MPC, LQR, system identification, gradient diagnostics) and the
+adapters (`rlcart.adapters`: Gymnasium, rendering) need optax, gymnasium or PIL; their names
+below resolve on first use, so `rlcart.lqr`, `rlcart.sysid.fit` and
+`rlcart.render.render` work without importing anything by hand.
+
+The Gymnasium ids (`rlcart/CartPole-v1`, `rlcart/Balance-v0`, `rlcart/SwingUp-v0`) are
+registered by `import rlcart.adapters.gym`, and by `import rlcart` when gymnasium is already
+imported (so `gymnasium.make("rlcart:rlcart/CartPole-v1")` works too).
+"""
+
+import importlib
+import sys
+
+from rlcart.closed_loop import Trajectory, policy_rollout
 from rlcart.env import Env, EnvState, Task
 from rlcart.math import sincos
-from rlcart.params import FIELD_NAMES, INTEGRATORS, EnvParams, make_params, validate
+from rlcart.params import FIELD_NAMES, INTEGRATORS, STATIC_FIELDS, EnvParams, make_params, validate
 from rlcart.physics import CartPoleState, accelerations, energy, physics_step, state_vector
 from rlcart.randomize import randomize
-from rlcart.sensitivity import Sensitivity, rollout, rollout_sensitivity, step_sensitivity
 from rlcart.tasks import get_task, make, register, registered
-from rlcart.trajopt import MPC, optimize_forces, quadratic_cost, seed_cost
 from rlcart.vec import VecEnv, VecState, make_vec, use_cpu_cores
 
+# Toolbox and adapter names, resolved on first use: name -> the module that defines it.
+_LAZY_NAMES = {
+    "LQR": "rlcart.toolbox.control",
+    "linearize": "rlcart.toolbox.control",
+    "lqr": "rlcart.toolbox.control",
+    "solve_dare": "rlcart.toolbox.control",
+    "MPC": "rlcart.toolbox.trajopt",
+    "article_cost": "rlcart.toolbox.trajopt",
+    "optimize_forces": "rlcart.toolbox.trajopt",
+    "quadratic_cost": "rlcart.toolbox.trajopt",
+    "Sensitivity": "rlcart.toolbox.sensitivity",
+    "rollout": "rlcart.toolbox.sensitivity",
+    "rollout_sensitivity": "rlcart.toolbox.sensitivity",
+    "step_sensitivity": "rlcart.toolbox.sensitivity",
+}
+# Submodules reachable as attributes: name -> the module.
+_LAZY_MODULES = {
+    "toolbox": "rlcart.toolbox",
+    "adapters": "rlcart.adapters",
+    "diagnostics": "rlcart.toolbox.diagnostics",
+    "sysid": "rlcart.toolbox.sysid",
+    "render": "rlcart.adapters.render",
+}
+
 __all__ = [
-    "MPC",
-    "Sensitivity",
-    "optimize_forces",
-    "quadratic_cost",
-    "rollout",
-    "rollout_sensitivity",
-    "seed_cost",
-    "step_sensitivity",
-    "LQR",
-    "linearize",
-    "lqr",
-    "solve_dare",
     "FIELD_NAMES",
     "INTEGRATORS",
+    "STATIC_FIELDS",
     "CartPoleState",
     "Env",
     "EnvParams",
     "EnvState",
     "Task",
+    "Trajectory",
     "VecEnv",
     "VecState",
     "accelerations",
@@ -40,6 +67,7 @@ __all__ = [
     "make_params",
     "make_vec",
     "physics_step",
+    "policy_rollout",
     "randomize",
     "register",
     "registered",
@@ -47,8 +75,28 @@ __all__ = [
     "state_vector",
     "use_cpu_cores",
     "validate",
+    *_LAZY_NAMES,
+    *_LAZY_MODULES,
 ]
 
-from rlcart.gym_adapter import register_gymnasium_envs  # noqa: E402
 
-register_gymnasium_envs()  # gymnasium.make("rlcart/CartPole-v1"), "rlcart/Balance-v0", ...
+def __getattr__(name: str):
+    """A toolbox or adapter name, imported on first use (PEP 562)."""
+    if name in _LAZY_MODULES:
+        value = importlib.import_module(_LAZY_MODULES[name])
+    elif name in _LAZY_NAMES:
+        value = getattr(importlib.import_module(_LAZY_NAMES[name]), name)
+    else:
+        raise AttributeError(f"module 'rlcart' has no attribute {name!r}")
+    globals()[name] = value  # later look-ups find it without calling this
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
+
+# Register the Gymnasium ids where gymnasium is already loaded (cheap then), so that
+# `import gymnasium; import rlcart` and gymnasium.make("rlcart:rlcart/CartPole-v1") work.
+if "gymnasium" in sys.modules:
+    importlib.import_module("rlcart.adapters.gym")

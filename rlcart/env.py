@@ -14,11 +14,12 @@ flows from the new episode into the old one.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from rlcart.params import EnvParams
@@ -62,6 +63,18 @@ class Task:
       reward: (params, state, force, next_state) -> scalar reward.
       terminated: (params, next_state) -> bool.
       sample_start: (key, params) -> CartPoleState of scalars, the reset distribution.
+      obs_high: (params) -> [obs_size] floats, the symmetric bound of the observation that
+        adapters give their observation space (inf where unbounded; params may be per env,
+        the bound then covers every env); None: unbounded.
+      host_start: (np_random, params) -> [4] float64 start [x, x_dot, theta, theta_dot],
+        the reset distribution drawn on the host from a NumPy Generator, for adapters whose
+        seeds must give another library's starts (the Gymnasium adapter); None: adapters
+        draw a JAX key from the Generator and use `sample_start`.
+      solved_metric: the evaluation metric that defines "solved" ("success",
+        "return_mean" or "length_mean"); "" for none.
+      solved_threshold: solved when `solved_metric` >= this.
+      compare_lqr: evaluations also report the policy's quadratic balance cost against
+        LQR's (for tasks that balance about upright).
     """
 
     name: str
@@ -73,7 +86,11 @@ class Task:
     reward: Callable[[EnvParams, Any, jax.Array, Any], jax.Array]
     terminated: Callable[[EnvParams, Any], jax.Array]
     sample_start: Callable[[jax.Array, EnvParams], CartPoleState]
-    description: str = ""
+    obs_high: Callable[[EnvParams], Sequence[float]] | None = None
+    host_start: Callable[[np.random.Generator, EnvParams], np.ndarray] | None = None
+    solved_metric: str = ""
+    solved_threshold: float = 0.0
+    compare_lqr: bool = False
 
 
 def _select(pred, on_true, on_false):
@@ -123,6 +140,10 @@ class Env:
         """[obs_size] observation of one env's state."""
         return self.task.observation(state)
 
+    def force(self, action, params: EnvParams) -> jax.Array:
+        """The force in newtons of one env's `action` (shape () or (1,))."""
+        return self.task.force(params, jnp.reshape(action, ()))
+
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
         """A fresh episode from the task's reset distribution: (obs, state)."""
         state = EnvState.from_physics(self.task.sample_start(key, params))
@@ -131,8 +152,7 @@ class Env:
     def transition(self, state: EnvState, action, params: EnvParams):
         """One step with no reset: (next_state, reward, terminated, truncated)."""
         self.check_action(action)
-        action = jnp.reshape(action, ())
-        force = self.task.force(params, action)
+        force = self.force(action, params)
         next_state = physics_step(params, state, force).replace(time=state.time + 1)
         reward = self.task.reward(params, state, force, next_state)
         terminated = self.task.terminated(params, next_state)

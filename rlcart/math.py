@@ -2,8 +2,8 @@
 
 XLA's CPU sin and cos bound the cart-pole step (see `bench/`). In float32 we evaluate both
 from one Cody-Waite range reduction and two short minimax polynomials on [-pi/4, pi/4]
-(Cephes' single-precision coefficients): about 1 ulp of error up to |theta| ~ 1e4 and
-about twice as fast inside a fused step. In float64 (parity and finite-difference tests)
+(Cephes' single-precision coefficients): about 1 ulp of error up to |theta| ~ 1e4, and
+faster than XLA's inside a fused step. In float64 (parity and finite-difference tests)
 we call `jnp.sin`/`jnp.cos` unchanged, so nothing is lost there.
 """
 

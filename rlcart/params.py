@@ -12,6 +12,8 @@ import dataclasses
 import math
 from typing import Any
 
+import jax
+import numpy as np
 from flax import struct
 
 INTEGRATORS = ("euler", "semi_implicit", "rk4")
@@ -67,6 +69,10 @@ class EnvParams:
 
 
 FIELD_NAMES = tuple(f.name for f in dataclasses.fields(EnvParams))
+# The fields that fix the computation's shape: not leaves, so never traced or randomized.
+STATIC_FIELDS = tuple(
+    f.name for f in dataclasses.fields(EnvParams) if not f.metadata.get("pytree_node", True)
+)
 
 
 def check_field_names(names, what: str = "EnvParams field") -> None:
@@ -81,9 +87,6 @@ def check_field_names(names, what: str = "EnvParams field") -> None:
 
 def _concrete_floats(name: str, value) -> list[float] | None:
     """The value's elements as floats, or None when it is a tracer (inside jit)."""
-    import jax
-    import numpy as np
-
     if value is None or isinstance(value, jax.core.Tracer):
         return None
     try:
@@ -110,7 +113,7 @@ def validate(params: EnvParams) -> EnvParams:
                 f"EnvParams.{name}={value!r} is invalid; expected an integer >= {minimum}"
             )
     for name in FIELD_NAMES:
-        if name in ("integrator", "substeps", "max_steps"):
+        if name in STATIC_FIELDS:
             continue
         values = _concrete_floats(name, getattr(params, name))
         if values is None:

@@ -41,10 +41,6 @@ def inertia_factor(params: EnvParams):
     return 1.0 + params.pole_inertia / (params.pole_mass * params.pole_half_length**2)
 
 
-def _smooth_sign(v, eps):
-    return jnp.tanh(v / eps)
-
-
 def _wall_force(params: EnvParams, x, x_dot):
     """Soft track limits beyond |x| > x_limit: a Hunt-Crossley contact, -k d - c |d| x_dot
     for penetration d, so the force is continuous where contact begins."""
@@ -85,7 +81,7 @@ def accelerations(params: EnvParams, state, force):
 
     # Florian's procedure: assume the normal force N_c is positive, solve, and solve again
     # with the other sign where N_c came out negative.
-    s_c = params.cart_friction * _smooth_sign(state.x_dot, params.friction_smoothing)
+    s_c = params.cart_friction * jnp.tanh(state.x_dot / params.friction_smoothing)  # smooth sign
     theta_ddot, _ = theta_acc(s_c)
     normal = total_mass * g - pole_ml * (theta_ddot * sin + theta_dot_sq * cos)
     s_c = jnp.where(normal < 0.0, -s_c, s_c)
@@ -144,7 +140,7 @@ def physics_step(params: EnvParams, state, force):
     """Advance `state` by `params.dt` (in `params.substeps` equal substeps) under a constant
     `force` in newtons. `state` is a `CartPoleState` or anything with the same four fields
     and `.replace` (the env state keeps its other fields); arrays broadcast together.
-    This is the seed's `cartpole_dynamics(state, force)` with the constants in `params`.
+    This is the article's `cartpole_dynamics(state, force)` with the constants in `params`.
     """
     integrate = INTEGRATOR_FNS[params.integrator]
     h = params.dt / params.substeps

@@ -7,15 +7,13 @@ from collections.abc import Mapping
 import jax
 import jax.numpy as jnp
 
-from rlcart.params import EnvParams, check_field_names, validate
-
-_STATIC = ("integrator", "substeps", "max_steps")
+from rlcart.params import STATIC_FIELDS, EnvParams, check_field_names, validate
 
 
 def _check_ranges(params: EnvParams, ranges: Mapping[str, tuple[float, float]]) -> None:
     check_field_names(ranges, "randomized field")
     for name, bounds in ranges.items():
-        if name in _STATIC:
+        if name in STATIC_FIELDS:
             raise ValueError(
                 f"randomize: {name!r} is static (it fixes the computation's shape) and cannot "
                 "be randomized; randomize a float field instead"

@@ -1,4 +1,8 @@
-"""The registered tasks (`balance`, `swingup`, `cartpole_v1`) and the task registry."""
+"""The registered tasks and the task registry.
+
+`balance` is the world and task of the article "Building a Differentiable Cart-Pole World
+in JAX"; `swingup` is DiffRL's cart-pole swing-up; `cartpole_v1` is Gymnasium's CartPole-v1.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from rlcart.env import Env, Task
 from rlcart.math import sincos
@@ -69,11 +74,25 @@ def _gymnasium_start(key, params):
     return uniform_start(key, [-0.05] * 4, [0.05] * 4, params)
 
 
-# --- balance: the seed's world and task -------------------------------------------------
+def _gymnasium_host_start(np_random: np.random.Generator, params: EnvParams) -> np.ndarray:
+    # Exactly as Gymnasium's `CartPoleEnv.reset` draws it, so seeds give Gymnasium's starts.
+    del params
+    return np_random.uniform(low=-0.05, high=0.05, size=(4,))
+
+
+def _limit_high(params: EnvParams) -> list[float]:
+    # Twice the termination limits, as Gymnasium's CartPole: the observation an episode
+    # ends on lies past the limit but still inside the space.
+    x_limit = float(np.max(params.x_limit))
+    theta_limit = float(np.max(params.theta_limit))
+    return [2 * x_limit, np.inf, 2 * theta_limit, np.inf]
+
+
+# --- balance: the article's world and task ----------------------------------------------
 
 
 def _balance_reward(params, state, force, next_state):
-    # The seed's smooth reward: d reward / d theta and d reward / d force exist everywhere
+    # The article's smooth reward: d reward / d theta and d reward / d force exist everywhere
     # but at force = 0, which is what an analytic policy gradient needs.
     del params, state
     return sincos(next_state.theta)[1] - 0.01 * jnp.abs(force)
@@ -82,7 +101,6 @@ def _balance_reward(params, state, force, next_state):
 BALANCE = register(
     Task(
         name="balance",
-        description="the seed's cart-pole: keep the long pole up, continuous force in [-18, 18] N",
         default_params=EnvParams(
             gravity=9.81,
             cart_mass=0.5,
@@ -102,6 +120,11 @@ BALANCE = register(
         reward=_balance_reward,
         terminated=_outside_limits,
         sample_start=_gymnasium_start,
+        obs_high=_limit_high,
+        host_start=_gymnasium_host_start,
+        solved_metric="success",
+        solved_threshold=0.99,
+        compare_lqr=True,
     )
 )
 
@@ -135,10 +158,15 @@ def _never(params, next_state):
     return jnp.zeros(jnp.shape(next_state.x), bool)
 
 
+def _swingup_high(params: EnvParams) -> list[float]:
+    # The track's walls are soft (the cart can pass x_limit), so x is unbounded.
+    del params
+    return [np.inf, np.inf, 1.0, 1.0, np.inf]
+
+
 SWINGUP = register(
     Task(
         name="swingup",
-        description="DiffRL's cart-pole swing-up: start hanging, 240 steps of 1/60 s, no early end",
         default_params=EnvParams(
             gravity=9.81,
             cart_mass=1.0,
@@ -161,6 +189,7 @@ SWINGUP = register(
         reward=_swingup_reward,
         terminated=_never,
         sample_start=_swingup_start,
+        obs_high=_swingup_high,
     )
 )
 
@@ -181,7 +210,6 @@ def _one(params, state, force, next_state):
 CARTPOLE_V1 = register(
     Task(
         name="cartpole_v1",
-        description="Gymnasium's CartPole-v1: actions {0, 1} = -10 N / +10 N, reward 1 per step",
         default_params=EnvParams(),
         num_actions=2,
         obs_size=4,
@@ -190,5 +218,9 @@ CARTPOLE_V1 = register(
         reward=_one,
         terminated=_outside_limits,
         sample_start=_gymnasium_start,
+        obs_high=_limit_high,
+        host_start=_gymnasium_host_start,
+        solved_metric="return_mean",
+        solved_threshold=475.0,  # Gymnasium's reward threshold for CartPole-v1
     )
 )

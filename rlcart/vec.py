@@ -1,8 +1,8 @@
 """The batched fast path: N envs stepped as one vectorised computation.
 
-`jax.vmap(env.step)` needs one PRNG key per env per step, and drawing those caps a rollout
-at 15-23 M env-steps/s on a 2-core CPU whatever the physics costs. `VecEnv` instead keeps,
-for every env, its next start state drawn in advance. A resetting env takes its buffered
+`jax.vmap(env.step)` needs one PRNG key per env per step, and drawing those caps a rollout's
+speed whatever the physics costs (`bench/sim_throughput.py` measures it). `VecEnv` instead
+keeps, for every env, its next start state drawn in advance. A resetting env takes its buffered
 start; only on a step where some env would need a second start before its buffer was
 refilled are new starts drawn, for every env whose buffer was used, all at once. Steps on
 which the buffers suffice pay for no random numbers; with episodes of L steps the refill
@@ -37,6 +37,7 @@ from jax.sharding import Mesh, PartitionSpec
 from rlcart.env import Env, EnvState, _select
 from rlcart.params import EnvParams
 from rlcart.physics import CartPoleState
+from rlcart.tasks import make
 
 _AXIS = "envs"
 
@@ -144,7 +145,7 @@ class VecEnv:
             starts_drawn=jnp.full(n, 2, jnp.int32),
             env_keys=env_keys,
         )
-        return jax.vmap(self.env.observation)(state.env), state
+        return self.observation(state.env), state
 
     def _refill(self, state: VecState, params) -> VecState:
         """Draw the next start for every env whose buffered start was used."""
@@ -174,8 +175,8 @@ class VecEnv:
             env=_select(done, EnvState.from_physics(buffers.start), next_state),
             start_used=buffers.start_used | done,
         )
-        obs = jax.vmap(self.env.observation)(state.env)
-        final_obs = jax.vmap(self.env.observation)(next_state)
+        obs = self.observation(state.env)
+        final_obs = self.observation(next_state)
         return obs, state, reward, terminated, truncated, {"final_obs": final_obs}
 
     # --- the public, possibly sharded, API ----------------------------------------------
@@ -214,16 +215,18 @@ class VecEnv:
         self.env.check_action(action, (self.num_envs,))
         return self._vmap(self.env.transition, params, state, action)
 
-    def observation(self, state: VecState) -> jax.Array:
-        """[N, obs_size] observations."""
-        return jax.vmap(self.env.observation)(state.env)
+    def observation(self, state: EnvState) -> jax.Array:
+        """[N, obs_size] observations of N env states."""
+        return jax.vmap(self.env.observation)(state)
+
+    def force(self, action: jax.Array, params: EnvParams) -> jax.Array:
+        """[N] forces in newtons of the actions for N envs ([N] or [N, 1])."""
+        return self._vmap(self.env.force, params, action)
 
 
 def make_vec(
     name: str, num_envs: int, params: EnvParams | None = None, *, devices=None, **overrides
 ):
     """(VecEnv, params) for task `name`: `rlcart.make` batched over `num_envs` envs."""
-    from rlcart.tasks import make
-
     env, params = make(name, params, **overrides)
     return VecEnv(env, num_envs, devices), params

@@ -7,9 +7,9 @@ import numpy as np
 from jax.test_util import check_grads
 
 import rlcart
-from agents.apg import APGConfig, make_actor, window_loss
-from agents.common import EpisodeStats
-from agents.ppo import ObsNorm, Transition, compute_gae, ppo_loss
+from agents.algorithms.apg import APGConfig, make_actor, window_loss
+from agents.algorithms.ppo import Transition, compute_gae, ppo_loss
+from agents.parts import EpisodeStats, ObsNorm
 
 
 def _gae_loop(reward, value, final_value, terminated, truncated, last_value, gamma, lam):
@@ -149,7 +149,7 @@ def test_episode_stats():
 def test_non_finite_gradient_is_skipped_and_counted():
     import optax
 
-    from agents.common import make_optimizer, skipped_updates
+    from agents.parts import make_optimizer, skipped_updates
 
     opt = make_optimizer(1e-2, max_grad_norm=1.0)
     params = {"w": jnp.ones(3)}

@@ -8,7 +8,7 @@ import pytest
 from jax.test_util import check_grads
 
 import rlcart
-from rlcart.control import linearize, lqr, solve_dare
+from rlcart.toolbox.control import linearize, lqr, solve_dare
 
 
 def test_gain_for_gymnasium_model(x64):

@@ -72,18 +72,14 @@ TRAIN_SCRIPT = textwrap.dedent(
     from pathlib import Path
     import jax, numpy as np
     from flax import serialization
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
-    import train
-    from agents import checkpoint
+    from agents.training import checkpoint
+    from agents.training.cli import compose_config
+    from agents.training.config import parse_config
+    from agents.training.driver import Trainer, run
     assert jax.device_count() == 4
 
     def cfg(*overrides):
-        with initialize_config_dir(config_dir=sys.argv[1], version_base="1.3"):
-            c = compose(config_name="config", overrides=["progress=false", *overrides])
-        c = OmegaConf.to_container(c, resolve=False)
-        c.pop("run_dir")
-        return c
+        return compose_config(sys.argv[1], "progress=false", *overrides)
 
     APG = ("agent=apg", "env=balance", "num_envs=64", "agent.horizon=20", "total_steps=6400",
            "log_every=5", "eval_envs=64", "stop_when_solved=false", "agent.normalize_obs=false")
@@ -96,7 +92,7 @@ TRAIN_SCRIPT = textwrap.dedent(
         runs = {}
         for devices in device_counts:
             with tempfile.TemporaryDirectory() as tmp:
-                summary = train.run(cfg(*overrides, f"devices={devices}"), Path(tmp))
+                summary = run(cfg(*overrides, f"devices={devices}"), Path(tmp))
                 data = checkpoint.latest(Path(tmp) / "checkpoints").read_bytes()
                 params = jax.tree.leaves(serialization.msgpack_restore(data)["params"])
             assert summary["devices"] == (1 if devices == "null" else int(devices))
@@ -111,9 +107,8 @@ TRAIN_SCRIPT = textwrap.dedent(
             for k, v in ref["final_eval"].items():
                 np.testing.assert_allclose(v, summary["final_eval"][k], rtol=1e-5, err_msg=k)
         print(name, "ok")
-    from agents.driver import Trainer
     try:
-        Trainer(*train.parse_config(cfg("num_envs=66", "devices=4")))
+        Trainer(*parse_config(cfg("num_envs=66", "devices=4")))
     except ValueError as err:
         assert "config.num_envs=66 is invalid; expected a multiple of the 4 devices" in str(err)
     else:

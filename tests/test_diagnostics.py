@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import rlcart
-from rlcart.diagnostics import gradient_diagnostics
+from rlcart.toolbox.diagnostics import gradient_diagnostics
 
 
 @pytest.fixture(scope="module")

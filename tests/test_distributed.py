@@ -91,7 +91,7 @@ def test_two_processes_train_identical_parameters(tmp_path, run_script):
 def test_bad_distributed_settings_stop_with_a_message(tmp_path, run_script):
     import pytest
 
-    import train
+    from agents.training.config import start_runtime
 
     for dist, message in (
         ({"enabled": True, "num_processes": "two"}, "distributed.num_processes='two'"),
@@ -99,7 +99,7 @@ def test_bad_distributed_settings_stop_with_a_message(tmp_path, run_script):
         ({"enabled": "yes"}, "distributed.enabled='yes' is invalid"),
     ):
         with pytest.raises(ValueError, match=message):
-            train.start_runtime({"distributed": dist})
+            start_runtime({"distributed": dist})
     # Enabled with nothing to find the coordinator by: JAX's own error, exit status 2.
     result = run_script(
         "train.py", "distributed.enabled=true", f"run_dir={tmp_path / 'bad'}", cwd=tmp_path

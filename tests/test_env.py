@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from jax.test_util import check_grads
 
 import rlcart
 
@@ -181,3 +182,66 @@ def test_third_party_task_registration():
     finally:
         rlcart.tasks.unregister("balance_short")
     assert "balance_short" not in rlcart.registered()
+
+
+# --- policy_rollout ---------------------------------------------------------------------
+
+
+def _linear_policy(w):
+    return lambda obs: jnp.tanh(obs @ w)
+
+
+def test_policy_rollout_equals_a_loop_of_transitions():
+    """Rewards, forces (per-env force_max) and the alive mask through a termination, against
+    a Python loop of `venv.transition` and each env's own `task.force`."""
+    venv, params = rlcart.make_vec("balance", 4)
+    batch = rlcart.randomize(jax.random.key(0), params, {"force_max": (10.0, 20.0)}, 4)
+    _, vstate = venv.reset(jax.random.key(1), batch)
+    env = vstate.env  # env 0 starts falling
+    start = env.replace(theta=env.theta.at[0].set(0.15), theta_dot=env.theta_dot.at[0].set(1.0))
+    policy = _linear_policy(jnp.array([0.1, 0.2, 0.5, 0.1]))
+    final, traj = jax.jit(lambda s: rlcart.policy_rollout(venv, batch, policy, s, 20))(start)
+    assert traj.reward.shape == traj.force.shape == traj.alive.shape == (20, 4)
+
+    state, alive, ret, length = start, np.ones(4, bool), np.zeros(4), np.zeros(4, int)
+    for t in range(20):
+        action = policy(venv.observation(state))
+        state, reward, terminated, _ = venv.transition(state, action, batch)
+        for i in range(4):
+            p_i = jax.tree.map(lambda leaf, i=i: leaf[i], batch)
+            force = venv.env.task.force(p_i, action[i])
+            np.testing.assert_allclose(traj.force[t, i], force, rtol=1e-6)
+        np.testing.assert_allclose(traj.reward[t], reward, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(traj.state.theta[t], state.theta, rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(traj.alive[t], alive)
+        np.testing.assert_array_equal(traj.terminated[t], terminated)
+        ret, length = ret + np.where(alive, reward, 0.0), length + alive
+        alive = alive & ~np.asarray(terminated)
+    assert 1 < length[0] < 20 and alive[1:].all()  # env 0 terminated inside the window
+    np.testing.assert_allclose(final.x, state.x, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(traj.episode_return(), ret, rtol=1e-5)
+    np.testing.assert_array_equal(traj.episode_length(), length)
+    np.testing.assert_array_equal(traj.survived(), alive)
+
+
+def test_policy_rollout_gradient_matches_finite_differences(x64):
+    """d (sum of rewards) / d (linear policy weights, pole_mass) against float64 central
+    differences, 3 envs over 20 steps."""
+    venv, params = rlcart.make_vec("balance", 3)
+    _, vstate = venv.reset(jax.random.key(0), params)
+
+    def total_reward(w, pole_mass):
+        p = params.replace(pole_mass=pole_mass)
+        _, traj = rlcart.policy_rollout(venv, p, _linear_policy(w), vstate.env, 20)
+        return traj.episode_return().sum()
+
+    w = jnp.array([0.1, 0.2, 0.5, 0.1])
+    check_grads(
+        total_reward,
+        (w, jnp.asarray(params.pole_mass)),
+        order=1,
+        modes=("fwd", "rev"),
+        atol=1e-6,
+        rtol=1e-6,
+        eps=1e-6,
+    )

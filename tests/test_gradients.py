@@ -158,8 +158,8 @@ def _quoted_tolerance(quoted: str) -> float:
 
 
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
-def test_seed_figure(dtype):
-    """The seed's printed Jacobian of one step with respect to the force.
+def test_article_figure(dtype):
+    """The article's printed Jacobian of one step with respect to the force.
 
     REFERENCES.md quotes float32 output; its theta digits past the 7th are float32 rounding
     (float64 gives -7.09706769e-05), so each figure is checked to the digits it quotes or to

@@ -3,6 +3,8 @@ against Gymnasium's `CartPole-v1` for the same seeds and actions (float64 and fl
 Gymnasium's env checker, the VectorEnv contract (spaces, dtypes, seeding, same-step
 autoreset in SyncVectorEnv's info format), rendering and the errors bad input raises."""
 
+import subprocess
+import sys
 import warnings
 
 import gymnasium
@@ -15,9 +17,7 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
 import rlcart
-from rlcart.gym_adapter import ENV_IDS, GymEnv, GymVectorEnv, register_gymnasium_envs
-
-register_gymnasium_envs()
+from rlcart.adapters.gym import ENV_IDS, GymEnv, GymVectorEnv, register_gymnasium_envs
 
 LQR_K = np.array([-0.91, -2.13, -30.6, -7.84])  # Gymnasium's model, Q = I, R = 1
 SEEDS = range(6)
@@ -129,13 +129,34 @@ def test_spaces_match_gymnasium():
 
 
 def test_registration_is_idempotent():
-    assert register_gymnasium_envs() == ()  # all registered at import above
+    assert register_gymnasium_envs() == ()  # all registered by the import above
     for env_id, task in ENV_IDS.items():
         spec = gymnasium.spec(env_id)
         assert spec.kwargs == {"task": task} and spec.vector_entry_point is not None
         assert spec.max_episode_steps is None  # the env truncates itself at max_steps
         assert gymnasium.make(env_id).unwrapped.env.name == task
     assert gymnasium.spec("rlcart/CartPole-v1").reward_threshold == 475.0
+
+
+_HEAVY = "gymnasium optax matplotlib PIL imageio hydra tensorboard tensorboardX".split()
+
+
+@pytest.mark.parametrize(
+    "script",
+    [
+        # `import rlcart` loads only the core; `import rlcart.adapters.gym` registers the ids.
+        f"import sys, rlcart; assert not {{m.split('.')[0] for m in sys.modules}} & {set(_HEAVY)}"
+        "; import gymnasium, rlcart.adapters.gym; gymnasium.make('rlcart/CartPole-v1')",
+        # gymnasium first, then rlcart: registered on import.
+        "import gymnasium as gym; import rlcart; gym.make('rlcart/CartPole-v1')",
+        # Gymnasium's own module:id syntax imports rlcart after gymnasium.
+        "import gymnasium as gym; gym.make('rlcart:rlcart/Balance-v0')",
+    ],
+    ids=["core-only", "gymnasium-then-rlcart", "module-id"],
+)
+def test_registration_in_a_fresh_interpreter(script):
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-3000:]
 
 
 def test_make_passes_params_overrides():

@@ -1,4 +1,4 @@
-"""plot.py and agents/plotting.py on the event files of real (tiny) training runs: the
+"""plot.py and agents/training/plotting.py on the event files of real (tiny) training runs: the
 image, the curves read back against what the driver wrote, and bad input."""
 
 import shutil
@@ -6,14 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 from PIL import Image
 from tensorboardX import SummaryWriter
 
-import plot
-import train
-from agents.plotting import FIGSIZE, PlotConfig, load_curve, plot_runs
+from agents.training.cli import compose_config
+from agents.training.driver import run
+from agents.training.plotting import FIGSIZE, PlotConfig, load_curve, plot_config, plot_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -36,11 +34,10 @@ COMMON = ("env=balance", "log_every=2", "eval_envs=16", "checkpoint_every=0")
 
 
 def _train(run_dir: Path, overrides: tuple[str, ...]) -> dict:
-    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
-        cfg = compose("config", ["progress=false", "stop_when_solved=false", *COMMON, *overrides])
-    cfg = OmegaConf.to_container(cfg, resolve=False)
-    cfg.pop("run_dir")  # a Hydra runtime interpolation, only set inside a Hydra run
-    return train.run(cfg, run_dir)
+    cfg = compose_config(
+        ROOT / "configs", "progress=false", "stop_when_solved=false", *COMMON, *overrides
+    )
+    return run(cfg, run_dir)
 
 
 @pytest.fixture(scope="module")
@@ -160,12 +157,12 @@ def test_bad_input_raises_before_drawing(runs, tmp_path, change, message):
     assert not (tmp_path / "c.png").exists()
 
 
-def test_parse_config_needs_runs_and_takes_one_as_text():
+def test_plot_config_needs_runs_and_takes_one_as_text():
     with pytest.raises(ValueError, match=r"runs is required"):
-        plot.parse_config({"runs": "???", "out": "c.png"})
-    assert plot.parse_config({"runs": "runs/a", "labels": "A"}).runs == ("runs/a",)
+        plot_config({"runs": "???", "out": "c.png"})
+    assert plot_config({"runs": "runs/a", "labels": "A"}).runs == ("runs/a",)
     with pytest.raises(ValueError, match=r"unknown key plot.lables"):
-        plot.parse_config({"runs": ["runs/a"], "lables": ["A"]})
+        plot_config({"runs": ["runs/a"], "lables": ["A"]})
 
 
 def test_plot_py_writes_the_image_and_nothing_else(runs, tmp_path, run_script):

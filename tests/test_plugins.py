@@ -1,7 +1,10 @@
 """A third-party agent, defined outside rlcart's packages and found through the
-`rlcart.agents` entry-point group, trains through the driver and through train.py."""
+`rlcart.agents` entry-point group, trains through the driver and through train.py, with
+no config file of its own (its command-line defaults come from its config dataclass); the
+registry's built-ins and overrides."""
 
 import importlib
+import json
 import os
 import subprocess
 import sys
@@ -18,16 +21,14 @@ PLUGIN = textwrap.dedent(
     import dataclasses
     import jax, jax.numpy as jnp
     from flax import struct
-    from agents.base import Agent, register_agent, require
-    from agents.common import EpisodeStats
+    from agents.base import Agent, register_agent
+    from agents.hparams import hp
+    from agents.parts import EpisodeStats
 
     @dataclasses.dataclass(frozen=True)
     class SearchConfig:
-        sigma: float = 0.5
-        horizon: int = 50
-
-        def validate(self, where):
-            require(self.sigma > 0, f"{where}.sigma", self.sigma, "> 0")
+        sigma: float = hp(0.5, gt=0)
+        horizon: int = hp(50, ge=1)
 
     @struct.dataclass
     class SearchState:
@@ -39,7 +40,7 @@ PLUGIN = textwrap.dedent(
         key: jax.Array
 
     @register_agent("random_search", SearchConfig)
-    def make(config, venv, env_params, num_updates):
+    def make(config, venv, env_params, total_steps):
         def act(w, obs, key, deterministic):
             return (obs @ w > 0).astype(jnp.int32)
 
@@ -77,8 +78,8 @@ PLUGIN = textwrap.dedent(
 
 @pytest.fixture(scope="module")
 def plugin_dir(tmp_path_factory):
-    """A directory on sys.path holding the plugin module, its installed-distribution
-    metadata (with the entry point) and its Hydra config group entry."""
+    """A directory on sys.path holding the plugin module and its installed-distribution
+    metadata (with the entry point)."""
     root = tmp_path_factory.mktemp("plugin")
     (root / "rlcart_search_plugin.py").write_text(PLUGIN)
     dist = root / "rlcart_search_plugin-0.1.dist-info"
@@ -88,10 +89,6 @@ def plugin_dir(tmp_path_factory):
     )
     (dist / "entry_points.txt").write_text(
         "[rlcart.agents]\nrandom_search = rlcart_search_plugin\n"
-    )
-    (root / "configs" / "agent").mkdir(parents=True)
-    (root / "configs" / "agent" / "random_search.yaml").write_text(
-        "name: random_search\nsigma: 0.5\nhorizon: 50\n"
     )
     return root
 
@@ -103,23 +100,18 @@ def test_plugin_trains_through_the_driver(plugin_dir, tmp_path, monkeypatch):
 
     monkeypatch.setattr(base, "_entry_points_loaded", False)
     assert "random_search" in base.registered_agents()  # found through the entry point
-    import train
+    from agents.training.driver import run
 
     cfg = {
         "agent": {"name": "random_search", "sigma": 0.5, "horizon": 50},
-        "env": {
-            "name": "cartpole_v1",
-            "overrides": {},
-            "solved_metric": "",
-            "solved_threshold": 0.0,
-        },
+        "env": {"name": "cartpole_v1", "overrides": {}},
         "num_envs": 64,
         "total_steps": 64 * 50 * 20,
         "log_every": 10,
         "eval_envs": 64,
         "progress": False,
     }
-    summary = train.run(cfg, tmp_path)
+    summary = run(cfg, tmp_path)
     assert summary["agent"] == "random_search" and summary["env_steps"] == 64_000
     assert summary["final_eval"]["return_mean"][0] > 50  # a zero policy scores about 9
 
@@ -131,7 +123,7 @@ def test_plugin_trains_through_train_py(plugin_dir, tmp_path):
         str(ROOT / "train.py"),
         "agent=random_search",
         "env=cartpole_v1",
-        f"hydra.searchpath=[file://{plugin_dir / 'configs'}]",
+        "agent.sigma=0.25",
         "num_envs=64",
         "total_steps=32_000",
         "log_every=5",
@@ -143,3 +135,53 @@ def test_plugin_trains_through_train_py(plugin_dir, tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     assert "random_search on cartpole_v1" in result.stdout
     assert (tmp_path / "run" / "summary.json").is_file()
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())["agent"]
+    assert saved == {"name": "random_search", "sigma": 0.25, "horizon": 50}
+
+
+def test_every_algorithm_module_registers_its_agent():
+    """A built-in is one module in agents/algorithms/ (named as its agent): importing the
+    package registers them all, with nothing else to edit."""
+    import pkgutil
+
+    import agents.algorithms
+    from agents.base import get_agent
+
+    names = [m.name for m in pkgutil.iter_modules(agents.algorithms.__path__)]
+    assert {"apg", "ppo"} <= set(names)
+    for name in names:
+        assert get_agent(name).factory.__module__ == f"agents.algorithms.{name}"
+
+
+OVERRIDE = textwrap.dedent(
+    """
+    import dataclasses
+    from agents.base import get_agent, register_agent
+
+    @dataclasses.dataclass(frozen=True)
+    class Mine:
+        pass
+
+    @register_agent("apg", Mine, overwrite=True)  # before any get_agent call
+    def make_mine(config, venv, env_params, total_steps):
+        raise NotImplementedError
+
+    assert get_agent("apg").factory is make_mine
+    import agents.algorithms.apg  # noqa: F401  (the built-in does not come back)
+    assert get_agent("apg").factory is make_mine
+    try:
+        register_agent("ppo", Mine)(make_mine)
+    except ValueError as err:
+        assert "agent 'ppo' is already registered; pass overwrite=True" in str(err)
+    else:
+        raise AssertionError("a second 'ppo' without overwrite=True should be refused")
+    print("ok")
+    """
+)
+
+
+def test_a_plugin_overrides_a_builtin_before_the_first_lookup():
+    result = subprocess.run(
+        [sys.executable, "-c", OVERRIDE], capture_output=True, text=True, cwd=ROOT, timeout=300
+    )
+    assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr[-3000:]

@@ -12,10 +12,7 @@ import pytest
 from PIL import Image
 
 import rlcart
-
-# Names, not the module: rlcart may export the function `render`, which hides the module
-# attribute `rlcart.render`; `from rlcart.render import ...` still finds the module.
-from rlcart.render import (
+from rlcart.adapters.render import (
     BACKGROUND,
     CART,
     FORCE,

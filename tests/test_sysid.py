@@ -8,7 +8,7 @@ import pytest
 from jax.test_util import check_grads
 
 import rlcart
-from rlcart.sysid import fit, simulate
+from rlcart.toolbox.sysid import fit, simulate
 
 
 def test_simulate_gradients(x64):

@@ -7,13 +7,13 @@ import pytest
 from jax.test_util import check_grads
 
 import rlcart
-from rlcart.sensitivity import rollout, rollout_sensitivity, step_sensitivity
-from rlcart.trajopt import MPC, optimize_forces, plan_cost, seed_cost
+from rlcart.toolbox.sensitivity import rollout, rollout_sensitivity, step_sensitivity
+from rlcart.toolbox.trajopt import MPC, article_cost, optimize_forces, plan_cost
 
-SEED_STATE = (0.0, 0.0, 0.1, 0.0)
+ARTICLE_STATE = (0.0, 0.0, 0.1, 0.0)  # the article's start
 
 
-def _state(values=SEED_STATE):
+def _state(values=ARTICLE_STATE):
     return rlcart.CartPoleState(*(jnp.asarray(v) for v in values))
 
 
@@ -21,7 +21,7 @@ def _vec(s):
     return np.array([s.x, s.x_dot, s.theta, s.theta_dot])
 
 
-def test_step_sensitivity_is_the_seed_figure():
+def test_step_sensitivity_is_the_article_figure():
     _, params = rlcart.make("balance")
     sens = step_sensitivity(params, _state(), 18.0)
     np.testing.assert_allclose(
@@ -72,7 +72,7 @@ def test_plan_cost_gradient(x64):
     _, params = rlcart.make("balance")
     z = 0.3 * jnp.sin(jnp.arange(30.0))
     check_grads(
-        lambda z: plan_cost(params, _state(), z, seed_cost),
+        lambda z: plan_cost(params, _state(), z, article_cost),
         (z,),
         order=1,
         modes=("fwd", "rev"),
@@ -83,7 +83,7 @@ def test_plan_cost_gradient(x64):
 
 
 def test_open_loop_optimisation_respects_limits():
-    """The seed's problem (theta0 = 0.1, 100 steps, mean(theta^2 + 0.1 x^2)), 18 N limit:
+    """The article's problem (theta0 = 0.1, 100 steps, mean(theta^2 + 0.1 x^2)), 18 N limit:
     from the zero-force start's 0.0430 to 0.0083 in 300 steps (measured; 1,000 steps or a
     50 N limit reach 0.0076 and 0.0071, so about 82% is this cost's optimum here)."""
     _, params = rlcart.make("balance")

@@ -1,5 +1,5 @@
-"""The training driver end to end through train.py's config path (Hydra's compose API):
-learning, seeds, resume, compiles, TensorBoard events, bad input."""
+"""The training driver end to end through train.py's config path (Hydra's compose API, via
+agents.training.cli): learning, seeds, resume, compiles, TensorBoard events, bad input."""
 
 import json
 import shutil
@@ -8,22 +8,19 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
-import train
 from agents.base import get_agent
-from agents.driver import Trainer
+from agents.training import checkpoint
+from agents.training.cli import compose_config
+from agents.training.config import parse_config
+from agents.training.driver import Trainer, run
+from agents.training.saved_run import evaluate_run
 
-CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def _cfg(*overrides: str) -> dict:
-    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
-        cfg = compose(config_name="config", overrides=["progress=false", *overrides])
-    cfg = OmegaConf.to_container(cfg, resolve=False)
-    cfg.pop("run_dir")  # an interpolation of Hydra's runtime, only set inside a Hydra run
-    return cfg
+    return compose_config(CONFIGS, "progress=false", *overrides)
 
 
 APG_SMALL = (
@@ -52,12 +49,10 @@ PPO_SMALL = (
 @pytest.fixture(scope="module")
 def apg_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("apg")
-    return run_dir, train.run(_cfg(*APG_SMALL), run_dir)
+    return run_dir, run(_cfg(*APG_SMALL), run_dir)
 
 
 def _final_params(run_dir: Path):
-    from agents import checkpoint
-
     data = checkpoint.latest(run_dir / "checkpoints").read_bytes()
     from flax import serialization
 
@@ -65,7 +60,7 @@ def _final_params(run_dir: Path):
 
 
 def _untrained_eval(*overrides):
-    trainer = Trainer(*train.parse_config(_cfg(*overrides)))
+    trainer = Trainer(*parse_config(_cfg(*overrides)))
     state = trainer.init_fn()(trainer.seed_keys())
     keys = jax.vmap(jax.random.key)(np.arange(1))
     return jax.device_get(trainer.eval_fn()(state, keys))
@@ -87,7 +82,7 @@ def test_ppo_learns_cartpole(tmp_path):
     """60k env steps of PPO on CartPole-v1: evaluation return far above the untrained
     policy's."""
     baseline = _untrained_eval(*PPO_SMALL)["return_mean"][0]
-    summary = train.run(_cfg(*PPO_SMALL), tmp_path)
+    summary = run(_cfg(*PPO_SMALL), tmp_path)
     final = summary["final_eval"]["return_mean"][0]
     assert baseline < 60 and final > 150, (baseline, summary["final_eval"])
 
@@ -128,7 +123,7 @@ def test_resume_equals_uninterrupted(apg_run, tmp_path):
     assert [p.name for p in (resumed / "checkpoints").glob("*.msgpack")] == [
         "ckpt_000001.msgpack"
     ]  # chunks 0..3; the last three checkpoints are kept
-    summary = train.run(_cfg(*APG_SMALL, "resume=true"), resumed)
+    summary = run(_cfg(*APG_SMALL, "resume=true"), resumed)
     assert summary["chunks_run"] == 2
     for a, b in zip(_final_params(run_dir), _final_params(resumed), strict=True):
         np.testing.assert_array_equal(a, b)
@@ -144,8 +139,8 @@ def test_vmapped_seeds_equal_separate_runs(tmp_path):
         "eval_envs=16",
         "stop_when_solved=false",
     )
-    together = train.run(_cfg(*common, "num_seeds=2", "seed=5"), tmp_path / "both")
-    alone = [train.run(_cfg(*common, f"seed={s}"), tmp_path / f"s{s}") for s in (5, 6)]
+    together = run(_cfg(*common, "num_seeds=2", "seed=5"), tmp_path / "both")
+    alone = [run(_cfg(*common, f"seed={s}"), tmp_path / f"s{s}") for s in (5, 6)]
     both = _final_params(tmp_path / "both")
     for k, s in enumerate((5, 6)):
         single = _final_params(tmp_path / f"s{s}")
@@ -160,7 +155,7 @@ def test_vmapped_seeds_equal_separate_runs(tmp_path):
 
 
 def test_no_recompile_after_first_chunk():
-    train_config, spec, agent_config = train.parse_config(
+    train_config, spec, agent_config = parse_config(
         _cfg("agent=apg", "num_envs=16", "agent.horizon=5", "total_steps=800", "log_every=2")
     )
     trainer = Trainer(train_config, spec, agent_config)
@@ -193,13 +188,18 @@ def test_no_recompile_after_first_chunk():
         (("agent.horizon=2.5",), r"agent.horizon=2.5 is invalid; expected a finite int"),
         (("agent=apg", "env=cartpole_v1"), r"agent=apg needs a continuous action"),
         (("eval_envs=-3",), r"config.eval_envs=-3"),
+        (("agent.learning_rate=0",), r"agent.learning_rate=0.0 is invalid; expected > 0$"),
+        (("agent.lr_decay=1.5",), r"agent.lr_decay=1.5 is invalid; expected in \(0, 1\]$"),
+        (("agent.hidden=[]",), r"agent.hidden=\[\] is invalid; expected a non-empty list"),
+        (("agent=ppo", "agent.gamma=-0.1"), r"agent.gamma=-0.1 is invalid; expected in \[0, 1\]"),
+        (("diagnose_horizons=[8,0]",), r"config.diagnose_horizons=\[8, 0\] is invalid"),
         (("devices=0",), r"config.devices=0 is invalid; expected None, 'all' or an integer"),
         (("devices=most",), r"config.devices='most' is invalid"),
     ],
 )
 def test_bad_config_stops_before_compiling(overrides, message, tmp_path):
     with pytest.raises(ValueError, match=message):
-        train.run(_cfg(*overrides), tmp_path)
+        run(_cfg(*overrides), tmp_path)
     assert not (tmp_path / "checkpoints").exists()
 
 
@@ -208,14 +208,12 @@ def test_agent_registry_lists_builtins():
 
 
 def test_evaluate_py_restores_the_policy(apg_run, tmp_path):
-    import evaluate
-
     run_dir, summary = apg_run
-    result = evaluate.evaluate_run(run_dir, eval_envs=256)
+    result = evaluate_run(run_dir, eval_envs=256)
     assert result["env_steps"] == summary["env_steps"]
     assert result["length_mean"][0] > 450  # the trained policy, not a fresh one
     with pytest.raises(ValueError, match=r"has no config.json"):
-        evaluate.evaluate_run(tmp_path)
+        evaluate_run(tmp_path)
 
 
 def test_train_py_sweep_and_bad_value(tmp_path, run_script):
@@ -254,7 +252,7 @@ def test_train_py_sweep_and_bad_value(tmp_path, run_script):
 def test_gradient_diagnostics_logged_when_asked(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    train.run(
+    run(
         _cfg(
             "agent=apg",
             "num_envs=16",
@@ -275,9 +273,9 @@ def test_gradient_diagnostics_logged_when_asked(tmp_path):
 
 
 def test_robustness_grid_rejects_unknown_fields():
-    from agents.robustness import robustness_grid
+    from agents.training.robustness import robustness_grid
 
-    trainer = Trainer(*train.parse_config(_cfg("agent=apg", "num_envs=16")))
+    trainer = Trainer(*parse_config(_cfg("agent=apg", "num_envs=16")))
     with pytest.raises(ValueError, match=r"unknown grid field 'pole_lenght'"):
         robustness_grid(
             trainer, None, {"pole_mass": [0.1], "pole_lenght": [1.0]}, jax.random.key(0)
@@ -292,10 +290,8 @@ def test_evaluate_renders_the_trained_policy(apg_run):
     import imageio.v3 as iio
     from PIL import Image
 
-    import evaluate
-
     run_dir, _ = apg_run
-    result = evaluate.evaluate_run(run_dir, eval_envs=64, render=True)
+    result = evaluate_run(run_dir, eval_envs=64, render=True)
     gif = Path(result["videos"][0])
     assert gif.name == "balance_seed0.gif"
     with Image.open(gif) as image:
@@ -305,18 +301,18 @@ def test_evaluate_renders_the_trained_policy(apg_run):
             image.seek(k)
             durations.append(image.info["duration"])
     assert frames == 251 and sum(durations) == pytest.approx(5020, abs=10)
-    result = evaluate.evaluate_run(run_dir, eval_envs=64, render=True, video_format="mp4")
+    result = evaluate_run(run_dir, eval_envs=64, render=True, video_format="mp4")
     mp4 = Path(result["videos"][0])
     assert iio.imread(mp4, plugin="FFMPEG").shape == (501, 320, 480, 3)
     assert iio.immeta(mp4, plugin="FFMPEG")["fps"] == pytest.approx(100)
     with pytest.raises(ValueError, match=r"video_format='avi' is invalid; expected one of"):
-        evaluate.evaluate_run(run_dir, render=True, video_format="avi")
+        evaluate_run(run_dir, render=True, video_format="avi")
 
 
 def test_rollout_video_logged_every_video_every_evaluations(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    train.run(
+    run(
         _cfg(
             "agent=apg",
             "num_envs=16",

@@ -19,7 +19,7 @@ import optax
 
 from rlcart.params import EnvParams, check_field_names
 from rlcart.physics import CartPoleState, state_vector
-from rlcart.sensitivity import rollout
+from rlcart.toolbox.sensitivity import rollout
 
 
 def simulate(params: EnvParams, start: jax.Array, forces: jax.Array) -> jax.Array:

@@ -1,6 +1,6 @@
 """Gymnasium adapters: rlcart's tasks as a `gymnasium.Env` and a `gymnasium.vector.VectorEnv`.
 
-    register_gymnasium_envs()  # idempotent; `import rlcart` calls it
+    import rlcart.adapters.gym  # registers the ids below with Gymnasium
     env = gymnasium.make("rlcart/CartPole-v1")                   # GymEnv
     env = gymnasium.make("rlcart/Balance-v0", pole_mass=0.2)      # EnvParams overrides
     envs = gymnasium.make_vec("rlcart/CartPole-v1", num_envs=64)  # GymVectorEnv
@@ -11,11 +11,16 @@
 | `rlcart/Balance-v0`  | `balance`     | Box(-1, 1, (1,), float32) | x, x_dot, theta, theta_dot |
 | `rlcart/SwingUp-v0`  | `swingup`     | Box(-1, 1, (1,), float32) | x, x_dot, sin, cos, theta_dot |
 
+Importing this module registers the ids (`register_gymnasium_envs`, idempotent); so does
+`import rlcart` when gymnasium is already imported, hence also Gymnasium's own
+`gymnasium.make("rlcart:rlcart/CartPole-v1")`, which imports rlcart.
+
 `GymEnv` takes one jitted transition per `step`. Its `reset` draws the start from
-Gymnasium's `self.np_random`: tasks with Gymnasium CartPole's start distribution draw it
-exactly as `CartPoleEnv.reset` does, so `rlcart/CartPole-v1` reproduces Gymnasium's
-`CartPole-v1` for the same seed and actions (to round-off with x64 enabled; float32 by
-default). Other tasks draw a JAX key from `np_random` and use the task's sampler.
+Gymnasium's `self.np_random`: tasks with a `host_start` (cartpole_v1 and balance: Gymnasium
+CartPole's start distribution) draw it on the host exactly as `CartPoleEnv.reset` does, so
+`rlcart/CartPole-v1` reproduces Gymnasium's `CartPole-v1` for the same seed and actions (to
+round-off with x64 enabled; float32 by default). Other tasks draw a JAX key from
+`np_random` and use the task's sampler. Observation spaces are bounded by `Task.obs_high`.
 
 `GymVectorEnv` steps all N envs with one jitted, vmapped `Env.step`, which auto-resets in
 the same step (`AutoresetMode.SAME_STEP`, see the class).
@@ -43,7 +48,7 @@ from gymnasium.vector.utils import batch_space
 from rlcart.env import Env, EnvState, Task
 from rlcart.params import EnvParams
 from rlcart.physics import state_vector
-from rlcart.tasks import CARTPOLE_V1, make
+from rlcart.tasks import get_task, make
 
 ENV_IDS: dict[str, str] = {
     "rlcart/CartPole-v1": "cartpole_v1",
@@ -51,7 +56,6 @@ ENV_IDS: dict[str, str] = {
     "rlcart/SwingUp-v0": "swingup",
 }
 RENDER_MODES = ("rgb_array",)
-_REWARD_THRESHOLDS = {"rlcart/CartPole-v1": 475.0}  # Gymnasium's CartPole-v1 value
 _SEED_LIMIT = 2**32
 
 
@@ -59,15 +63,18 @@ def register_gymnasium_envs() -> tuple[str, ...]:
     """Register the ids in `ENV_IDS` with Gymnasium (`make` and `make_vec`); ids already in
     `gymnasium.registry` are left alone. Returns the ids this call registered."""
     added = []
-    for env_id, task in ENV_IDS.items():
+    for env_id, name in ENV_IDS.items():
         if env_id in gymnasium.registry:
             continue
+        task = get_task(name)
+        # Gymnasium's reward_threshold is the mean return that solves the env.
+        solved_return = task.solved_metric == "return_mean"
         gymnasium.register(
             id=env_id,
-            entry_point="rlcart.gym_adapter:GymEnv",
-            vector_entry_point="rlcart.gym_adapter:GymVectorEnv",
-            kwargs={"task": task},
-            reward_threshold=_REWARD_THRESHOLDS.get(env_id),
+            entry_point="rlcart.adapters.gym:GymEnv",
+            vector_entry_point="rlcart.adapters.gym:GymVectorEnv",
+            kwargs={"task": name},
+            reward_threshold=task.solved_threshold if solved_return else None,
         )
         added.append(env_id)
     return tuple(added)
@@ -76,31 +83,10 @@ def register_gymnasium_envs() -> tuple[str, ...]:
 # --- spaces ---------------------------------------------------------------------------
 
 
-def _limit_high(params: EnvParams) -> list[float]:
-    # Twice the termination limits, as Gymnasium's CartPole: the observation an episode
-    # ends on lies past the limit but still inside the space.
-    x_limit = float(np.max(params.x_limit))
-    theta_limit = float(np.max(params.theta_limit))
-    return [2 * x_limit, np.inf, 2 * theta_limit, np.inf]
-
-
-def _swingup_high(params: EnvParams) -> list[float]:
-    # The track's walls are soft (the cart can pass x_limit), so x is unbounded.
-    del params
-    return [np.inf, np.inf, 1.0, 1.0, np.inf]
-
-
-_OBS_HIGH: dict[str, Callable[[EnvParams], list[float]]] = {
-    "cartpole_v1": _limit_high,
-    "balance": _limit_high,
-    "swingup": _swingup_high,
-}
-
-
 def observation_space(task: Task, params: EnvParams) -> spaces.Box:
-    """Box [obs_size] float32, symmetric; unbounded (inf) where the task sets no bound
-    (every component of a task this module does not know)."""
-    bound = _OBS_HIGH.get(task.name)
+    """Box [obs_size] float32, symmetric: `task.obs_high(params)`, unbounded (inf) where the
+    task sets no bound (every component when `obs_high` is None)."""
+    bound = task.obs_high
     high = np.array(bound(params) if bound else [np.inf] * task.obs_size, np.float32)
     return spaces.Box(-high, high, dtype=np.float32)
 
@@ -131,27 +117,6 @@ def as_action(space: spaces.Space, action: Any) -> np.ndarray:
         if space.contains(cast):
             return cast
     raise ValueError(f"action {_short(action)} is not in the action space {space}")
-
-
-# --- reset distributions drawn on the host ----------------------------------------------
-
-
-def gymnasium_cartpole_start(np_random: np.random.Generator) -> np.ndarray:
-    """[4] float64 start [x, x_dot, theta, theta_dot], drawn exactly as Gymnasium's
-    `CartPoleEnv.reset` draws it: one `uniform(-0.05, 0.05, size=(4,))` call."""
-    return np_random.uniform(low=-0.05, high=0.05, size=(4,))
-
-
-# Tasks whose JAX sampler is Gymnasium CartPole's distribution (cartpole_v1, balance)
-# draw their starts from `np_random` on the host, so seeds give Gymnasium's own starts.
-_HOST_STARTS: dict[Callable, Callable[[np.random.Generator], np.ndarray]] = {
-    CARTPOLE_V1.sample_start: gymnasium_cartpole_start
-}
-
-
-def _key_from(np_random: np.random.Generator) -> jax.Array:
-    """A JAX PRNG key drawn from a numpy generator."""
-    return jax.random.key(int(np_random.integers(_SEED_LIMIT)))
 
 
 # --- jitted functions, compiled once per task and parameter structure -----------------
@@ -219,7 +184,7 @@ def _single_fns(env: Env, treedef: Any) -> _SingleFns:
     def step(x, time, action, values):
         params = _unflatten_params(values, treedef)
         state, reward, terminated, truncated = env.transition(_env_state(x, time), action, params)
-        force = env.task.force(params, jnp.reshape(action, ()))
+        force = env.force(action, params)
         obs = env.observation(state)
         rest = jnp.stack([reward, terminated, truncated, force]).astype(obs.dtype)
         return state_vector(state), state.time, jnp.concatenate([obs, rest])
@@ -261,7 +226,7 @@ def _vec_fns(env: Env, treedef: Any) -> _VecFns:
         def one(key, x, time, action, values):
             params = _unflatten_params(values, treedef)
             obs, s, reward, term, trunc, info = env.step(key, _env_state(x, time), action, params)
-            force = env.task.force(params, jnp.reshape(action, ()))
+            force = env.force(action, params)
             rest = jnp.stack([reward, term, trunc, force]).astype(obs.dtype)
             return state_vector(s), s.time, jnp.concatenate([obs, info["final_obs"], rest])
 
@@ -277,8 +242,9 @@ def _vec_fns(env: Env, treedef: Any) -> _VecFns:
 
 def _render(params: EnvParams, state: EnvState, force) -> np.ndarray:
     """[*batch, 400, 600, 3] uint8 frames of `state` under `force` (newtons, [*batch]),
-    labelled with the step count; rlcart.render is imported on first use."""
-    from rlcart.render import render
+    labelled with the step count."""
+    # Imported here, not at the top: PIL is loaded only by envs that render.
+    from rlcart.adapters.render import render
 
     return render(params, state, force=force)
 
@@ -331,7 +297,6 @@ class GymEnv(gymnasium.Env):
         self.observation_space = observation_space(self.env.task, self.params)
         self.action_space = action_space(self.env.task)
         self._fns = _cached(_single_fns, self.env, treedef)
-        self._host_start = _HOST_STARTS.get(self.env.task.sample_start)
         self._x = self._time = None  # physical state [4] and step count, on the device
         self._force, self._ended = 0.0, False
 
@@ -345,11 +310,12 @@ class GymEnv(gymnasium.Env):
         """(obs [obs_size] float32, {}) of a new episode; `seed` reseeds `np_random`."""
         _check_no_options(options)
         super().reset(seed=seed)
-        if self._host_start is not None:
-            self._x, self._time = jnp.asarray(self._host_start(self.np_random)), jnp.int32(0)
+        host_start = self.env.task.host_start
+        if host_start is not None:
+            self._x, self._time = jnp.asarray(host_start(self.np_random, self.params)), jnp.int32(0)
             obs = self._fns.start(self._x, self._values)
         else:
-            key = _key_from(self.np_random)
+            key = jax.random.key(int(self.np_random.integers(_SEED_LIMIT)))
             obs, self._x, self._time = self._fns.reset(key, self._values)
         self._force, self._ended = 0.0, False
         return np.array(obs, np.float32), {}
@@ -535,3 +501,6 @@ class GymVectorEnv(VectorEnv):
         if self.state is None:
             raise gymnasium.error.ResetNeeded("call reset() before render()")
         return tuple(_render(self.params, self.state.env, self._force))
+
+
+register_gymnasium_envs()

@@ -396,6 +396,7 @@ def _save_gif(frames: np.ndarray, path: pathlib.Path, fps: float) -> None:
 
 
 def _save_mp4(frames: np.ndarray, path: pathlib.Path, fps: float) -> None:
+    # Imported here, not at the top: imageio (and its ffmpeg) loads only to write an MP4.
     import imageio.v3 as iio
 
     # H.264 in yuv420p needs an even width and height: repeat the last row or column.

@@ -9,42 +9,31 @@ like the linearised model's unstable eigenvalue, e^(lambda t); under a stabilisi
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 
+from rlcart.closed_loop import policy_rollout
 from rlcart.params import EnvParams
 from rlcart.physics import state_vector
 from rlcart.vec import VecEnv
 
 
-def _returns(
-    venv: VecEnv, params: EnvParams, policy: Callable, policy_params, env_state, horizon: int
-) -> jax.Array:
-    """Per-env sum of rewards [N] over `horizon` steps with no reset."""
-
-    def body(state, _):
-        obs = jax.vmap(venv.env.observation)(state)
-        nxt, reward, _, _ = venv.transition(state, policy(policy_params, obs), params)
-        return nxt, reward
-
-    _, rewards = jax.lax.scan(body, env_state, None, length=horizon)
-    return rewards.sum(0)
+def _returns(venv: VecEnv, params: EnvParams, policy: Callable, env_state, horizon: int):
+    """Per-env sum of rewards [N] over `horizon` steps with no reset (terminations ignored:
+    the diagnostics follow the dynamics, not the episode rules)."""
+    _, trajectory = policy_rollout(venv, params, policy, env_state, horizon)
+    return trajectory.reward.sum(0)
 
 
-def _final_state(venv, params, policy, policy_params, x0: jax.Array, template, horizon):
-    """The state vector [4] after `horizon` closed-loop steps from x0 [4] (one env)."""
-    state = template.replace(x=x0[0], x_dot=x0[1], theta=x0[2], theta_dot=x0[3])
-
-    def body(s, _):
-        obs = venv.env.observation(s)[None]
-        action = policy(policy_params, obs)[0]
-        nxt, _, _, _ = venv.env.transition(s, action, params)
-        return nxt, None
-
-    s, _ = jax.lax.scan(body, state, None, length=horizon)
-    return state_vector(s)
+def _final_state(venv: VecEnv, params: EnvParams, policy: Callable, x0, template, horizon: int):
+    """The state vector [4] after `horizon` closed-loop steps from x0 [4], as a batch of one
+    env (`template`: an env state [1] whose physical fields are replaced)."""
+    state = template.replace(x=x0[:1], x_dot=x0[1:2], theta=x0[2:3], theta_dot=x0[3:4])
+    final, _ = policy_rollout(VecEnv(venv.env, 1), params, policy, state, horizon)
+    return state_vector(final)[0]
 
 
 def gradient_diagnostics(
@@ -66,23 +55,20 @@ def gradient_diagnostics(
     _, vstate = venv.reset(key, params)
     env_state = vstate.env
     x0 = state_vector(env_state)
-    template = jax.tree.map(lambda leaf: leaf[0], env_state)
+    template = jax.tree.map(lambda leaf: leaf[:1], env_state)
+    act = functools.partial(policy, policy_params)
     out = {}
     for horizon in horizons:
-        per_env = jax.jacrev(lambda p, h=horizon: _returns(venv, params, policy, p, env_state, h))(
-            policy_params
-        )
+        per_env = jax.jacrev(
+            lambda p, h=horizon: _returns(venv, params, functools.partial(policy, p), env_state, h)
+        )(policy_params)
         flat = jnp.concatenate(
             [g.reshape(venv.num_envs, -1) for g in jax.tree.leaves(per_env)], axis=1
         )
         mean = flat.mean(0)
         noise = jnp.sqrt(jnp.mean(jnp.sum((flat - mean) ** 2, axis=1)))
         jac = jax.vmap(
-            jax.jacfwd(
-                lambda x, h=horizon: _final_state(
-                    venv, params, policy, policy_params, x, template, h
-                )
-            )
+            jax.jacfwd(lambda x, h=horizon: _final_state(venv, params, act, x, template, h))
         )(x0)
         out[horizon] = {
             "grad_norm": jnp.linalg.norm(mean),

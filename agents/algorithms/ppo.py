@@ -9,6 +9,7 @@ Unlike PureJaxRL it bootstraps truncated episodes from the value of `info["final
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import NamedTuple
 
 import jax
@@ -16,58 +17,30 @@ import jax.numpy as jnp
 import optax
 
 import rlcart
-from agents.base import Agent, register_agent, require
-from agents.common import (
-    EpisodeStats,
-    ObsNorm,
-    TrainState,
-    desynchronise_clocks,
-    make_optimizer,
-    params_norm,
-)
-from agents.networks import ActorCritic, action_distribution, squash
+from agents.base import Agent, register_agent
+from agents.hparams import hp
+from agents.networks import ActorCritic, action_distribution
+from agents.parts import EpisodeStats, ObsNorm, TrainState, desynchronise_clocks, make_optimizer
 
 
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
     """PPO hyperparameters; defaults are CleanRL's / PureJaxRL's for CartPole-v1."""
 
-    num_steps: int = 128  # rollout length per env per update
-    learning_rate: float = 2.5e-4  # initial Adam step size
+    num_steps: int = hp(128, ge=1)  # rollout length per env per update
+    learning_rate: float = hp(2.5e-4, gt=0)  # initial Adam step size
     anneal_lr: bool = True  # decay the step size linearly to 0 over the run
-    update_epochs: int = 4  # passes over each rollout
-    num_minibatches: int = 4  # minibatches per pass
-    gamma: float = 0.99  # discount
-    gae_lambda: float = 0.95  # GAE's lambda
-    clip_eps: float = 0.2  # surrogate clip range
-    ent_coef: float = 0.01  # entropy bonus weight
-    vf_coef: float = 0.5  # value-loss weight
-    max_grad_norm: float = 0.5  # global-norm clip
-    hidden: tuple[int, ...] = (64, 64)  # actor and critic MLP widths
-    reward_scale: float = 1.0  # rewards are multiplied by this for learning (not for logs)
+    update_epochs: int = hp(4, ge=1)  # passes over each rollout
+    num_minibatches: int = hp(4, ge=1)  # minibatches per pass
+    gamma: float = hp(0.99, ge=0, le=1)  # discount
+    gae_lambda: float = hp(0.95, ge=0, le=1)  # GAE's lambda
+    clip_eps: float = hp(0.2, gt=0)  # surrogate clip range
+    ent_coef: float = hp(0.01, ge=0)  # entropy bonus weight
+    vf_coef: float = hp(0.5, ge=0)  # value-loss weight
+    max_grad_norm: float = hp(0.5, gt=0)  # global-norm clip
+    hidden: tuple[int, ...] = hp((64, 64), ge=1, nonempty=True)  # actor and critic widths
+    reward_scale: float = hp(1.0, gt=0)  # rewards are multiplied by this for learning only
     normalize_obs: bool = False  # standardise observations with running statistics
-
-    def validate(self, where: str) -> None:
-        for name in ("num_steps", "update_epochs", "num_minibatches"):
-            value = getattr(self, name)
-            require(value >= 1, f"{where}.{name}", value, "an integer >= 1")
-        require(self.learning_rate > 0, f"{where}.learning_rate", self.learning_rate, "> 0")
-        for name in ("gamma", "gae_lambda"):
-            value = getattr(self, name)
-            require(0 <= value <= 1, f"{where}.{name}", value, "in [0, 1]")
-        for name in ("clip_eps", "max_grad_norm"):
-            value = getattr(self, name)
-            require(value > 0, f"{where}.{name}", value, "> 0")
-        require(self.reward_scale > 0, f"{where}.reward_scale", self.reward_scale, "> 0")
-        for name in ("ent_coef", "vf_coef"):
-            value = getattr(self, name)
-            require(value >= 0, f"{where}.{name}", value, ">= 0")
-        require(
-            all(h >= 1 for h in self.hidden) and len(self.hidden) >= 1,
-            f"{where}.hidden",
-            self.hidden,
-            "a non-empty list of positive widths",
-        )
 
 
 class Transition(NamedTuple):
@@ -138,7 +111,7 @@ def ppo_loss(
 
 
 @register_agent("ppo", PPOConfig)
-def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: int) -> Agent:
+def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, total_steps: int) -> Agent:
     """PPO with a Categorical head for discrete tasks and a tanh-squashed Gaussian
     (distrax) for continuous ones."""
     num_envs, num_actions = venv.num_envs, venv.env.num_actions
@@ -148,12 +121,11 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: in
             f"agent.num_minibatches={config.num_minibatches} does not divide num_envs * "
             f"agent.num_steps = {num_envs} * {config.num_steps} = {batch_size}; use a divisor"
         )
+    num_updates = max(1, math.ceil(total_steps / batch_size))  # as the driver counts them
     network = ActorCritic(config.hidden, num_actions)
     minibatch_updates = config.update_epochs * config.num_minibatches
     if config.anneal_lr:  # linear to 0 over the run, constant within an update (PureJaxRL)
-        lr = lambda count: (
-            config.learning_rate * (1.0 - (count // minibatch_updates) / max(num_updates, 1))
-        )
+        lr = lambda count: config.learning_rate * (1.0 - (count // minibatch_updates) / num_updates)
     else:
         lr = config.learning_rate
     optimizer = make_optimizer(lr, config.max_grad_norm)
@@ -164,7 +136,7 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: in
         return action_distribution(out, log_std, num_actions), value
 
     def to_env_action(sample):
-        return sample if num_actions > 0 else squash(sample)
+        return sample if num_actions > 0 else jnp.tanh(sample)
 
     def act(policy_params, obs, key, deterministic):
         params, obs_norm = policy_params
@@ -250,7 +222,7 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, num_updates: in
         stats, episode_metrics = stats.summary()
         metrics = {k: v.mean() for k, v in parts.items()}
         metrics.update({f"train/{k}": v for k, v in episode_metrics.items()})
-        metrics["train/params_norm"] = params_norm(params)
+        metrics["train/params_norm"] = optax.tree.norm(params)
         return TrainState(params, obs_norm, opt_state, env_state, obs, stats, key), metrics
 
     return Agent(

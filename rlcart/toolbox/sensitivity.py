@@ -1,6 +1,6 @@
 """How sensitive is the cart-pole? Jacobians of one step and of an H-step rollout.
 
-Results are named pytrees like the seed's `CartPoleState(x=..., ...)`: for the force, a
+Results are named pytrees like the article's `CartPoleState(x=..., ...)`: for the force, a
 `CartPoleState` of derivatives; for the initial state, a `CartPoleState` whose fields are
 `CartPoleState`s (d next.field / d state.other_field); for the parameters, a
 `CartPoleState` whose fields are `EnvParams` of derivatives. Forward mode is used where

@@ -3,9 +3,9 @@
 `optimize_forces` finds an open-loop force sequence for a start state by projected gradient
 descent (optax Adam, then a clip to [-force_max, force_max] after every step) on a
 differentiable cost of the trajectory. (A tanh parametrisation saturates and stalls.)
-`MPC` re-optimises a
-plan at every step, warm-started from the previous plan shifted by one, and applies its
-first force: jitted, vmappable over envs, usable as a policy in `env.step` loops.
+`MPC` re-optimises a plan at every step, warm-started from the previous plan shifted by one,
+and applies its first force: jitted, vmappable over envs, usable as a policy in `env.step`
+loops.
 """
 
 from __future__ import annotations
@@ -19,11 +19,12 @@ import optax
 
 from rlcart.params import EnvParams
 from rlcart.physics import CartPoleState, state_vector
-from rlcart.sensitivity import _physics, rollout
+from rlcart.toolbox.control import lqr
+from rlcart.toolbox.sensitivity import _physics, rollout
 
 
-def seed_cost(trajectory: CartPoleState, forces: jax.Array) -> jax.Array:
-    """The seed's trajectory loss: mean(theta^2 + 0.1 x^2) over the steps."""
+def article_cost(trajectory: CartPoleState, forces: jax.Array) -> jax.Array:
+    """The article's trajectory loss: mean(theta^2 + 0.1 x^2) over the steps."""
     del forces
     return jnp.mean(trajectory.theta**2 + 0.1 * trajectory.x**2)
 
@@ -33,13 +34,9 @@ def _check_horizon(horizon: int) -> None:
         raise ValueError(f"horizon={horizon!r} is invalid; expected an integer >= 1")
 
 
-def _forces(params: EnvParams, z: jax.Array) -> jax.Array:
-    return params.force_max * z
-
-
 def plan_cost(params: EnvParams, state, z: jax.Array, cost: Callable) -> jax.Array:
     """cost(trajectory, forces) of the plan z [H] in units of force_max (|z| <= 1)."""
-    forces = _forces(params, z)
+    forces = params.force_max * z
     _, trajectory = rollout(params, state, forces)
     return cost(trajectory, forces)
 
@@ -48,7 +45,7 @@ def optimize_forces(
     params: EnvParams,
     state,
     horizon: int = 100,
-    cost: Callable = seed_cost,
+    cost: Callable = article_cost,
     iterations: int = 300,
     learning_rate: float = 0.02,
     init: jax.Array | None = None,
@@ -63,7 +60,7 @@ def optimize_forces(
     else:
         z0 = jnp.clip(jnp.asarray(init) / params.force_max, -1.0, 1.0)
     z, history = _descend(params, state, z0, cost, iterations, optax.adam(learning_rate))
-    return _forces(params, z), history
+    return params.force_max * z, history
 
 
 def _descend(params, state, z, cost, iterations, optimizer):
@@ -127,8 +124,6 @@ class MPC:
 
     def act(self, params: EnvParams, state, plan: jax.Array):
         """(force in newtons, the re-optimised plan shifted by one step for next time)."""
-        from rlcart.control import lqr
-
         cost = self.cost
         if cost is None:
             terminal = lqr(params, jnp.diag(jnp.asarray(self.q_diag)), self.r).cost_matrix
@@ -137,4 +132,4 @@ class MPC:
             params, _physics(state), plan, cost, self.iterations, optax.adam(self.learning_rate)
         )
         shifted = jnp.append(z[1:], z[-1])
-        return _forces(params, z[0]), shifted
+        return params.force_max * z[0], shifted

@@ -16,51 +16,34 @@ import jax.numpy as jnp
 import optax
 
 import rlcart
-from agents.base import Agent, register_agent, require
-from agents.common import (
+from agents.base import Agent, register_agent
+from agents.hparams import hp
+from agents.networks import MLP
+from agents.parts import (
     EpisodeStats,
     ObsNorm,
     TrainState,
     desynchronise_clocks,
     make_optimizer,
-    params_norm,
     skipped_updates,
 )
-from agents.networks import MLP
 
 
 @dataclasses.dataclass(frozen=True)
 class APGConfig:
     """APG hyperparameters. All are per-run constants."""
 
-    horizon: int = 100  # steps per window (one update)
-    learning_rate: float = 1e-2  # Adam's initial step size
-    lr_decay: float = 1.0  # multiplied into the step size after every update (Brax: 0.997)
-    b1: float = 0.7  # Adam's first-moment decay (Brax APG's)
-    b2: float = 0.95  # Adam's second-moment decay (Brax APG's)
-    max_grad_norm: float = 1.0  # global-norm clip of the policy gradient
-    discount: float = 1.0  # per-step discount of rewards inside a window
-    hidden: tuple[int, ...] = (32, 32)  # policy MLP widths
-    action_noise: float = 0.0  # std of Gaussian exploration noise on the pre-tanh action
+    horizon: int = hp(100, ge=1)  # steps per window (one update)
+    learning_rate: float = hp(1e-2, gt=0)  # Adam's initial step size
+    lr_decay: float = hp(1.0, gt=0, le=1)  # step size multiplier per update (Brax: 0.997)
+    b1: float = hp(0.7, ge=0, lt=1)  # Adam's first-moment decay (Brax APG's)
+    b2: float = hp(0.95, ge=0, lt=1)  # Adam's second-moment decay (Brax APG's)
+    max_grad_norm: float = hp(1.0, gt=0)  # global-norm clip of the policy gradient
+    discount: float = hp(1.0, gt=0, le=1)  # per-step discount of rewards inside a window
+    hidden: tuple[int, ...] = hp((32, 32), ge=1, nonempty=True)  # policy MLP widths
+    action_noise: float = hp(0.0, ge=0)  # std of Gaussian exploration noise before the tanh
     carry_state: bool = True  # continue from the last window (False: fresh starts)
     normalize_obs: bool = True  # standardise policy inputs with running statistics
-
-    def validate(self, where: str) -> None:
-        require(self.horizon >= 1, f"{where}.horizon", self.horizon, "an integer >= 1")
-        require(self.learning_rate > 0, f"{where}.learning_rate", self.learning_rate, "> 0")
-        require(0 < self.lr_decay <= 1, f"{where}.lr_decay", self.lr_decay, "in (0, 1]")
-        for name in ("b1", "b2"):
-            value = getattr(self, name)
-            require(0 <= value < 1, f"{where}.{name}", value, "in [0, 1)")
-        require(self.max_grad_norm > 0, f"{where}.max_grad_norm", self.max_grad_norm, "> 0")
-        require(0 < self.discount <= 1, f"{where}.discount", self.discount, "in (0, 1]")
-        require(
-            all(h >= 1 for h in self.hidden) and len(self.hidden) >= 1,
-            f"{where}.hidden",
-            self.hidden,
-            "a non-empty list of positive widths",
-        )
-        require(self.action_noise >= 0, f"{where}.action_noise", self.action_noise, ">= 0")
 
 
 def make_actor(config: APGConfig):
@@ -113,9 +96,9 @@ def window_loss(
 
 
 @register_agent("apg", APGConfig)
-def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, num_updates: int) -> Agent:
+def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, total_steps: int) -> Agent:
     """APG for a continuous-action task (`balance`, `swingup`)."""
-    del num_updates  # the step size decays per update (lr_decay), not over a fixed run
+    del total_steps  # the step size decays per update (lr_decay), not over a fixed run
     if venv.env.discrete:
         raise ValueError(
             f"agent=apg needs a continuous action; env {venv.env.name!r} is discrete "
@@ -167,7 +150,7 @@ def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, num_updates: in
         metrics = {
             "loss/policy": loss_value,
             "train/grad_norm": optax.tree.norm(grads),
-            "train/params_norm": params_norm(params),
+            "train/params_norm": optax.tree.norm(params),
             "train/skipped_updates": skipped_updates(opt_state),
             **{f"train/{k}": v for k, v in episode_metrics.items()},
         }

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from agents.common import evaluate
+from agents.training.evaluation import evaluate
 from rlcart.params import check_field_names
 
 
@@ -54,6 +54,7 @@ def format_table(result: dict, metric: str = "success") -> str:
 
 def save_heatmap(result: dict, path: Path, metric: str = "success", title: str = "") -> Path:
     """A PNG heat map of `metric` over the grid."""
+    # Imported here, not at the top: matplotlib loads only for the picture.
     import matplotlib
 
     matplotlib.use("Agg")

@@ -18,14 +18,15 @@ import dataclasses
 import json
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
 from tensorboard.backend.event_processing import event_accumulator
 
-from agents.base import require
+from agents.hparams import check, from_dict, hp, require
 
-DEFAULT_METRIC = "eval/return_mean"  # the driver's evaluation return (agents.common.evaluate)
+DEFAULT_METRIC = "eval/return_mean"  # the driver's evaluation return (evaluation.evaluate)
 SPREADS = ("minmax", "std")
 FIGSIZE = (11.0, 4.0)  # inches; the image is FIGSIZE * dpi pixels
 _FORMATS = tuple(sorted(Figure().canvas.get_supported_filetypes()))
@@ -33,14 +34,14 @@ _FORMATS = tuple(sorted(Figure().canvas.get_supported_filetypes()))
 
 @dataclasses.dataclass(frozen=True)
 class PlotConfig:
-    """What plot.py draws (configs/plot.yaml)."""
+    """What plot.py draws (its command-line keys)."""
 
     runs: tuple[str, ...]  # train.py run directories
     out: str = "curves.png"  # output image; the format follows the suffix
     labels: tuple[str, ...] = ()  # one legend label per run; (): agent names from config.json
     metric: str = DEFAULT_METRIC  # scalar tag to plot
-    spread: str = "minmax"  # band over seeds: "minmax" or "std" (mean +- one std)
-    dpi: int = 100  # pixels per inch
+    spread: str = hp("minmax", choices=SPREADS)  # band over seeds: min to max, or mean +- std
+    dpi: int = hp(100, ge=1, le=1000)  # pixels per inch
     log_steps: bool = False  # env steps on a log axis (agents whose budgets differ 10x)
 
     def validate(self, where: str = "") -> None:
@@ -56,8 +57,6 @@ class PlotConfig:
         require(
             len(set(self.labels)) == len(self.labels), f"{p}labels", list(self.labels), "distinct"
         )
-        require(self.spread in SPREADS, f"{p}spread", self.spread, f"one of {', '.join(SPREADS)}")
-        require(1 <= self.dpi <= 1000, f"{p}dpi", self.dpi, "an integer in [1, 1000]")
         suffix = Path(self.out).suffix.lower().lstrip(".")
         require(
             suffix in _FORMATS,
@@ -65,6 +64,17 @@ class PlotConfig:
             self.out,
             f"a file name ending in one of .{', .'.join(_FORMATS)}",
         )
+
+
+def plot_config(cfg: dict[str, Any]) -> PlotConfig:
+    """Plain dict of plot.py's config -> PlotConfig; `runs=runs/a` may name just one run."""
+    cfg = {k: v for k, v in cfg.items() if k != "hydra"}
+    if cfg.get("runs") in (None, "???"):
+        raise ValueError("runs is required, e.g. runs=[runs/a,runs/b]")
+    for key in ("runs", "labels"):
+        if isinstance(cfg.get(key), str):
+            cfg[key] = [cfg[key]]
+    return from_dict(PlotConfig, cfg, where="plot")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,6 +99,14 @@ class Curve:
     @property
     def num_seeds(self) -> int:
         return self.values.shape[0]
+
+    def describe(self, label: str) -> str:
+        """One line: the last value, the seeds, where the curve ends."""
+        seeds = f"mean of {self.num_seeds} seeds" if self.num_seeds > 1 else "1 seed"
+        return (
+            f"{label}: {self.metric} {self.mean[-1]:.4g} ({seeds}) at "
+            f"{self.steps[-1]:,} env steps, {self.seconds[-1]:.1f} s; {self.steps.size} points"
+        )
 
 
 def event_dirs(run_dir: Path) -> list[Path]:
@@ -224,7 +242,7 @@ def plot_runs(config: PlotConfig) -> dict[str, Curve]:
     All run directories are checked for event files before any is read, and every run's
     metric is read before anything is drawn; bad input raises ValueError.
     """
-    config.validate()
+    check(config, "plot")
     for run in config.runs:
         event_dirs(Path(run))
     labels = _labels(config.runs, config.labels)

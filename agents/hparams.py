@@ -1,0 +1,170 @@
+"""Typed configs: frozen dataclasses whose fields declare their accepted values once.
+
+    @dataclasses.dataclass(frozen=True)
+    class MyConfig:
+        horizon: int = hp(100, ge=1)  # steps per window
+        learning_rate: float = hp(1e-3, gt=0)  # Adam's step size
+        hidden: tuple[int, ...] = hp((32, 32), ge=1, nonempty=True)  # MLP widths
+
+`from_dict(MyConfig, values, where="agent")` casts each value to its field's type and
+checks it against the field's declaration, raising ValueError that names `where.key`, the
+value and what is accepted. A config may add a `validate(where)` method for checks that
+involve several fields. The dataclass is the one home of every default: the command line's
+config groups are built from it (agents.training.cli).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+_META = "rlcart.accepts"
+
+
+@dataclasses.dataclass(frozen=True)
+class Accepts:
+    """The values a field accepts: bounds (ge, gt, le, lt), a finite set (`choices`), and for
+    a tuple field, whether it may be empty; bounds and choices apply to each element."""
+
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    choices: Sequence[Any] | None = None
+    nonempty: bool = False
+
+    def holds(self, value) -> bool:
+        if isinstance(value, tuple):
+            return (bool(value) or not self.nonempty) and all(self.holds(v) for v in value)
+        if self.choices is not None and value not in self.choices:
+            return False
+        return (
+            (self.ge is None or value >= self.ge)
+            and (self.gt is None or value > self.gt)
+            and (self.le is None or value <= self.le)
+            and (self.lt is None or value < self.lt)
+        )
+
+    def describe(self, hint) -> str:
+        """What is accepted, in words: 'an integer >= 1', 'in (0, 1]', 'one of a, b'."""
+        element = typing.get_args(hint)[0] if typing.get_origin(hint) is tuple else hint
+        if self.choices is not None:
+            words = f"one of {', '.join(str(c) for c in self.choices)}"
+        else:
+            words = self._bounds(element is int)
+        if typing.get_origin(hint) is tuple:
+            return f"a {'non-empty ' if self.nonempty else ''}list, each value {words}"
+        return words
+
+    def _bounds(self, integer: bool) -> str:
+        low = f"[{self.ge:g}" if self.ge is not None else None
+        low = f"({self.gt:g}" if self.gt is not None else low
+        high = f"{self.le:g}]" if self.le is not None else None
+        high = f"{self.lt:g})" if self.lt is not None else high
+        if low and high:
+            return f"in {low}, {high}"
+        if low:
+            words = f"{'>=' if low[0] == '[' else '>'} {low[1:]}"
+            return f"an integer {words}" if integer else words
+        if high:
+            return f"{'<=' if high[-1] == ']' else '<'} {high[:-1]}"
+        return "any value"
+
+
+def hp(default, **accepts) -> Any:
+    """A dataclass field with default `default` that accepts what `Accepts(**accepts)`
+    describes (no keywords: any value of the field's type)."""
+    return dataclasses.field(default=default, metadata={_META: Accepts(**accepts)})
+
+
+def require(condition: bool, key: str, value, accepted: str) -> None:
+    """Raise ValueError('key=value is invalid; expected accepted') unless `condition`."""
+    if not condition:
+        raise ValueError(f"{key}={value!r} is invalid; expected {accepted}")
+
+
+def check(config, where: str) -> None:
+    """Check every declared field of the dataclass `config`, then its `validate(where)`."""
+    hints = typing.get_type_hints(type(config))
+    for field in dataclasses.fields(config):
+        accepts = field.metadata.get(_META)
+        if accepts is not None:
+            value = getattr(config, field.name)
+            key = f"{where}.{field.name}" if where else field.name
+            shown = list(value) if isinstance(value, tuple) else value
+            if not accepts.holds(value):
+                require(False, key, shown, accepts.describe(hints[field.name]))
+    if hasattr(config, "validate"):
+        config.validate(where)
+
+
+def defaults(cls: type) -> dict[str, Any]:
+    """The dataclass's defaults as plain values (tuples as lists); '???' where a field has
+    none (OmegaConf's marker of a value the user must give)."""
+    out = {}
+    for field in dataclasses.fields(cls):
+        value = field.default
+        if value is dataclasses.MISSING:
+            value = "???"
+        out[field.name] = list(value) if isinstance(value, tuple) else value
+    return out
+
+
+def from_dict(cls: type, values: Mapping[str, Any], where: str):
+    """`cls(**values)` for a dataclass config, with the values cast to the field types and
+    checked (`check`); ValueError naming `where.key`, the value and what is accepted."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ValueError(
+            f"unknown key {where}.{unknown[0]}; valid keys are: {', '.join(sorted(fields))}"
+        )
+    missing = sorted(
+        name
+        for name, f in fields.items()
+        if name not in values and f.default is dataclasses.MISSING
+    )
+    if missing:
+        raise ValueError(f"{where}.{missing[0]} is required")
+    hints = typing.get_type_hints(cls)
+    config = cls(**{k: _cast(hints[k], v, f"{where}.{k}") for k, v in values.items()})
+    check(config, where)
+    return config
+
+
+def _cast(hint, value, key):
+    origin = typing.get_origin(hint)
+    try:
+        if hint is bool:
+            if not isinstance(value, bool):
+                raise TypeError
+            return value
+        if hint is int:
+            if isinstance(value, bool) or float(value) != int(value):
+                raise TypeError
+            return int(value)
+        if hint is float:
+            value = float(value)
+            if not math.isfinite(value):
+                raise TypeError
+            return value
+        if origin is tuple:
+            args = typing.get_args(hint)
+            if isinstance(value, str | bytes):
+                raise TypeError
+            value = tuple(value)
+            if len(args) == 2 and args[1] is Ellipsis:  # tuple[X, ...]
+                return tuple(_cast(args[0], v, key) for v in value)
+            if len(args) != len(value):
+                raise TypeError
+            return tuple(_cast(a, v, key) for a, v in zip(args, value, strict=True))
+        if hint is str:
+            if not isinstance(value, str):
+                raise TypeError
+        return value
+    except (TypeError, ValueError):
+        name = getattr(hint, "__name__", str(hint))
+        raise ValueError(f"{key}={value!r} is invalid; expected a finite {name}") from None

@@ -1,0 +1,113 @@
+"""Pieces agents share: episode statistics, observation normalisation, the training state
+of APG and PPO, the optimiser and the episode clocks."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+import rlcart
+
+
+@struct.dataclass
+class EpisodeStats:
+    """Running return and length of each env's current episode [N], and the totals of
+    the episodes completed since the last `summary`."""
+
+    ret: jax.Array
+    length: jax.Array
+    done_return: jax.Array
+    done_length: jax.Array
+    done_count: jax.Array
+
+    @classmethod
+    def zeros(cls, num_envs: int) -> EpisodeStats:
+        z = jnp.zeros(num_envs)
+        return cls(z, z, jnp.zeros(()), jnp.zeros(()), jnp.zeros(()))
+
+    def record(self, reward: jax.Array, done: jax.Array) -> EpisodeStats:
+        """Add one step's rewards [N]; close the episodes that ended (done [N])."""
+        ret, length = self.ret + reward, self.length + 1
+        return EpisodeStats(
+            ret=jnp.where(done, 0.0, ret),
+            length=jnp.where(done, 0.0, length),
+            done_return=self.done_return + jnp.sum(jnp.where(done, ret, 0.0)),
+            done_length=self.done_length + jnp.sum(jnp.where(done, length, 0.0)),
+            done_count=self.done_count + jnp.sum(done),
+        )
+
+    def summary(self) -> tuple[EpisodeStats, dict[str, jax.Array]]:
+        """Mean return and length of the completed episodes (NaN if none), and reset."""
+        n = self.done_count
+        metrics = {
+            "episode_return": jnp.where(n > 0, self.done_return / jnp.maximum(n, 1), jnp.nan),
+            "episode_length": jnp.where(n > 0, self.done_length / jnp.maximum(n, 1), jnp.nan),
+            "episodes": n,
+        }
+        z = jnp.zeros(())
+        return self.replace(done_return=z, done_length=z, done_count=z), metrics
+
+
+@struct.dataclass
+class ObsNorm:
+    """Running mean and variance of observations [obs_size] over `count` samples."""
+
+    mean: jax.Array
+    var: jax.Array
+    count: jax.Array
+
+    @classmethod
+    def identity(cls, size: int) -> ObsNorm:
+        return cls(jnp.zeros(size), jnp.ones(size), jnp.zeros(()))
+
+    def apply(self, obs: jax.Array) -> jax.Array:
+        return jnp.clip((obs - self.mean) / jnp.sqrt(self.var + 1e-8), -10.0, 10.0)
+
+    def updated(self, batch: jax.Array) -> ObsNorm:
+        """Merge a batch [B, obs_size] (Chan et al.'s parallel variance update)."""
+        n = batch.shape[0]
+        b_mean, b_var = batch.mean(0), batch.var(0)
+        total = self.count + n
+        delta = b_mean - self.mean
+        mean = self.mean + delta * n / total
+        m2 = self.var * self.count + b_var * n + delta**2 * self.count * n / total
+        return ObsNorm(mean, m2 / total, total)
+
+
+@struct.dataclass
+class TrainState:
+    """What APG and PPO carry from update to update: the policy (and critic) parameters,
+    the observation statistics, the optimiser state, the envs' state and last
+    observations [N, obs_size], the episode statistics and the key."""
+
+    params: dict
+    obs_norm: ObsNorm
+    opt_state: optax.OptState
+    env_state: rlcart.VecState
+    obs: jax.Array
+    stats: EpisodeStats
+    key: jax.Array
+
+
+def make_optimizer(learning_rate, max_grad_norm: float, b1: float = 0.9, b2: float = 0.999):
+    """Adam after global-norm clipping; updates with a non-finite gradient are skipped
+    (optax.apply_if_finite), and the skips are counted in its state."""
+    adam = optax.chain(
+        optax.clip_by_global_norm(max_grad_norm), optax.adam(learning_rate, b1=b1, b2=b2)
+    )
+    return optax.apply_if_finite(adam, max_consecutive_errors=1_000_000)
+
+
+def skipped_updates(opt_state) -> jax.Array:
+    """Total updates skipped for non-finite gradients so far."""
+    return opt_state.total_notfinite
+
+
+def desynchronise_clocks(key: jax.Array, state: rlcart.VecState, max_steps: int):
+    """Start each env's episode clock at a random step, so that truncations are spread
+    over time instead of all envs resetting together."""
+    env = state.env
+    time = jax.random.randint(key, env.time.shape, 0, max_steps)
+    return state.replace(env=env.replace(time=time.astype(env.time.dtype)))

@@ -1,0 +1,140 @@
+"""A training run's config: the run-level `TrainConfig`, and the plain composed config (what
+train.py's Hydra config becomes, or a dict written by hand) turned into typed configs.
+
+The composed config has three parts: the run-level keys (TrainConfig's fields but the env
+ones), `env` ({name, overrides, randomize}) and `agent` ({name, **the agent's config});
+`distributed` is read by `start_runtime`, before JAX starts. Nothing here imports Hydra.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from typing import Any
+
+import jax
+
+import rlcart
+from agents.base import AgentSpec, get_agent
+from agents.hparams import from_dict, hp, require
+from rlcart.vec import device_count
+
+ENV_FIELDS = ("env", "env_overrides", "randomize")  # TrainConfig fields from the env group
+_NOT_TRAIN_KEYS = ("agent", "env", "run_dir", "distributed", "hydra")
+_DISTRIBUTED_KEYS = ("enabled", "coordinator_address", "num_processes", "process_id")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Run-level settings: the top-level keys of train.py's config, and the env group."""
+
+    env: str = "balance"  # registered task name (env.name)
+    env_overrides: tuple[tuple[str, Any], ...] = ()  # EnvParams keyword overrides
+    randomize: tuple[tuple[str, tuple[float, float]], ...] = ()  # per-env U(low, high) physics
+    num_envs: int = hp(4096, ge=1)  # training envs per seed
+    seed: int = 0  # seed k of num_seeds uses seed + k
+    num_seeds: int = hp(1, ge=1)  # independent seeds trained together with jax.vmap
+    total_steps: int = hp(10_000_000, ge=1)  # env steps per seed (rounded up to whole updates)
+    log_every: int = hp(10, ge=1)  # updates per jitted chunk (and per log write)
+    eval_every: int = hp(1, ge=1)  # chunks between evaluations (and one at the end)
+    eval_envs: int = hp(1024, ge=1)  # episodes per evaluation
+    checkpoint_every: int = hp(10, ge=0)  # chunks between checkpoints (and at the end); 0: end
+    resume: bool = False  # continue from the run directory's last checkpoint
+    stop_when_solved: bool = False  # end at the first evaluation that meets the task's bar
+    progress: bool = True  # show a progress bar
+    diagnose_horizons: tuple[int, ...] = hp((), ge=1)  # gradient diagnostics at these horizons
+    video_every: int = hp(0, ge=0)  # evaluations between rollout videos (TensorBoard + videos/)
+    devices: Any = None  # None: one device; "all": every device (all processes); or a count
+
+
+def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
+    """Plain dict of the composed config -> (TrainConfig, agent spec, agent config).
+
+    Raises ValueError naming the key, the value and what is accepted.
+    """
+    env = dict(cfg.get("env") or {})
+    env_name = env.pop("name", None)
+    require(
+        env_name in rlcart.registered(),
+        "env.name",
+        env_name,
+        f"one of {', '.join(rlcart.registered())}",
+    )
+    overrides = env.pop("overrides", None) or {}
+    rlcart.make(env_name, **overrides)  # checks every override now, on the host
+    ranges = {k: v for k, v in (env.pop("randomize", None) or {}).items() if v is not None}
+    for name, bounds in ranges.items():
+        require(
+            isinstance(bounds, list | tuple) and len(bounds) == 2,
+            f"env.randomize.{name}",
+            bounds,
+            "a pair [low, high]",
+        )
+    if env:
+        raise ValueError(
+            f"unknown key env.{sorted(env)[0]}; valid keys are: name, overrides, randomize"
+        )
+    top = {k: v for k, v in cfg.items() if k not in _NOT_TRAIN_KEYS}
+    top.update(
+        env=env_name,
+        env_overrides=tuple(sorted(overrides.items())),
+        randomize=tuple(sorted((k, tuple(v)) for k, v in ranges.items())),
+    )
+    train_config = from_dict(TrainConfig, top, where="config")
+    agent = dict(cfg.get("agent") or {})
+    spec = get_agent(agent.pop("name", None))
+    agent_config = from_dict(spec.config_cls, agent, where="agent")
+    return train_config, spec, agent_config
+
+
+def start_runtime(cfg: dict[str, Any]) -> None:
+    """What must happen before JAX starts: on a CPU, one device per core when `devices` is
+    set (rlcart.use_cpu_cores; only the CPU backend's count, so harmless on a GPU), and
+    `jax.distributed.initialize` when `distributed.enabled` (the fields left null are
+    found by JAX from the cluster's environment: Slurm, Open MPI, Kubernetes, ...)."""
+    dist = dict(cfg.get("distributed") or {})
+    unknown = sorted(set(dist) - set(_DISTRIBUTED_KEYS))
+    if unknown:
+        raise ValueError(
+            f"unknown key distributed.{unknown[0]}; valid keys are: {', '.join(_DISTRIBUTED_KEYS)}"
+        )
+    enabled = dist.get("enabled", False)
+    require(isinstance(enabled, bool), "distributed.enabled", enabled, "true or false")
+    kwargs = {}
+    for key in ("num_processes", "process_id"):
+        value = dist.get(key)
+        if value is not None:
+            require(str(value).isdigit(), f"distributed.{key}", value, "an integer >= 0")
+            kwargs[key] = int(value)
+    if dist.get("coordinator_address") is not None:
+        kwargs["coordinator_address"] = str(dist["coordinator_address"])
+    forced = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
+    if cfg.get("devices") is not None and not forced:
+        rlcart.use_cpu_cores()
+    if enabled:
+        try:
+            jax.distributed.initialize(**kwargs)
+        except ValueError as err:
+            raise ValueError(
+                f"distributed.enabled=true but jax.distributed.initialize({kwargs}) failed: "
+                f"{err} Set distributed.coordinator_address, num_processes and process_id "
+                "(or RLCART_COORDINATOR_ADDRESS, RLCART_NUM_PROCESSES, RLCART_PROCESS_ID), or "
+                "run under a scheduler JAX detects (Slurm, Open MPI, Kubernetes)"
+            ) from None
+
+
+def check_devices(config: TrainConfig) -> int:
+    """The device count of `config.devices`; ValueError unless the batches divide into it."""
+    try:
+        count = device_count(config.devices)
+    except ValueError as err:
+        raise ValueError(f"config.{err}") from None
+    for name in ("num_envs", "eval_envs"):
+        value = getattr(config, name)
+        require(
+            value % count == 0,
+            f"config.{name}",
+            value,
+            f"a multiple of the {count} devices of devices={config.devices!r}",
+        )
+    return count

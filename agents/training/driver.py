@@ -1,0 +1,367 @@
+"""The training driver: jitted chunks of updates, evaluation, tracking and checkpoints.
+
+`log_every` updates are fused into one jitted `lax.scan` chunk, compiled ahead of time
+once; `num_seeds` independent seeds run in one jit with `jax.vmap`. Between chunks the
+host writes TensorBoard scalars, evaluates, checkpoints and shows progress; each of those
+jobs is one function or class below, and `train` is the loop that calls them. Nothing here
+depends on which agent is trained.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm import tqdm
+
+import rlcart
+from agents.base import AgentSpec
+from agents.hparams import require
+from agents.training import checkpoint, evaluation
+from agents.training.config import TrainConfig, check_devices, parse_config
+from agents.training.tracking import Tracker
+from agents.training.video import episode_frames, episode_recorder, image_strip, write_video
+
+
+def _first_seed(tree):
+    return jax.tree.map(lambda x: x[0], tree)
+
+
+class Trainer:
+    """Builds the agent and its compiled functions for one configuration."""
+
+    def __init__(self, config: TrainConfig, spec: AgentSpec, agent_config):
+        self.config = config
+        env, self.env_params = rlcart.make(config.env, **dict(config.env_overrides))
+        self.task = env.task
+        require(
+            self.task.solved_metric in ("", *evaluation.EVAL_METRICS),
+            f"task {self.task.name!r}: solved_metric",
+            self.task.solved_metric,
+            f"'' or one of {', '.join(evaluation.EVAL_METRICS)}",
+        )
+        self.device_count = check_devices(config)
+        # The env batch is split across the devices (rlcart.VecEnv's shard_map); parameters
+        # and optimiser state stay replicated: they are small, and every device needs all
+        # of them for its envs' forward and backward passes. XLA reduces the gradients and
+        # metrics (means over envs) across devices inside the jitted update.
+        self.venv = rlcart.VecEnv(env, config.num_envs, config.devices)
+        self.eval_venv = rlcart.VecEnv(env, config.eval_envs, config.devices)
+        # Domain randomisation: each training env keeps its own physics, drawn once from the
+        # ranges (checked here, on the host); evaluation uses the nominal parameters.
+        self.train_params = self.env_params
+        if config.randomize:
+            key = jax.random.key(config.seed + 0x0D0)
+            self.train_params = rlcart.randomize(
+                key, self.env_params, dict(config.randomize), config.num_envs
+            )
+        # The factory (and its config checks) runs before anything is compiled.
+        self.agent = spec.factory(agent_config, self.venv, self.train_params, config.total_steps)
+        self.steps_per_update = self.agent.steps_per_update
+        self.num_updates = max(1, math.ceil(config.total_steps / self.steps_per_update))
+        self.num_chunks = math.ceil(self.num_updates / config.log_every)
+
+    def seed_keys(self):
+        seeds = self.config.seed + jnp.arange(self.config.num_seeds)
+        return jax.vmap(jax.random.key)(seeds)
+
+    def eval_keys(self, seed_keys):
+        """Each seed's evaluation key follows from its own seed, so a seed evaluates the same
+        alone or among others."""
+        return jax.vmap(lambda k: jax.random.fold_in(k, 0xE7A1))(seed_keys)
+
+    def _per_seed(self, fn):
+        """fn over one seed -> the same over a leading [num_seeds] axis (vmap if > 1)."""
+        if self.config.num_seeds == 1:
+            return lambda *args: jax.tree.map(lambda x: x[None], fn(*_first_seed(args)))
+        return jax.vmap(fn)
+
+    def init_fn(self):
+        return jax.jit(self._per_seed(self.agent.init))
+
+    def chunk_fn(self, shardings=None):
+        """jitted state -> (state, metrics) over `log_every` updates; with `shardings` (the
+        initial state's), the state keeps them from chunk to chunk (the env batch split
+        across devices, the rest replicated)."""
+
+        def chunk(state):
+            return jax.lax.scan(
+                lambda s, _: self.agent.update(s), state, None, length=self.config.log_every
+            )
+
+        if shardings is None:
+            return jax.jit(self._per_seed(chunk))
+        return jax.jit(
+            self._per_seed(chunk), in_shardings=(shardings,), out_shardings=(shardings, None)
+        )
+
+    def eval_fn(self):
+        """jitted (state, keys [num_seeds]) -> {metric: [num_seeds]} (evaluation.evaluate)."""
+
+        def run(state, key):
+            params = self.agent.policy_params(state)
+            return evaluation.evaluate(self.eval_venv, self.env_params, self.agent.act, params, key)
+
+        return jax.jit(self._per_seed(run))
+
+    def diagnostics_fn(self):
+        """jitted (state, key) -> {tag: value} gradient diagnostics of seed 0's policy."""
+
+        def run(state, key):
+            policy_params = _first_seed(self.agent.policy_params(state))
+            return evaluation.diagnostics(
+                self.eval_venv,
+                self.env_params,
+                self.agent.act,
+                policy_params,
+                key,
+                self.config.diagnose_horizons,
+            )
+
+        return jax.jit(run)
+
+    def compile(self, seed_keys, eval_keys):
+        """(initial state, chunk, evaluate), compiled ahead of time for the state's shapes and
+        shardings (the env batch split across devices); they cannot recompile."""
+        state = self.init_fn().lower(seed_keys).compile()(seed_keys)
+        shardings = jax.tree.map(lambda leaf: leaf.sharding, state)
+        chunk = self.chunk_fn(shardings).lower(state).compile()
+        return state, chunk, self.eval_fn().lower(state, eval_keys).compile()
+
+
+def policy_checksum(trainer: Trainer, state) -> str:
+    """sha256 of every seed's policy parameters: equal across processes of one run."""
+    digest = hashlib.sha256()
+    for leaf in jax.tree.leaves(jax.device_get(trainer.agent.policy_params(state))):
+        digest.update(np.ascontiguousarray(leaf).tobytes())
+    return digest.hexdigest()
+
+
+@dataclasses.dataclass
+class Progress:
+    """What the host loop knows about the run so far."""
+
+    start: float  # perf_counter() at the start of this process's run
+    first_chunk: int = 0  # the chunk this process starts at (after a resume: the next one)
+    env_steps: int = 0  # env steps per seed done so far
+    elapsed_before: float = 0.0  # wall-clock seconds of the runs this one resumes
+    last_chunk: int = -1
+    train_s: float = 0.0  # seconds inside the chunks, in this process
+    evaluations: int = 0
+    solved_at: dict | None = None
+    final_eval: dict | None = None
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start + self.elapsed_before
+
+    def meta(self) -> dict:
+        """What a checkpoint records besides the state."""
+        return {"chunk": self.last_chunk, "env_steps": self.env_steps, "elapsed_s": self.elapsed()}
+
+
+def _restore(config: TrainConfig, ckpt_dir: Path, state, progress: Progress):
+    """The state to start from: the latest checkpoint's when resuming, else `state`."""
+    if not config.resume:
+        return state
+    found = checkpoint.latest(ckpt_dir)
+    if found is None:
+        print(f"resume=true but {ckpt_dir} has no checkpoint: starting afresh")
+        return state
+    state, meta = checkpoint.restore(found, state)
+    progress.first_chunk, progress.env_steps = meta["chunk"] + 1, meta["env_steps"]
+    progress.last_chunk = meta["chunk"]
+    progress.elapsed_before = meta.get("elapsed_s", 0.0)
+    return state
+
+
+class _Evaluations:
+    """After every `eval_every` chunks: the evaluation (TensorBoard eval/), the solved check,
+    and when asked a rollout video and gradient diagnostics."""
+
+    def __init__(self, trainer: Trainer, evaluate, tracker: Tracker, run_dir: Path, seed_keys):
+        self.trainer, self.evaluate, self.tracker = trainer, evaluate, tracker
+        self.run_dir, self.seed_keys = run_dir, seed_keys
+        self.eval_keys = trainer.eval_keys(seed_keys)
+        config = trainer.config
+        self.diagnose = trainer.diagnostics_fn() if config.diagnose_horizons else None
+        self.record = None
+        if config.video_every:
+            self.record = episode_recorder(trainer.venv.env, trainer.env_params, trainer.agent.act)
+
+    def __call__(self, state, chunk: int, progress: Progress) -> None:
+        config, step = self.trainer.config, progress.env_steps
+        keys = jax.vmap(jax.random.fold_in)(self.eval_keys, jnp.full(config.num_seeds, chunk))
+        result = jax.device_get(self.evaluate(state, keys))
+        self.tracker.scalars({k: v[:, None] for k, v in result.items()}, np.array([step]), "eval/")
+        progress.final_eval = result
+        progress.evaluations += 1
+        if config.video_every and progress.evaluations % config.video_every == 0:
+            self._log_rollout(state, step)
+        if self.diagnose is not None:
+            found = self.diagnose(state, jax.random.fold_in(self.seed_keys[0], chunk))
+            for name, value in jax.device_get(found).items():
+                self.tracker.scalar_once(f"diagnostics/{name}", value, step)
+        metric, threshold = self.trainer.task.solved_metric, self.trainer.task.solved_threshold
+        if metric and progress.solved_at is None and np.all(result[metric] >= threshold):
+            progress.solved_at = {"wall_s": progress.elapsed(), "env_steps": step, "chunk": chunk}
+
+    def final(self, state) -> dict:
+        """The evaluation of a run resumed after its last chunk (nothing left to train)."""
+        return jax.device_get(self.evaluate(state, self.eval_keys))
+
+    def _log_rollout(self, state, step: int) -> None:
+        """Seed 0's deterministic episode: an image strip in TensorBoard (eval/rollout) and a
+        GIF in run_dir/videos/."""
+        policy = _first_seed(self.trainer.agent.policy_params(state))
+        states, forces, length = self.record(policy, jax.random.fold_in(self.seed_keys[0], step))
+        if not self.tracker.writers:  # not process 0: it recorded (a jitted call spans processes)
+            return
+        params = self.trainer.env_params
+        frames = episode_frames(params, states, forces, length)
+        self.tracker.image("eval/rollout", image_strip(frames[:, ::2, ::2]), step)
+        write_video(frames, self.run_dir / "videos" / f"step_{step:012d}.gif", params)
+
+
+def _train_chunk(chunk, state, c: int, trainer: Trainer, progress: Progress, tracker, bar):
+    """Run chunk `c`, log its metrics (indexed by env steps) and its speed."""
+    config = trainer.config
+    t0 = time.perf_counter()
+    state, metrics = chunk(state)
+    metrics = jax.device_get(metrics)
+    dt = time.perf_counter() - t0
+    progress.train_s += dt
+    progress.last_chunk = c
+    steps = (c * config.log_every + np.arange(1, config.log_every + 1)) * trainer.steps_per_update
+    progress.env_steps = int(steps[-1])
+    tracker.scalars(metrics, steps)
+    rate = config.log_every * trainer.steps_per_update / dt
+    tracker.scalar_once("perf/env_steps_per_s", rate, progress.env_steps)
+    ret = np.nanmean(metrics.get("train/episode_return", np.array([np.nan])))
+    bar.set_postfix(steps_per_s=f"{rate:.3g}", ret=f"{ret:.4g}")
+    bar.update(config.log_every * trainer.steps_per_update)
+    return state
+
+
+def _summary(trainer: Trainer, spec: AgentSpec, progress: Progress, compile_s, state) -> dict:
+    config = trainer.config
+    chunks_run = progress.last_chunk - progress.first_chunk + 1
+    return {
+        "env": config.env,
+        "agent": spec.name,
+        "num_seeds": config.num_seeds,
+        "env_steps": progress.env_steps,
+        "chunks_run": chunks_run,
+        "compile_s": compile_s,
+        "train_s": progress.train_s,
+        "wall_s": time.perf_counter() - progress.start,
+        "env_steps_per_s": chunks_run
+        * config.log_every
+        * trainer.steps_per_update
+        / max(progress.train_s, 1e-9),
+        "solved": progress.solved_at,
+        "final_eval": {k: np.asarray(v).tolist() for k, v in progress.final_eval.items()},
+        "devices": trainer.device_count,
+        "processes": jax.process_count(),
+        "policy_checksum": policy_checksum(trainer, state),
+    }
+
+
+def train(
+    config: TrainConfig, spec: AgentSpec, agent_config, run_dir: Path, hparams: dict | None = None
+) -> dict:
+    """Train and evaluate; write TensorBoard logs, checkpoints and summary.json to
+    `run_dir`; return the summary."""
+    progress = Progress(start=time.perf_counter())
+    run_dir = Path(run_dir)
+    require(
+        not (config.resume and jax.process_count() > 1),
+        "config.resume",
+        config.resume,
+        "false with several processes (a restore onto devices of several processes is not "
+        "implemented)",
+    )
+    trainer = Trainer(config, spec, agent_config)
+    seed_keys = trainer.seed_keys()
+    compile_start = time.perf_counter()
+    state, chunk, evaluate = trainer.compile(seed_keys, trainer.eval_keys(seed_keys))
+    compile_s = time.perf_counter() - compile_start
+    ckpt_dir = run_dir / "checkpoints"
+    state = _restore(config, ckpt_dir, state, progress)
+    # With several processes (jax.distributed) every process runs the same loop, since each
+    # jitted call spans all of them; only process 0 writes logs, videos and checkpoints.
+    lead = jax.process_index() == 0
+    tracker = Tracker(run_dir, config.num_seeds, enabled=lead)
+    tracker.scalar_once("perf/compile_s", compile_s, progress.env_steps)
+    evaluations = _Evaluations(trainer, evaluate, tracker, run_dir, seed_keys)
+    bar = tqdm(
+        total=trainer.num_updates * trainer.steps_per_update,
+        initial=progress.env_steps,
+        unit="step",
+        unit_scale=True,
+        disable=not (config.progress and lead),
+        dynamic_ncols=True,
+    )
+    for c in range(progress.first_chunk, trainer.num_chunks):
+        state = _train_chunk(chunk, state, c, trainer, progress, tracker, bar)
+        is_last = c == trainer.num_chunks - 1
+        if (c + 1) % config.eval_every == 0 or is_last:
+            evaluations(state, c, progress)
+        stop = config.stop_when_solved and progress.solved_at is not None
+        if (config.checkpoint_every and (c + 1) % config.checkpoint_every == 0) or is_last or stop:
+            checkpoint.save(ckpt_dir, c, state, progress.meta(), write=lead)
+        if stop:
+            break
+    bar.close()
+    if progress.final_eval is None:  # resumed after the last chunk: evaluate what was restored
+        progress.final_eval = evaluations.final(state)
+    summary = _summary(trainer, spec, progress, compile_s, state)
+    tracker.close(hparams or {}, progress.final_eval)
+    if lead:
+        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def summary_line(summary: dict) -> str:
+    """The line train.py prints at the end of a run."""
+    ev, solved = summary["final_eval"], summary["solved"]
+    mean = lambda values: sum(values) / len(values)
+    solved_text = (
+        f"solved at {solved['env_steps']:,} steps, {solved['wall_s']:.1f} s"
+        if solved
+        else "not solved"
+    )
+    return (
+        f"{summary['agent']} on {summary['env']}: eval return {mean(ev['return_mean']):.1f}, "
+        f"success {mean(ev['success']):.3f}, {summary['env_steps']:,} env steps in "
+        f"{summary['wall_s']:.1f} s (compile {summary['compile_s']:.1f} s, "
+        f"{summary['env_steps_per_s'] / 1e6:.2f} M steps/s), {solved_text}"
+    )
+
+
+def run(cfg: dict[str, Any], run_dir: Path) -> dict:
+    """Validate the plain composed config `cfg` (agents.training.config), build the agent
+    (which checks its sizes), train; the summary.
+
+    The plain config is saved as run_dir/config.json (what evaluate.py rebuilds from).
+    """
+    train_config, spec, agent_config = parse_config(cfg)
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    saved = {k: v for k, v in cfg.items() if k not in ("hydra", "run_dir", "distributed")}
+    if jax.process_index() == 0:
+        (run_dir / "config.json").write_text(json.dumps(saved, indent=2))
+    hparams = {
+        f"agent.{k}": str(v) if isinstance(v, tuple) else v for k, v in vars(agent_config).items()
+    }
+    hparams.update(
+        {k: v for k, v in vars(train_config).items() if isinstance(v, int | float | str | bool)}
+    )
+    return train(train_config, spec, agent_config, run_dir, hparams)

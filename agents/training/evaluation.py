@@ -1,0 +1,101 @@
+"""Evaluating a policy: each function is one closed-loop rollout (`rlcart.policy_rollout`,
+deterministic actions, no reset) reduced to what it measures. All are pure and jittable.
+
+`act` is an agent's `act(policy_params, obs, key, deterministic)`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+
+import rlcart
+
+EVAL_METRICS = ("return_mean", "return_std", "length_mean", "success")
+
+
+def _episodes(venv: rlcart.VecEnv, env_params, act, policy_params, key: jax.Array):
+    """One episode per env from the reset distribution of `key`: its Trajectory [T, N]."""
+    _, state = venv.reset(key, env_params)
+    policy = lambda obs: act(policy_params, obs, key, True)
+    _, trajectory = rlcart.policy_rollout(venv, env_params, policy, state.env, env_params.max_steps)
+    return trajectory
+
+
+def evaluate(venv: rlcart.VecEnv, env_params, act, policy_params, key: jax.Array):
+    """One episode per env from the reset distribution, deterministic actions, no reset.
+
+    Returns return_mean, return_std, length_mean and success (the fraction of episodes that
+    reach `max_steps` without terminating), each a scalar (EVAL_METRICS).
+    """
+    trajectory = _episodes(venv, env_params, act, policy_params, key)
+    returns = trajectory.episode_return()
+    return {
+        "return_mean": returns.mean(),
+        "return_std": returns.std(),
+        "length_mean": trajectory.episode_length().mean(),
+        "success": trajectory.survived().mean(),
+    }
+
+
+def balance_cost(
+    venv: rlcart.VecEnv,
+    env_params,
+    act,
+    policy_params,
+    key: jax.Array,
+    q_diag: Sequence[float] = (1.0, 1.0, 1.0, 1.0),
+    r: float = 1.0,
+) -> jax.Array:
+    """Mean over episodes of sum_t x_t' Q x_t + r F_t^2 (F in newtons, x the physical state)
+    until termination or `max_steps`, deterministic actions from the reset distribution
+    of `key`: the quadratic cost that learned policies are scored by against LQR's."""
+    trajectory = _episodes(venv, env_params, act, policy_params, key)
+    x = rlcart.state_vector(trajectory.state)  # [T, N, 4]
+    step_cost = x**2 @ jnp.asarray(q_diag) + r * trajectory.force**2
+    return jnp.where(trajectory.alive, step_cost, 0.0).sum(0).mean()
+
+
+def lqr_act(env_params):
+    """(act, policy_params) of the LQR controller (Q = I, R = 1) in `act`'s signature, for a
+    continuous task: action = -K x / force_max, clipped by the env."""
+    controller = rlcart.lqr(env_params)
+
+    def act(gain, obs, key, deterministic):
+        del key, deterministic
+        return -(obs[:, :4] @ gain[0]) / env_params.force_max
+
+    return act, controller.gain
+
+
+def record_episode(env: rlcart.Env, env_params, act, policy_params, key: jax.Array):
+    """One deterministic episode from `env.reset(key)`, for rendering.
+
+    Returns (states, forces, length): an EnvState of [max_steps + 1] (the start, then each
+    step's state; past `length` the states are not part of the episode), forces
+    [max_steps] in newtons (0 after termination) and the episode's length in steps.
+    """
+    _, start = env.reset(key, env_params)
+    policy = lambda obs: act(policy_params, obs, key, True)
+    batch = jax.tree.map(lambda leaf: leaf[None], start)
+    _, trajectory = rlcart.policy_rollout(
+        rlcart.VecEnv(env, 1), env_params, policy, batch, env_params.max_steps
+    )
+    one = jax.tree.map(lambda leaf: leaf[:, 0], trajectory)
+    prepend = lambda first, rest: jnp.concatenate([first[None], rest])
+    states = jax.tree.map(prepend, start, one.state)
+    return states, jnp.where(one.alive, one.force, 0.0), one.alive.sum()
+
+
+def diagnostics(
+    venv: rlcart.VecEnv, env_params, act, policy_params, key: jax.Array, horizons: Sequence[int]
+) -> dict[str, jax.Array]:
+    """{f"{name}_h{H}": value} gradient diagnostics (rlcart.diagnostics) of the deterministic
+    policy, differentiating everything `act` takes."""
+    policy = lambda pp, obs: act(pp, obs, key, True)
+    found = rlcart.diagnostics.gradient_diagnostics(
+        venv, env_params, policy, policy_params, key, horizons
+    )
+    return {f"{name}_h{h}": value for h, values in found.items() for name, value in values.items()}

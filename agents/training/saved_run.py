@@ -1,0 +1,98 @@
+"""A saved run: rebuild a train.py run directory's trainer from its config.json, restore its
+last checkpoint, evaluate it (evaluate.py), render it, compare it with LQR."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from agents.hparams import from_dict, hp
+from agents.training import checkpoint
+from agents.training.config import parse_config
+from agents.training.driver import Trainer
+from agents.training.evaluation import balance_cost, lqr_act
+from agents.training.video import VIDEO_FORMATS, episode_frames, episode_recorder, write_video
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluateConfig:
+    """What evaluate.py does (its command-line keys)."""
+
+    run_dir: str  # a train.py run directory (with config.json and checkpoints/)
+    eval_envs: int = hp(1024, ge=1)  # episodes per seed, from the task's reset distribution
+    seed: int = 0  # evaluation key
+    render: bool = False  # also write a video of one episode per seed to run_dir/videos/
+    video_format: str = hp("gif", choices=VIDEO_FORMATS)  # gif or mp4 (H.264)
+
+
+def load_run(run_dir: Path, **changes):
+    """(trainer, state, meta) of run_dir's last checkpoint, the trainer rebuilt from its
+    config.json with the top-level `changes` (e.g. eval_envs=256); ValueError naming
+    run_dir if it is not a train.py run directory with a checkpoint."""
+    run_dir = Path(run_dir)
+    config_path = run_dir / "config.json"
+    if not config_path.is_file():
+        raise ValueError(
+            f"run_dir={str(run_dir)!r} has no config.json; expected a train.py run directory"
+        )
+    found = checkpoint.latest(run_dir / "checkpoints")
+    if found is None:
+        raise ValueError(f"run_dir={str(run_dir)!r} has no checkpoints/ckpt_*.msgpack")
+    cfg = json.loads(config_path.read_text())
+    cfg.update(progress=False, **changes)
+    trainer = Trainer(*parse_config(cfg))
+    state, meta = checkpoint.restore(found, trainer.init_fn()(trainer.seed_keys()))
+    return trainer, state, dict(meta, checkpoint=found.name)
+
+
+def evaluate_run(run_dir: Path | str, **keys) -> dict:
+    """Metrics (lists over seeds) of the run's last checkpoint; for a task that compares
+    with LQR, seed 0's balance cost against LQR's; with `render`, a video of one
+    deterministic episode per seed in run_dir/videos/. `keys` are EvaluateConfig's others,
+    checked before anything is built."""
+    config = from_dict(EvaluateConfig, {"run_dir": str(run_dir), **keys}, "evaluate")
+    run_dir = Path(config.run_dir)
+    trainer, state, meta = load_run(run_dir, eval_envs=config.eval_envs)
+    keys = jax.vmap(lambda k: jax.random.fold_in(k, config.seed))(trainer.seed_keys())
+    metrics = jax.device_get(trainer.eval_fn()(state, keys))
+    result = {
+        "checkpoint": meta["checkpoint"],
+        "env_steps": meta["env_steps"],
+        "eval_envs": config.eval_envs,
+        **{k: np.asarray(v).tolist() for k, v in metrics.items()},
+    }
+    if trainer.task.compare_lqr:
+        result.update(lqr_comparison(trainer, state, jax.random.fold_in(keys[0], 1)))
+    if config.render:
+        videos = render_videos(trainer, state, keys, run_dir / "videos", config.video_format)
+        result["videos"] = videos
+    return result
+
+
+def render_videos(trainer: Trainer, state, keys, out_dir: Path, video_format: str) -> list[str]:
+    """One episode per seed from its evaluation key, written to out_dir; the paths."""
+    record = episode_recorder(trainer.venv.env, trainer.env_params, trainer.agent.act)
+    policies = trainer.agent.policy_params(state)
+    paths = []
+    for k in range(trainer.config.num_seeds):
+        policy = jax.tree.map(lambda x, k=k: x[k], policies)
+        states, forces, length = record(policy, jax.random.fold_in(keys[k], 2))
+        frames = episode_frames(trainer.env_params, states, forces, length)
+        path = out_dir / f"{trainer.config.env}_seed{trainer.config.seed + k}.{video_format}"
+        paths.append(str(write_video(frames, path, trainer.env_params)))
+        print(f"wrote {path} ({int(length)} steps)")
+    return paths
+
+
+def lqr_comparison(trainer: Trainer, state, key) -> dict:
+    """Seed 0's quadratic balance cost (Q = I, R = 1, until termination) against LQR's on
+    the same starts."""
+    venv, params = trainer.eval_venv, trainer.env_params
+    policy = jax.tree.map(lambda x: x[0], trainer.agent.policy_params(state))
+    cost = float(balance_cost(venv, params, trainer.agent.act, policy, key))
+    lqr_cost = float(balance_cost(venv, params, *lqr_act(params), key))
+    return {"cost": cost, "lqr_cost": lqr_cost, "cost_ratio_to_lqr": cost / lqr_cost}

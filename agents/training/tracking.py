@@ -1,0 +1,44 @@
+"""TensorBoard tracking on the host side of the loop: one tensorboardX writer per seed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from tensorboardX import SummaryWriter
+
+
+class Tracker:
+    """TensorBoard writers (one per seed; none when `enabled` is False, e.g. on every
+    process but the first)."""
+
+    def __init__(self, run_dir: Path, num_seeds: int, enabled: bool = True):
+        base = Path(run_dir) / "tensorboard"
+        names = [base] if num_seeds == 1 else [base / f"seed_{k}" for k in range(num_seeds)]
+        self.writers = [SummaryWriter(str(n)) for n in names] if enabled else []
+
+    def scalars(self, metrics: dict[str, np.ndarray], steps: np.ndarray, prefix: str = ""):
+        """metrics: name -> [num_seeds, len(steps)] values, written at `steps`."""
+        if not self.writers:
+            return
+        for name, values in metrics.items():
+            values = np.asarray(values).reshape(len(self.writers), -1)
+            for writer, row in zip(self.writers, values, strict=True):
+                for step, value in zip(steps, row, strict=True):
+                    if np.isfinite(value):
+                        writer.add_scalar(prefix + name, float(value), int(step))
+
+    def scalar_once(self, name: str, value: float, step: int) -> None:
+        """One value, the same for every seed, at `step`."""
+        self.scalars({name: np.full((len(self.writers), 1), value)}, np.array([step]))
+
+    def image(self, tag: str, image: np.ndarray, step: int):
+        """An [H, W, 3] uint8 image in seed 0's log."""
+        if self.writers:
+            self.writers[0].add_image(tag, image, int(step), dataformats="HWC")
+
+    def close(self, hparams: dict, final: dict[str, np.ndarray]):
+        for k, writer in enumerate(self.writers):
+            metrics = {f"hparam/{n}": float(np.asarray(v)[k]) for n, v in final.items()}
+            writer.add_hparams(hparams, metrics, name="hparams")
+            writer.close()
