@@ -11,9 +11,9 @@
 | `rlcart/Balance-v0`  | `balance`     | Box(-1, 1, (1,), float32) | x, x_dot, theta, theta_dot |
 | `rlcart/SwingUp-v0`  | `swingup`     | Box(-1, 1, (1,), float32) | x, x_dot, sin, cos, theta_dot |
 
-Importing this module registers the ids (`register_gymnasium_envs`, idempotent); so does
-`import rlcart` when gymnasium is already imported, hence also Gymnasium's own
-`gymnasium.make("rlcart:rlcart/CartPole-v1")`, which imports rlcart.
+Importing this module registers the ids (`register_gymnasium_envs`, idempotent), and so
+does `import rlcart` when gymnasium is already imported. Gymnasium's module syntax,
+`gymnasium.make("rlcart.adapters.gym:rlcart/CartPole-v1")`, imports this module first.
 
 `GymEnv` takes one jitted transition per `step`. Its `reset` draws the start from
 Gymnasium's `self.np_random`: tasks with a `host_start` (cartpole_v1 and balance: Gymnasium
