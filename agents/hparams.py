@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 import typing
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -137,6 +138,17 @@ def from_dict(cls: type, values: Mapping[str, Any], where: str):
 
 def _cast(hint, value, key):
     origin = typing.get_origin(hint)
+    if origin in (types.UnionType, typing.Union):  # X | None
+        options = [a for a in typing.get_args(hint) if a is not type(None)]
+        if value is None and len(options) < len(typing.get_args(hint)):
+            return None
+        if len(options) == 1:
+            try:
+                return _cast(options[0], value, key)
+            except ValueError:
+                name = options[0].__name__
+                raise ValueError(f"{key}={value!r} is invalid; expected a {name} or null") from None
+        return value
     try:
         if hint is bool:
             if not isinstance(value, bool):
@@ -167,4 +179,5 @@ def _cast(hint, value, key):
         return value
     except (TypeError, ValueError):
         name = getattr(hint, "__name__", str(hint))
-        raise ValueError(f"{key}={value!r} is invalid; expected a finite {name}") from None
+        kind = f"a finite {name}" if hint in (int, float) else f"a {name}"
+        raise ValueError(f"{key}={value!r} is invalid; expected {kind}") from None

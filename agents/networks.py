@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import distrax
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -52,6 +51,10 @@ def action_distribution(out: jax.Array, log_std: jax.Array, num_actions: int):
     action in [-1, 1]. PPO keeps u: the tanh's Jacobian depends on u alone, so it
     cancels in the probability ratio, and the Normal's entropy is analytic. Batch shape
     [...]; continuous events have shape [1]."""
+    # Imported here, not at the top: distrax (TensorFlow Probability's JAX substrate) takes
+    # about a second to import, and only agents with a stochastic policy need it.
+    import distrax
+
     if num_actions > 0:
         return distrax.Categorical(logits=out)
     return distrax.MultivariateNormalDiag(out, jnp.exp(log_std) * jnp.ones_like(out))

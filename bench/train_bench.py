@@ -1,15 +1,23 @@
-"""Training benchmark: time to a solved threshold for APG and PPO, each with its tuned
-defaults, run exactly as a user runs them (`python train.py ...`, one process per run).
+"""Training benchmark: time to result for APG and PPO, each with its tuned defaults, run
+exactly as a user runs them (`python train.py ...`, one process per run), cold (an empty
+compilation cache) and warm (the cache the cold run left), against PureJaxRL's own PPO.
 
-Reports per run: the process's wall-clock time, the driver's compile time, env steps/s
-while training, and the wall-clock time (from the start of training, compile included) and
-env steps at the first evaluation that meets the task's solved threshold (balance: 99% of
-1,024 evaluation episodes last 500 steps; cartpole_v1: mean evaluation return >= 475), and
-for balance the trained policy's quadratic cost as a ratio to LQR's on the same starts.
-Medians over `--seeds`. PureJaxRL's figure is the reference measured on this machine
-(REFERENCES.md: its default PPO on gymnax CartPole-v1, 4.9 s compile + 3.4 s run).
+Reports per job, medians over `--seeds` (one cold and one warm process per seed): the
+whole process's wall-clock time cold and warm; start-up (the process's time outside the
+driver's `train`: imports, composing the config, writing it); compile time (lowering
+included) per program, cold and warm; training and evaluation time; and the wall-clock
+time (from the start of `train`, compile included) and env steps at the first evaluation
+that meets the task's solved bar (balance: 99% of 1,024 evaluation episodes last 500
+steps; cartpole_v1: mean evaluation return >= 475), and for balance the trained policy's
+quadratic cost as a ratio to LQR's on the same starts.
 
-    python bench/train_bench.py [--seeds 0 1 2]
+PureJaxRL runs side by side when its checkout is given (`--purejaxrl MIRROR`, a git
+repository of luchris429/purejaxrl; `../shared/anchors/purejaxrl/run_pjrl.py` runs its
+unmodified `ppo.py` on gymnax's CartPole-v1, gymnax from the `bench` extra), interleaved
+with rlcart's PPO on cartpole_v1, one round per seed; otherwise its figure measured on this
+machine is quoted (REFERENCES.md: 4.9 s compile + 3.4 s run).
+
+    python bench/train_bench.py [--seeds 0 1 2] [--purejaxrl PATH]
     python bench/train_bench.py --runs --figure docs/media/balance_apg_vs_ppo.png
 
 `--figure` also trains APG and PPO on balance with the same settings, three seeds each
@@ -28,11 +36,19 @@ import tempfile
 import time
 from pathlib import Path
 
+from machine_info import machine
+
 from agents.training.plotting import PlotConfig, plot_runs
 from agents.training.saved_run import evaluate_run
 
 ROOT = Path(__file__).resolve().parents[1]
-PUREJAXRL_CARTPOLE_S = 4.9 + 3.4
+RUN_PJRL = ROOT.parent / "shared" / "anchors" / "purejaxrl" / "run_pjrl.py"
+PUREJAXRL_QUOTED = {
+    "compile_s": 4.9,
+    "run_s": 3.4,
+    "total_s": 8.3,
+    "source": "REFERENCES.md (not re-run)",
+}
 
 RUNS = {
     "apg_balance": ["agent=apg", "env=balance", "num_envs=4096"],
@@ -43,48 +59,86 @@ RUNS = {
 }
 
 
-def _train_py(run_dir: Path, *overrides: str) -> None:
-    """`python train.py overrides... progress=false run_dir=...`, as a user runs it."""
+def _train_py(run_dir: Path, *overrides: str) -> float:
+    """`python train.py overrides... progress=false run_dir=...`, as a user runs it; the
+    process's wall-clock seconds."""
     cmd = [sys.executable, str(ROOT / "train.py"), *overrides, "progress=false"]
+    start = time.perf_counter()
     subprocess.run(
         [*cmd, f"run_dir={run_dir}"], check=True, capture_output=True, text=True, cwd=ROOT
     )
+    return time.perf_counter() - start
 
 
-def run_once(overrides: list[str], seed: int) -> dict:
-    with tempfile.TemporaryDirectory() as tmp:
-        run_dir = Path(tmp) / "run"
-        start = time.perf_counter()
-        _train_py(run_dir, *overrides, f"seed={seed}")
-        process_s = time.perf_counter() - start
-        summary = json.loads((run_dir / "summary.json").read_text())
-        lqr = {}
-        if "env=balance" in overrides:  # the quadratic cost of the policy against LQR's
-            lqr = evaluate_run(run_dir)
+def _process(run_dir: Path, overrides: list[str], cache: Path) -> dict:
+    process_s = _train_py(run_dir, *overrides, f"cache_dir={cache}")
+    summary = json.loads((run_dir / "summary.json").read_text())
     solved = summary["solved"] or {}
+    programs = summary["programs"]
     return {
-        "seed": seed,
         "process_s": process_s,
+        "startup_s": process_s - summary["wall_s"],
         "compile_s": summary["compile_s"],
+        "programs": {k: v["lower_s"] + v["compile_s"] for k, v in programs.items()},
+        "cache": sorted({v["cache"] for v in programs.values()}),
         "train_s": summary["train_s"],
+        "eval_s": summary["eval_s"],
         "env_steps_per_s": summary["env_steps_per_s"],
-        "env_steps": summary["env_steps"],
         "solved_s": solved.get("wall_s"),
         "solved_env_steps": solved.get("env_steps"),
         "final_eval": summary["final_eval"],
-        "cost_ratio_to_lqr": lqr.get("cost_ratio_to_lqr"),
     }
 
 
-def _median(rows, key):
-    values = [r[key] for r in rows if r[key] is not None]
-    return statistics.median(values) if len(values) == len(rows) else None
+def run_once(overrides: list[str], seed: int) -> dict:
+    """One seed's cold process (an empty cache) and warm process (the cache it left)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cache, args = Path(tmp) / "cache", [*overrides, f"seed={seed}"]
+        cold = _process(Path(tmp) / "cold", args, cache)
+        warm = _process(Path(tmp) / "warm", args, cache)
+        lqr = {}
+        if "env=balance" in overrides:  # the quadratic cost of the policy against LQR's
+            lqr = evaluate_run(Path(tmp) / "cold", cache_dir=str(cache))
+    ratio = lqr.get("cost_ratio_to_lqr")
+    return {"seed": seed, "cold": cold, "warm": warm, "cost_ratio_to_lqr": ratio}
+
+
+def purejaxrl_once(mirror: Path, seed: int) -> dict:
+    """PureJaxRL's default ppo.py on gymnax CartPole-v1 (its own process, cold)."""
+    cmd = [sys.executable, str(RUN_PJRL), str(mirror), "gymnax", str(seed)]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
+    row = json.loads(out.stdout.strip().splitlines()[-1])
+    return {**row, "seed": seed, "total_s": row["compile_s"] + row["run_s"]}
+
+
+def _median(values):
+    values = list(values)
+    return statistics.median(values) if values and None not in values else None
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Medians over seeds of every figure the table shows."""
+    out = {"solved_all": all(r["cold"]["solved_s"] is not None for r in rows)}
+    for phase in ("cold", "warm"):
+        for key in ("process_s", "startup_s", "compile_s", "train_s", "eval_s", "solved_s"):
+            out[f"{phase}_{key}"] = _median(r[phase][key] for r in rows)
+        for program in rows[0][phase]["programs"]:
+            times = (r[phase]["programs"][program] for r in rows)
+            out[f"{phase}_compile_{program}_s"] = _median(times)
+    out["solved_env_steps"] = _median(r["cold"]["solved_env_steps"] for r in rows)
+    out["env_steps_per_s"] = _median(r["cold"]["env_steps_per_s"] for r in rows)
+    out["cost_ratio_to_lqr"] = _median(r["cost_ratio_to_lqr"] for r in rows)
+    if out["cold_solved_s"]:
+        out["cold_compile_share_of_solved"] = out["cold_compile_s"] / out["cold_solved_s"]
+    out["warm_over_cold_process"] = out["warm_process_s"] / out["cold_process_s"]
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--runs", nargs="*", default=list(RUNS))
+    parser.add_argument("--purejaxrl", type=Path, help="a git repository of PureJaxRL")
     parser.add_argument("--out", default="bench/results/train_bench.json")
     parser.add_argument("--figure", help="also save the APG-against-PPO learning curves here")
     args = parser.parse_args()
@@ -92,46 +146,40 @@ def main() -> None:
         learning_curves(Path(args.figure))
     if not args.runs:
         return
-
-    results = {}
+    side_by_side = args.purejaxrl is not None and RUN_PJRL.is_file()
+    results, purejaxrl = {}, []
     for name in args.runs:
-        rows = [run_once(RUNS[name], seed) for seed in args.seeds]
-        for r in rows:
+        rows = []
+        for seed in args.seeds:
+            if name == "ppo_cartpole_v1" and side_by_side:  # interleaved, one round per seed
+                purejaxrl.append(purejaxrl_once(args.purejaxrl, seed))
+            rows.append(run_once(RUNS[name], seed))
+            cold = rows[-1]["cold"]
             print(
-                f"{name:16s} seed {r['seed']}: solved at {r['solved_s']} s / "
-                f"{r['solved_env_steps']} steps; process {r['process_s']:.1f} s",
+                f"{name} seed {seed}: solved {cold['solved_s']} s cold, process "
+                f"{cold['process_s']:.1f} s cold / {rows[-1]['warm']['process_s']:.1f} s warm",
                 flush=True,
             )
         results[name] = {
             "command": "python train.py " + " ".join(RUNS[name]),
             "runs": rows,
-            **{
-                f"median_{k}": _median(rows, k)
-                for k in (
-                    "process_s",
-                    "compile_s",
-                    "env_steps_per_s",
-                    "solved_s",
-                    "solved_env_steps",
-                    "cost_ratio_to_lqr",
-                )
-            },
-            "solved_all": all(r["solved_s"] is not None for r in rows),
+            **summarise(rows),
         }
-    _print_table(results, len(args.seeds))
-    ratios = _ratios(results)
+    anchor = (
+        {
+            "runs": purejaxrl,
+            "source": "run side by side",
+            **{k: _median(r[k] for r in purejaxrl) for k in ("compile_s", "run_s", "total_s")},
+        }
+        if purejaxrl
+        else PUREJAXRL_QUOTED
+    )
+    ratios = _ratios(results, anchor)
+    _print_table(results, anchor, ratios, len(args.seeds))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(
-        json.dumps(
-            {
-                "results": results,
-                "ratios": ratios,
-                "purejaxrl_cartpole_reference_s": PUREJAXRL_CARTPOLE_S,
-            },
-            indent=2,
-        )
-    )
+    report = {"machine": machine(), "results": results, "purejaxrl": anchor, "ratios": ratios}
+    out.write_text(json.dumps(report, indent=2))
     print(f"wrote {out}")
 
 
@@ -153,39 +201,66 @@ def _fmt(value, spec):
     return format(value, spec) if value is not None else "-"
 
 
-def _print_table(results, seeds):
-    print(f"\nmedians over {seeds} seeds (2-core CPU); 'solved' times include compile")
-    print(
-        f"{'run':24s} {'solved s':>9s} {'solved steps':>13s} {'process s':>9s} "
-        f"{'compile s':>9s} {'M steps/s':>9s} {'cost/LQR':>9s}"
+def _print_table(results, anchor, ratios, seeds):
+    print(f"\nmedians over {seeds} seeds; 'solved' is from the start of train(), compile included")
+    head = (
+        "job",
+        "solved cold",
+        "steps",
+        "process cold",
+        "warm",
+        "startup",
+        "compile cold",
+        "init/chunk/eval",
+        "compile warm",
+        "train",
+        "eval",
+        "cost/LQR",
     )
+    print(" | ".join(head))
     for name, r in results.items():
-        steps_s = r["median_env_steps_per_s"]
-        print(
-            f"{name:24s} {_fmt(r['median_solved_s'], '9.1f')} "
-            f"{_fmt(r['median_solved_env_steps'], '13,.0f')} {r['median_process_s']:9.1f} "
-            f"{r['median_compile_s']:9.1f} {_fmt(steps_s and steps_s / 1e6, '9.2f')} "
-            f"{_fmt(r['median_cost_ratio_to_lqr'], '9.1f')}"
+        programs = "/".join(
+            _fmt(r.get(f"cold_compile_{p}_s"), ".1f") for p in ("init", "chunk", "evaluate")
         )
-    ppo_cp = results.get("ppo_cartpole_v1")
-    if ppo_cp and ppo_cp["median_solved_s"] is not None:
-        print(
-            f"PPO cartpole_v1 to 475: {ppo_cp['median_solved_s']:.1f} s vs PureJaxRL's "
-            f"default run {PUREJAXRL_CARTPOLE_S:.1f} s (REFERENCES.md, same machine)"
+        cells = (
+            name,
+            _fmt(r["cold_solved_s"], ".1f"),
+            _fmt(r["solved_env_steps"], ",.0f"),
+            _fmt(r["cold_process_s"], ".1f"),
+            _fmt(r["warm_process_s"], ".1f"),
+            _fmt(r["cold_startup_s"], ".1f"),
+            _fmt(r["cold_compile_s"], ".1f"),
+            programs,
+            _fmt(r["warm_compile_s"], ".1f"),
+            _fmt(r["cold_train_s"], ".1f"),
+            _fmt(r["cold_eval_s"], ".2f"),
+            _fmt(r["cost_ratio_to_lqr"], ".1f"),
         )
-    for key, value in _ratios(results).items():
-        print(f"{key}: {value:.2f}x")
+        print(" | ".join(cells))
+    print(
+        f"PureJaxRL PPO, gymnax CartPole-v1 ({anchor['source']}): compile "
+        f"{anchor['compile_s']:.1f} s + run {anchor['run_s']:.1f} s = {anchor['total_s']:.1f} s"
+    )
+    for key, value in ratios.items():
+        print(f"{key}: {value:.2f}")
 
 
-def _ratios(results):
+def _ratios(results, anchor):
+    out = {}
     apg, ppo = results.get("apg_balance"), results.get("ppo_balance")
-    if not (apg and ppo and apg["median_solved_s"] and ppo["median_solved_s"]):
-        return {}
-    return {
-        "balance: PPO time / APG time to solved": ppo["median_solved_s"] / apg["median_solved_s"],
-        "balance: PPO env steps / APG env steps to solved": ppo["median_solved_env_steps"]
-        / apg["median_solved_env_steps"],
-    }
+    if apg and ppo and apg["cold_solved_s"] and ppo["cold_solved_s"]:
+        out["balance, cold: PPO time / APG time to solved"] = (
+            ppo["cold_solved_s"] / apg["cold_solved_s"]
+        )
+        out["balance: PPO env steps / APG env steps to solved"] = (
+            ppo["solved_env_steps"] / apg["solved_env_steps"]
+        )
+    cartpole = results.get("ppo_cartpole_v1")
+    if cartpole and cartpole["cold_solved_s"]:
+        out["cartpole_v1, cold: rlcart PPO time to 475 / PureJaxRL compile + run"] = (
+            cartpole["cold_solved_s"] / anchor["total_s"]
+        )
+    return out
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ import os
 from typing import Any
 
 import jax
+from jax.experimental.compilation_cache import compilation_cache
 
 import rlcart
 from agents.base import AgentSpec, get_agent
@@ -22,6 +23,30 @@ from rlcart.vec import device_count
 ENV_FIELDS = ("env", "env_overrides", "randomize")  # TrainConfig fields from the env group
 _NOT_TRAIN_KEYS = ("agent", "env", "run_dir", "distributed", "hydra")
 _DISTRIBUTED_KEYS = ("enabled", "coordinator_address", "num_processes", "process_id")
+
+
+def default_cache_dir() -> str:
+    """$XDG_CACHE_HOME/rlcart/jax, or ~/.cache/rlcart/jax when XDG_CACHE_HOME is unset."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "rlcart", "jax")
+
+
+def use_compilation_cache(cache_dir: str | None) -> None:
+    """Send every program JAX compiles from now on through the persistent compilation cache
+    in `cache_dir` (however small or quick to compile: no threshold), or turn the cache off
+    (None). JAX keys each entry by the program, its shapes, the backend and the versions,
+    so a changed program gets a new entry. Safe to call again with another directory."""
+    settings = {
+        "jax_enable_compilation_cache": cache_dir is not None,
+        "jax_compilation_cache_dir": cache_dir,
+        "jax_persistent_cache_min_compile_time_secs": 0.0,
+        "jax_persistent_cache_min_entry_size_bytes": -1,
+    }
+    if all(getattr(jax.config, name) == value for name, value in settings.items()):
+        return
+    for name, value in settings.items():
+        jax.config.update(name, value)
+    compilation_cache.reset_cache()  # JAX reads the settings again at the next compile
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,6 +70,7 @@ class TrainConfig:
     diagnose_horizons: tuple[int, ...] = hp((), ge=1)  # gradient diagnostics at these horizons
     video_every: int = hp(0, ge=0)  # evaluations between rollout videos (TensorBoard + videos/)
     devices: Any = None  # None: one device; "all": every device (all processes); or a count
+    cache_dir: str | None = default_cache_dir()  # JAX's persistent compilation cache; None: off
 
 
 def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:

@@ -9,6 +9,7 @@ depends on which agent is trained.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import hashlib
 import json
@@ -26,9 +27,13 @@ import rlcart
 from agents.base import AgentSpec
 from agents.hparams import require
 from agents.training import checkpoint, evaluation
-from agents.training.config import TrainConfig, check_devices, parse_config
+from agents.training.config import (
+    TrainConfig,
+    check_devices,
+    parse_config,
+    use_compilation_cache,
+)
 from agents.training.tracking import Tracker
-from agents.training.video import episode_frames, episode_recorder, image_strip, write_video
 
 
 def _first_seed(tree):
@@ -73,11 +78,6 @@ class Trainer:
         seeds = self.config.seed + jnp.arange(self.config.num_seeds)
         return jax.vmap(jax.random.key)(seeds)
 
-    def eval_keys(self, seed_keys):
-        """Each seed's evaluation key follows from its own seed, so a seed evaluates the same
-        alone or among others."""
-        return jax.vmap(lambda k: jax.random.fold_in(k, 0xE7A1))(seed_keys)
-
     def _per_seed(self, fn):
         """fn over one seed -> the same over a leading [num_seeds] axis (vmap if > 1)."""
         if self.config.num_seeds == 1:
@@ -103,19 +103,36 @@ class Trainer:
             self._per_seed(chunk), in_shardings=(shardings,), out_shardings=(shardings, None)
         )
 
+    def _evaluate(self, state, key):
+        params = self.agent.policy_params(state)
+        return evaluation.evaluate(self.eval_venv, self.env_params, self.agent.act, params, key)
+
     def eval_fn(self):
         """jitted (state, keys [num_seeds]) -> {metric: [num_seeds]} (evaluation.evaluate)."""
+        return jax.jit(self._per_seed(self._evaluate))
 
-        def run(state, key):
-            params = self.agent.policy_params(state)
-            return evaluation.evaluate(self.eval_venv, self.env_params, self.agent.act, params, key)
+    def chunk_eval_fn(self):
+        """jitted (state, seed_keys [num_seeds], chunk) -> {metric: [num_seeds]}: the
+        evaluation after `chunk`, each seed's key derived from its own seed inside the
+        program (so a seed evaluates the same alone or among others)."""
 
-        return jax.jit(self._per_seed(run))
+        def run(state, seed_key, chunk):
+            key = jax.random.fold_in(jax.random.fold_in(seed_key, 0xE7A1), chunk)
+            return self._evaluate(state, key)
+
+        per_seed = self._per_seed(run)
+        return jax.jit(
+            lambda state, seed_keys, chunk: per_seed(
+                state, seed_keys, jnp.full(seed_keys.shape, chunk)
+            )
+        )
 
     def diagnostics_fn(self):
-        """jitted (state, key) -> {tag: value} gradient diagnostics of seed 0's policy."""
+        """jitted (state, seed_keys, chunk) -> {tag: value} gradient diagnostics of seed 0's
+        policy after `chunk`."""
 
-        def run(state, key):
+        def run(state, seed_keys, chunk):
+            key = jax.random.fold_in(seed_keys[0], chunk)
             policy_params = _first_seed(self.agent.policy_params(state))
             return evaluation.diagnostics(
                 self.eval_venv,
@@ -128,13 +145,46 @@ class Trainer:
 
         return jax.jit(run)
 
-    def compile(self, seed_keys, eval_keys):
+    def compile(self, seed_keys, timings: dict):
         """(initial state, chunk, evaluate), compiled ahead of time for the state's shapes and
-        shardings (the env batch split across devices); they cannot recompile."""
-        state = self.init_fn().lower(seed_keys).compile()(seed_keys)
+        shardings (the env batch split across devices); they cannot recompile. Each
+        program's lowering and compile times and cache outcome go into `timings`."""
+        state = compile_program(self.init_fn(), timings, "init", seed_keys)(seed_keys)
         shardings = jax.tree.map(lambda leaf: leaf.sharding, state)
-        chunk = self.chunk_fn(shardings).lower(state).compile()
-        return state, chunk, self.eval_fn().lower(state, eval_keys).compile()
+        chunk = compile_program(self.chunk_fn(shardings), timings, "chunk", state)
+        chunk_index = jnp.int32(0)
+        evaluate = compile_program(
+            self.chunk_eval_fn(), timings, "evaluate", state, seed_keys, chunk_index
+        )
+        return state, chunk, evaluate
+
+
+# Outcomes of JAX's persistent compilation cache, counted from jax.monitoring's events.
+_CACHE_EVENTS: collections.Counter = collections.Counter()
+
+
+def _count_cache_event(event: str, **kwargs) -> None:
+    del kwargs
+    if event in ("/jax/compilation_cache/cache_hits", "/jax/compilation_cache/cache_misses"):
+        _CACHE_EVENTS[event.rsplit("/", 1)[1]] += 1
+
+
+jax.monitoring.register_event_listener(_count_cache_event)
+
+
+def compile_program(jitted, timings: dict, name: str, *args):
+    """`jitted` lowered and compiled for `args` (ahead of time: the compiled program never
+    retraces); timings[name] = {lower_s, compile_s, cache: "hit", "miss" or "off"}."""
+    before = _CACHE_EVENTS.copy()
+    t0 = time.perf_counter()
+    lowered = jitted.lower(*args)
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    t2 = time.perf_counter()
+    seen = _CACHE_EVENTS - before
+    cache = "hit" if seen["cache_hits"] else "miss" if seen["cache_misses"] else "off"
+    timings[name] = {"lower_s": t1 - t0, "compile_s": t2 - t1, "cache": cache}
+    return compiled
 
 
 def policy_checksum(trainer: Trainer, state) -> str:
@@ -155,6 +205,7 @@ class Progress:
     elapsed_before: float = 0.0  # wall-clock seconds of the runs this one resumes
     last_chunk: int = -1
     train_s: float = 0.0  # seconds inside the chunks, in this process
+    eval_s: float = 0.0  # seconds in evaluations (with diagnostics and videos), in this process
     evaluations: int = 0
     solved_at: dict | None = None
     final_eval: dict | None = None
@@ -186,36 +237,50 @@ class _Evaluations:
     """After every `eval_every` chunks: the evaluation (TensorBoard eval/), the solved check,
     and when asked a rollout video and gradient diagnostics."""
 
-    def __init__(self, trainer: Trainer, evaluate, tracker: Tracker, run_dir: Path, seed_keys):
-        self.trainer, self.evaluate, self.tracker = trainer, evaluate, tracker
+    def __init__(self, trainer: Trainer, evaluate, run_dir: Path, seed_keys, state, programs):
+        """Compiles the diagnostics and video programs that `trainer.config` asks for."""
+        self.trainer, self.evaluate, self.tracker = trainer, evaluate, None
         self.run_dir, self.seed_keys = run_dir, seed_keys
-        self.eval_keys = trainer.eval_keys(seed_keys)
-        config = trainer.config
-        self.diagnose = trainer.diagnostics_fn() if config.diagnose_horizons else None
-        self.record = None
+        config, key = trainer.config, seed_keys[0]
+        self.diagnose = self.record = self.video = None
+        if config.diagnose_horizons:
+            jitted = trainer.diagnostics_fn()
+            args = (state, seed_keys, jnp.int32(0))
+            self.diagnose = compile_program(jitted, programs, "diagnostics", *args)
         if config.video_every:
-            self.record = episode_recorder(trainer.venv.env, trainer.env_params, trainer.agent.act)
+            # Imported here, not at the top: rendering loads PIL, which only videos need.
+            from agents.training import video
+
+            self.video = video
+            jitted = video.episode_recorder(trainer.venv.env, trainer.env_params, trainer.agent.act)
+            policy = _first_seed(trainer.agent.policy_params(state))
+            self.record = compile_program(jitted, programs, "record_episode", policy, key)
 
     def __call__(self, state, chunk: int, progress: Progress) -> None:
+        start = time.perf_counter()
+        self._evaluate(state, chunk, progress)
+        progress.eval_s += time.perf_counter() - start
+
+    def _evaluate(self, state, chunk: int, progress: Progress) -> None:
         config, step = self.trainer.config, progress.env_steps
-        keys = jax.vmap(jax.random.fold_in)(self.eval_keys, jnp.full(config.num_seeds, chunk))
-        result = jax.device_get(self.evaluate(state, keys))
+        result = jax.device_get(self.evaluate(state, self.seed_keys, jnp.int32(chunk)))
         self.tracker.scalars({k: v[:, None] for k, v in result.items()}, np.array([step]), "eval/")
         progress.final_eval = result
         progress.evaluations += 1
         if config.video_every and progress.evaluations % config.video_every == 0:
             self._log_rollout(state, step)
         if self.diagnose is not None:
-            found = self.diagnose(state, jax.random.fold_in(self.seed_keys[0], chunk))
+            found = self.diagnose(state, self.seed_keys, jnp.int32(chunk))
             for name, value in jax.device_get(found).items():
                 self.tracker.scalar_once(f"diagnostics/{name}", value, step)
         metric, threshold = self.trainer.task.solved_metric, self.trainer.task.solved_threshold
         if metric and progress.solved_at is None and np.all(result[metric] >= threshold):
             progress.solved_at = {"wall_s": progress.elapsed(), "env_steps": step, "chunk": chunk}
 
-    def final(self, state) -> dict:
-        """The evaluation of a run resumed after its last chunk (nothing left to train)."""
-        return jax.device_get(self.evaluate(state, self.eval_keys))
+    def final(self, state, chunk: int) -> dict:
+        """The evaluation of a run resumed after its last chunk (nothing left to train): the
+        one its last chunk had."""
+        return jax.device_get(self.evaluate(state, self.seed_keys, jnp.int32(chunk)))
 
     def _log_rollout(self, state, step: int) -> None:
         """Seed 0's deterministic episode: an image strip in TensorBoard (eval/rollout) and a
@@ -225,9 +290,9 @@ class _Evaluations:
         if not self.tracker.writers:  # not process 0: it recorded (a jitted call spans processes)
             return
         params = self.trainer.env_params
-        frames = episode_frames(params, states, forces, length)
-        self.tracker.image("eval/rollout", image_strip(frames[:, ::2, ::2]), step)
-        write_video(frames, self.run_dir / "videos" / f"step_{step:012d}.gif", params)
+        frames = self.video.episode_frames(params, states, forces, length)
+        self.tracker.image("eval/rollout", self.video.image_strip(frames[:, ::2, ::2]), step)
+        self.video.write_video(frames, self.run_dir / "videos" / f"step_{step:012d}.gif", params)
 
 
 def _train_chunk(chunk, state, c: int, trainer: Trainer, progress: Progress, tracker, bar):
@@ -261,6 +326,7 @@ def _summary(trainer: Trainer, spec: AgentSpec, progress: Progress, compile_s, s
         "chunks_run": chunks_run,
         "compile_s": compile_s,
         "train_s": progress.train_s,
+        "eval_s": progress.eval_s,
         "wall_s": time.perf_counter() - progress.start,
         "env_steps_per_s": chunks_run
         * config.log_every
@@ -289,9 +355,12 @@ def train(
         "implemented)",
     )
     trainer = Trainer(config, spec, agent_config)
+    use_compilation_cache(config.cache_dir)
     seed_keys = trainer.seed_keys()
     compile_start = time.perf_counter()
-    state, chunk, evaluate = trainer.compile(seed_keys, trainer.eval_keys(seed_keys))
+    programs: dict[str, dict] = {}
+    state, chunk, evaluate = trainer.compile(seed_keys, programs)
+    evaluations = _Evaluations(trainer, evaluate, run_dir, seed_keys, state, programs)
     compile_s = time.perf_counter() - compile_start
     ckpt_dir = run_dir / "checkpoints"
     state = _restore(config, ckpt_dir, state, progress)
@@ -300,7 +369,7 @@ def train(
     lead = jax.process_index() == 0
     tracker = Tracker(run_dir, config.num_seeds, enabled=lead)
     tracker.scalar_once("perf/compile_s", compile_s, progress.env_steps)
-    evaluations = _Evaluations(trainer, evaluate, tracker, run_dir, seed_keys)
+    evaluations.tracker = tracker
     bar = tqdm(
         total=trainer.num_updates * trainer.steps_per_update,
         initial=progress.env_steps,
@@ -321,8 +390,9 @@ def train(
             break
     bar.close()
     if progress.final_eval is None:  # resumed after the last chunk: evaluate what was restored
-        progress.final_eval = evaluations.final(state)
+        progress.final_eval = evaluations.final(state, progress.last_chunk)
     summary = _summary(trainer, spec, progress, compile_s, state)
+    summary["programs"] = programs
     tracker.close(hparams or {}, progress.final_eval)
     if lead:
         (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))

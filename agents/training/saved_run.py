@@ -12,7 +12,7 @@ import numpy as np
 
 from agents.hparams import from_dict, hp
 from agents.training import checkpoint
-from agents.training.config import parse_config
+from agents.training.config import default_cache_dir, parse_config, use_compilation_cache
 from agents.training.driver import Trainer
 from agents.training.evaluation import balance_cost, lqr_act
 from agents.training.video import VIDEO_FORMATS, episode_frames, episode_recorder, write_video
@@ -27,6 +27,7 @@ class EvaluateConfig:
     seed: int = 0  # evaluation key
     render: bool = False  # also write a video of one episode per seed to run_dir/videos/
     video_format: str = hp("gif", choices=VIDEO_FORMATS)  # gif or mp4 (H.264)
+    cache_dir: str | None = default_cache_dir()  # JAX's persistent compilation cache; None: off
 
 
 def load_run(run_dir: Path, **changes):
@@ -45,6 +46,7 @@ def load_run(run_dir: Path, **changes):
     cfg = json.loads(config_path.read_text())
     cfg.update(progress=False, **changes)
     trainer = Trainer(*parse_config(cfg))
+    use_compilation_cache(trainer.config.cache_dir)
     state, meta = checkpoint.restore(found, trainer.init_fn()(trainer.seed_keys()))
     return trainer, state, dict(meta, checkpoint=found.name)
 
@@ -56,7 +58,7 @@ def evaluate_run(run_dir: Path | str, **keys) -> dict:
     checked before anything is built."""
     config = from_dict(EvaluateConfig, {"run_dir": str(run_dir), **keys}, "evaluate")
     run_dir = Path(config.run_dir)
-    trainer, state, meta = load_run(run_dir, eval_envs=config.eval_envs)
+    trainer, state, meta = load_run(run_dir, eval_envs=config.eval_envs, cache_dir=config.cache_dir)
     keys = jax.vmap(lambda k: jax.random.fold_in(k, config.seed))(trainer.seed_keys())
     metrics = jax.device_get(trainer.eval_fn()(state, keys))
     result = {
