@@ -429,6 +429,11 @@ def test_vector_info_format_is_sync_vector_envs():
         assert infos[2]["final_info"] == {}
 
 
+@pytest.mark.skipif(
+    tuple(int(p) for p in gymnasium.__version__.split(".")[:2]) < (1, 4),
+    reason="Gymnasium < 1.4's vector RecordEpisodeStatistics counts as if autoreset were "
+    "NEXT_STEP whatever the env's autoreset_mode (gymnax 1.1, the bench extra, pins < 1.4)",
+)
 def test_vector_works_with_gymnasium_episode_statistics():
     envs = gymnasium.wrappers.vector.RecordEpisodeStatistics(
         gymnasium.make_vec("rlcart/CartPole-v1", num_envs=2, max_steps=5)

@@ -335,3 +335,25 @@ def test_rollout_video_logged_every_video_every_evaluations(tmp_path):
         "step_000000000320.gif",
         "step_000000000640.gif",
     ]
+
+
+def test_train_py_imports_only_what_the_run_uses(tmp_path):
+    """An APG run with no videos imports no distrax, PIL, imageio, matplotlib, TensorBoard
+    reader or Gymnasium: they are imported where a run asks for them."""
+    import subprocess
+    import sys
+
+    script = (
+        "import runpy, sys\n"
+        f"sys.argv = ['train.py', 'num_envs=16', 'agent.horizon=10', 'total_steps=320',\n"
+        f"            'log_every=2', 'eval_envs=16', 'progress=false', 'cache_dir=null',\n"
+        f"            'run_dir={tmp_path / 'run'}']\n"
+        f"runpy.run_path({str(CONFIGS.parent / 'train.py')!r}, run_name='__main__')\n"
+        "heavy = ('distrax', 'PIL', 'imageio', 'matplotlib', 'tensorboard', 'gymnasium')\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in heavy))\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path, timeout=300
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.strip().splitlines()[-1] == "[]", result.stdout[-2000:]

@@ -9,6 +9,7 @@ Unlike PureJaxRL it bootstraps truncated episodes from the value of `info["final
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
 from typing import NamedTuple
 
@@ -114,6 +115,9 @@ def ppo_loss(
 def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, total_steps: int) -> Agent:
     """PPO with a Categorical head for discrete tasks and a tanh-squashed Gaussian
     (distrax) for continuous ones."""
+    # distrax loads now, while the run is set up, rather than inside the first trace: the
+    # `agents` package does not import it, so that other agents' runs never pay for it.
+    importlib.import_module("distrax")
     num_envs, num_actions = venv.num_envs, venv.env.num_actions
     batch_size = num_envs * config.num_steps
     if batch_size % config.num_minibatches:
