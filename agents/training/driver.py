@@ -354,8 +354,8 @@ def train(
         "false with several processes (a restore onto devices of several processes is not "
         "implemented)",
     )
+    use_compilation_cache(config.cache_dir)  # before the first program, however small
     trainer = Trainer(config, spec, agent_config)
-    use_compilation_cache(config.cache_dir)
     seed_keys = trainer.seed_keys()
     compile_start = time.perf_counter()
     programs: dict[str, dict] = {}

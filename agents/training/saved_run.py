@@ -45,8 +45,9 @@ def load_run(run_dir: Path, **changes):
         raise ValueError(f"run_dir={str(run_dir)!r} has no checkpoints/ckpt_*.msgpack")
     cfg = json.loads(config_path.read_text())
     cfg.update(progress=False, **changes)
-    trainer = Trainer(*parse_config(cfg))
-    use_compilation_cache(trainer.config.cache_dir)
+    train_config, spec, agent_config = parse_config(cfg)
+    use_compilation_cache(train_config.cache_dir)  # before the first program, however small
+    trainer = Trainer(train_config, spec, agent_config)
     state, meta = checkpoint.restore(found, trainer.init_fn()(trainer.seed_keys()))
     return trainer, state, dict(meta, checkpoint=found.name)
 
