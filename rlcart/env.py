@@ -70,9 +70,12 @@ class Task:
         the reset distribution drawn on the host from a NumPy Generator, for adapters whose
         seeds must give another library's starts (the Gymnasium adapter); None: adapters
         draw a JAX key from the Generator and use `sample_start`.
-      solved_metric: the evaluation metric that defines "solved" ("success",
-        "return_mean" or "length_mean"); "" for none.
-      solved_threshold: solved when `solved_metric` >= this.
+      success: (params, states) -> [N] bool, whether each evaluation episode succeeded,
+        from the states after each of its steps (an EnvState of [T, N] leaves: the full
+        horizon from a reset, no reset inside, the steps after a termination included);
+        None: success is reaching `max_steps` without terminating.
+      solved: ((metric, threshold), ...): an evaluation is "solved" when every metric
+        ("success", "return_mean" or "length_mean") is >= its threshold; () for never.
       compare_lqr: evaluations also report the policy's quadratic balance cost against
         LQR's (for tasks that balance about upright).
     """
@@ -88,8 +91,8 @@ class Task:
     sample_start: Callable[[jax.Array, EnvParams], CartPoleState]
     obs_high: Callable[[EnvParams], Sequence[float]] | None = None
     host_start: Callable[[np.random.Generator, EnvParams], np.ndarray] | None = None
-    solved_metric: str = ""
-    solved_threshold: float = 0.0
+    success: Callable[[EnvParams, Any], jax.Array] | None = None
+    solved: tuple[tuple[str, float], ...] = ()
     compare_lqr: bool = False
 
 

@@ -122,8 +122,7 @@ BALANCE = register(
         sample_start=_gymnasium_start,
         obs_high=_limit_high,
         host_start=_gymnasium_host_start,
-        solved_metric="success",
-        solved_threshold=0.99,
+        solved=(("success", 0.99),),
         compare_lqr=True,
     )
 )
@@ -158,6 +157,22 @@ def _never(params, next_state):
     return jnp.zeros(jnp.shape(next_state.x), bool)
 
 
+# Swing-up succeeds when the pole is held up, not when the episode lasts (nothing
+# terminates it): over the episode's last second (60 steps of 1/60 s) the pole stays within
+# the classic cart-pole's 12 degrees of upright (params.theta_limit, the angle at which
+# CartPole-v1 and balance fail) with the cart inside the track (|x| <= params.x_limit). A
+# pole that swings through upright crosses those 24 degrees in a few steps; one held there
+# for a second is balanced.
+SWINGUP_HOLD_STEPS = 60
+
+
+def _swingup_success(params, states) -> jax.Array:
+    last = jax.tree.map(lambda leaf: leaf[-SWINGUP_HOLD_STEPS:], states)
+    upright = jnp.cos(last.theta) >= jnp.cos(params.theta_limit)
+    inside = jnp.abs(last.x) <= params.x_limit
+    return jnp.all(upright & inside, axis=0)
+
+
 def _swingup_high(params: EnvParams) -> list[float]:
     # The track's walls are soft (the cart can pass x_limit), so x is unbounded.
     del params
@@ -190,6 +205,9 @@ SWINGUP = register(
         terminated=_never,
         sample_start=_swingup_start,
         obs_high=_swingup_high,
+        success=_swingup_success,
+        # The energy-pumping + LQR reference scores about -450 (REFERENCES.md).
+        solved=(("success", 0.95), ("return_mean", -450.0)),
     )
 )
 
@@ -220,7 +238,6 @@ CARTPOLE_V1 = register(
         sample_start=_gymnasium_start,
         obs_high=_limit_high,
         host_start=_gymnasium_host_start,
-        solved_metric="return_mean",
-        solved_threshold=475.0,  # Gymnasium's reward threshold for CartPole-v1
+        solved=(("return_mean", 475.0),),  # Gymnasium's reward threshold for CartPole-v1
     )
 )

@@ -87,6 +87,9 @@ TRAIN_SCRIPT = textwrap.dedent(
         "apg": (APG, ("null", "2", "4")),
         "ppo": (("agent=ppo", "env=cartpole_v1", "num_envs=8", "agent.num_steps=32",
                  "total_steps=2560", "log_every=5", "eval_envs=64"), ("null", "4")),
+        "shac": (("agent=shac", "env=swingup", "num_envs=64", "agent.horizon=8",
+                  "total_steps=2560", "log_every=5", "eval_envs=64", "stop_when_solved=false",
+                  "agent.normalize_obs=false", "agent.critic_iterations=2"), ("null", "2", "4")),
     }
     for name, (overrides, device_counts) in JOBS.items():
         runs = {}
@@ -94,7 +97,9 @@ TRAIN_SCRIPT = textwrap.dedent(
             with tempfile.TemporaryDirectory() as tmp:
                 summary = run(cfg(*overrides, f"devices={devices}"), Path(tmp))
                 data = checkpoint.latest(Path(tmp) / "checkpoints").read_bytes()
-                params = jax.tree.leaves(serialization.msgpack_restore(data)["params"])
+                saved = serialization.msgpack_restore(data)
+                learned = ("params", "actor", "critic", "target")  # APG/PPO; SHAC
+                params = jax.tree.leaves({k: saved[k] for k in learned if k in saved})
             assert summary["devices"] == (1 if devices == "null" else int(devices))
             runs[devices] = (params, summary)
         ref_params, ref = runs["null"]
@@ -119,7 +124,7 @@ TRAIN_SCRIPT = textwrap.dedent(
 
 
 def test_training_on_one_two_four_devices_agrees():
-    """APG and PPO train to the same parameters and
+    """APG, PPO and SHAC train to the same parameters and
     evaluation on 1, 2 and 4 devices. APG runs with normalize_obs=false: with it, the
     batch statistics' last bit depends on the split, and a random-init high-gain policy's
     20-step gradient amplifies that (a 1e-7 change of the mean on one device moves the

@@ -165,6 +165,32 @@ def test_swingup_starts_hanging():
     assert not np.any(term) and np.all(np.asarray(reward) < -1.0)
 
 
+def test_swingup_success_means_held_upright_for_the_last_second():
+    """Episode k of 240 steps whose last 60 have theta and x set by hand: success only if
+    the pole stays within 12 degrees of upright (any whole number of turns) and the cart
+    inside the track for all 60; a pole that swings through upright, or hangs, fails."""
+    env, params = rlcart.make("swingup")
+    steps, last = params.max_steps, 60
+    theta = np.full((steps, 6), np.pi)  # hanging before the last second
+    x = np.zeros((steps, 6))
+    theta[-last:, 0] = 0.1  # held up
+    theta[-last:, 1] = 2 * np.pi - 0.2  # held up, one turn on
+    theta[-last:, 2] = 0.1
+    theta[-30, 2] = 0.3  # falls outside 12 degrees once
+    theta[-last:, 3] = 0.1
+    x[-1, 3] = 4.1  # leaves the track at the end
+    theta[-last:, 4] = np.linspace(-np.pi, np.pi, last)  # swings through upright
+    states = rlcart.EnvState(
+        x=jnp.asarray(x),
+        x_dot=jnp.zeros((steps, 6)),
+        theta=jnp.asarray(theta),
+        theta_dot=jnp.zeros((steps, 6)),
+        time=jnp.zeros((steps, 6), jnp.int32),
+    )
+    got = np.asarray(env.task.success(params, states))
+    np.testing.assert_array_equal(got, [True, True, False, False, False, False])
+
+
 def test_third_party_task_registration():
     base = rlcart.get_task("balance")
     import dataclasses

@@ -82,12 +82,26 @@ def test_curves_match_the_event_files(plotted, runs):
         assert curve.values.shape == (spec["seeds"], spec["chunks"])
         final = summary["final_eval"]["return_mean"]
         np.testing.assert_allclose(curve.values[:, -1], final, rtol=1e-6)
-        assert curve.seconds[0] >= 0 and np.all(np.diff(curve.seconds) >= 0)
-        assert curve.seconds[-1] < summary["wall_s"]
+        # The default clock starts at the process's start: the first evaluation comes after
+        # the start-up and the compile, the last before the summary was written.
+        assert np.all(np.diff(curve.seconds) >= 0)
+        assert summary["startup_s"] + summary["compile_s"] < curve.seconds[0]
+        assert curve.seconds[-1] < summary["process_s"]
         np.testing.assert_allclose(curve.mean, curve.values.mean(axis=0))
         np.testing.assert_array_equal(curve.low, curve.values.min(axis=0))
         np.testing.assert_array_equal(curve.high, curve.values.max(axis=0))
     assert np.any(curves["apg"].high > curves["apg"].low)  # two seeds that differ: a band
+
+
+def test_first_event_clock(runs):
+    """clock=first_event: seconds from the writer's opening, within the run's train() time."""
+    run_dir, summary, _ = runs["ppo"]
+    curve = load_curve(run_dir, "eval/return_mean", clock="first_event")
+    assert 0 <= curve.seconds[0] and curve.seconds[-1] < summary["wall_s"]
+    # The two clocks differ by when the writer opened: after the start-up and the compile.
+    offset = load_curve(run_dir, "eval/return_mean").seconds - curve.seconds
+    np.testing.assert_allclose(offset, offset[0], atol=1e-3)
+    assert summary["startup_s"] + summary["compile_s"] <= offset[0] + 0.05
 
 
 def test_other_metric_and_std_band(runs):
@@ -116,6 +130,12 @@ def test_labels_given_or_made_distinct(runs, tmp_path):
     shutil.copytree(apg_dir, twin)
     both = plot_runs(PlotConfig(runs=(apg_dir, str(twin)), out=str(tmp_path / "b.png"), dpi=20))
     assert list(both) == [f"apg ({apg_dir})", f"apg ({twin})"]
+    # The same label twice: one line whose seeds are both runs' (2 + 2), pooled.
+    pooled = plot_runs(
+        PlotConfig(runs=(apg_dir, str(twin)), out=str(tmp_path / "c.png"), labels=("A", "A"))
+    )
+    assert list(pooled) == ["A"] and pooled["A"].num_seeds == 4
+    np.testing.assert_array_equal(pooled["A"].values[2:], pooled["A"].values[:2])
 
 
 def test_a_resumed_step_keeps_its_latest_value(tmp_path):
@@ -124,7 +144,9 @@ def test_a_resumed_step_keeps_its_latest_value(tmp_path):
     for step, value in ((10, 1.0), (20, 2.0), (30, 3.0), (20, 5.0), (30, 6.0), (40, 7.0)):
         writer.add_scalar("eval/return_mean", value, step)
     writer.close()
-    curve = load_curve(tmp_path, "eval/return_mean")
+    with pytest.raises(ValueError, match=r"clock=process needs .*summary.json"):
+        load_curve(tmp_path, "eval/return_mean")
+    curve = load_curve(tmp_path, "eval/return_mean", clock="first_event")
     np.testing.assert_array_equal(curve.steps, [10, 20, 30, 40])
     np.testing.assert_array_equal(curve.values, [[1.0, 5.0, 6.0, 7.0]])
 
@@ -140,8 +162,8 @@ def test_a_resumed_step_keeps_its_latest_value(tmp_path):
             r"eval/return_mean, eval/return_std",
         ),
         (dict(labels=("APG",)), r"labels=\['APG'\] is invalid; expected one label per run \(2\)"),
-        (dict(labels=("A", "A")), r"labels=\['A', 'A'\] is invalid; expected distinct"),
         (dict(spread="iqr"), r"spread='iqr' is invalid; expected one of minmax, std"),
+        (dict(clock="wall"), r"clock='wall' is invalid; expected one of process, first_event"),
         (dict(out="{tmp}/curves.pgn"), r"out='.*curves.pgn' is invalid; expected a file name"),
         (dict(runs=()), r"runs=\[\] is invalid; expected at least one run directory"),
     ],

@@ -182,11 +182,17 @@ def test_no_recompile_after_first_chunk():
         ),
         (("+agent.learnin_rate=1",), r"unknown key agent.learnin_rate; valid keys are:"),
         (("+bogus=1",), r"unknown key config.bogus"),
-        (("agent.name=sac",), r"unknown agent 'sac'; registered agents are: apg, ppo"),
+        (("agent.name=sac",), r"unknown agent 'sac'; registered agents are: apg, ppo, shac"),
         (("env.name=pendulum",), r"env.name='pendulum' is invalid; expected one of"),
         (("+env.overrides.pole_mass=-1",), r"pole_mass=-1.0 is invalid"),
         (("agent.horizon=2.5",), r"agent.horizon=2.5 is invalid; expected a finite int"),
         (("agent=apg", "env=cartpole_v1"), r"agent=apg needs a continuous action"),
+        (("agent=shac", "env=cartpole_v1"), r"agent=shac needs a continuous action"),
+        (("agent=shac", "agent.activation=gelu"), r"agent.activation='gelu' is invalid"),
+        (
+            ("agent=shac", "num_envs=6", "agent.horizon=3"),
+            r"num_minibatches=4 does not divide .* 6 \* 3 = 18",
+        ),
         (("eval_envs=-3",), r"config.eval_envs=-3"),
         (("agent.learning_rate=0",), r"agent.learning_rate=0.0 is invalid; expected > 0$"),
         (("agent.lr_decay=1.5",), r"agent.lr_decay=1.5 is invalid; expected in \(0, 1\]$"),
@@ -205,7 +211,8 @@ def test_bad_config_stops_before_compiling(overrides, message, tmp_path):
 
 
 def test_agent_registry_lists_builtins():
-    assert get_agent("apg").name == "apg" and get_agent("ppo").name == "ppo"
+    for name in ("apg", "ppo", "shac"):
+        assert get_agent(name).name == name
 
 
 def test_evaluate_py_restores_the_policy(apg_run, tmp_path):

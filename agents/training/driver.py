@@ -14,6 +14,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -47,12 +48,13 @@ class Trainer:
         self.config = config
         env, self.env_params = rlcart.make(config.env, **dict(config.env_overrides))
         self.task = env.task
-        require(
-            self.task.solved_metric in ("", *evaluation.EVAL_METRICS),
-            f"task {self.task.name!r}: solved_metric",
-            self.task.solved_metric,
-            f"'' or one of {', '.join(evaluation.EVAL_METRICS)}",
-        )
+        for metric, _ in self.task.solved:
+            require(
+                metric in evaluation.EVAL_METRICS,
+                f"task {self.task.name!r}: solved metric",
+                metric,
+                f"one of {', '.join(evaluation.EVAL_METRICS)}",
+            )
         self.device_count = check_devices(config)
         # The env batch is split across the devices (rlcart.VecEnv's shard_map); parameters
         # and optimiser state stay replicated: they are small, and every device needs all
@@ -195,11 +197,24 @@ def policy_checksum(trainer: Trainer, state) -> str:
     return digest.hexdigest()
 
 
+def process_age() -> float | None:
+    """Seconds since this process started (Linux's /proc/self/stat against the boot-time
+    clock, 10 ms resolution), or None where neither is available."""
+    try:
+        with open("/proc/self/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()  # after the command name
+        start_ticks = int(fields[19])  # the 22nd field: start time in clock ticks after boot
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
+
+
 @dataclasses.dataclass
 class Progress:
     """What the host loop knows about the run so far."""
 
     start: float  # perf_counter() at the start of this process's run
+    startup_s: float | None = None  # seconds from the process's start to `start`
     first_chunk: int = 0  # the chunk this process starts at (after a resume: the next one)
     env_steps: int = 0  # env steps per seed done so far
     elapsed_before: float = 0.0  # wall-clock seconds of the runs this one resumes
@@ -212,6 +227,12 @@ class Progress:
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.start + self.elapsed_before
+
+    def since_process_start(self) -> float | None:
+        """Seconds since this process started (imports and compiles included)."""
+        if self.startup_s is None:
+            return None
+        return self.startup_s + time.perf_counter() - self.start
 
     def meta(self) -> dict:
         """What a checkpoint records besides the state."""
@@ -273,9 +294,15 @@ class _Evaluations:
             found = self.diagnose(state, self.seed_keys, jnp.int32(chunk))
             for name, value in jax.device_get(found).items():
                 self.tracker.scalar_once(f"diagnostics/{name}", value, step)
-        metric, threshold = self.trainer.task.solved_metric, self.trainer.task.solved_threshold
-        if metric and progress.solved_at is None and np.all(result[metric] >= threshold):
-            progress.solved_at = {"wall_s": progress.elapsed(), "env_steps": step, "chunk": chunk}
+        solved = self.trainer.task.solved
+        met = all(np.all(result[metric] >= threshold) for metric, threshold in solved)
+        if solved and progress.solved_at is None and met:
+            progress.solved_at = {
+                "wall_s": progress.elapsed(),
+                "process_s": progress.since_process_start(),
+                "env_steps": step,
+                "chunk": chunk,
+            }
 
     def final(self, state, chunk: int) -> dict:
         """The evaluation of a run resumed after its last chunk (nothing left to train): the
@@ -317,6 +344,7 @@ def _train_chunk(chunk, state, c: int, trainer: Trainer, progress: Progress, tra
 
 def _summary(trainer: Trainer, spec: AgentSpec, progress: Progress, compile_s, state) -> dict:
     config = trainer.config
+    age = progress.since_process_start()
     chunks_run = progress.last_chunk - progress.first_chunk + 1
     return {
         "env": config.env,
@@ -328,6 +356,10 @@ def _summary(trainer: Trainer, spec: AgentSpec, progress: Progress, compile_s, s
         "train_s": progress.train_s,
         "eval_s": progress.eval_s,
         "wall_s": time.perf_counter() - progress.start,
+        "startup_s": progress.startup_s,
+        "process_s": progress.since_process_start(),
+        # Unix time of the process's start: plot.py's wall-clock origin.
+        "process_start": None if age is None else time.time() - age,
         "env_steps_per_s": chunks_run
         * config.log_every
         * trainer.steps_per_update
@@ -345,7 +377,7 @@ def train(
 ) -> dict:
     """Train and evaluate; write TensorBoard logs, checkpoints and summary.json to
     `run_dir`; return the summary."""
-    progress = Progress(start=time.perf_counter())
+    progress = Progress(start=time.perf_counter(), startup_s=process_age())
     run_dir = Path(run_dir)
     require(
         not (config.resume and jax.process_count() > 1),

@@ -28,15 +28,21 @@ def evaluate(venv: rlcart.VecEnv, env_params, act, policy_params, key: jax.Array
     """One episode per env from the reset distribution, deterministic actions, no reset.
 
     Returns return_mean, return_std, length_mean and success (the fraction of episodes that
-    reach `max_steps` without terminating), each a scalar (EVAL_METRICS).
+    succeed: by the task's `success`, or by reaching `max_steps` without terminating), each
+    a scalar (EVAL_METRICS).
     """
     trajectory = _episodes(venv, env_params, act, policy_params, key)
     returns = trajectory.episode_return()
+    task = venv.env.task
+    if task.success is None:
+        success = trajectory.survived()
+    else:
+        success = task.success(env_params, trajectory.state) & trajectory.survived()
     return {
         "return_mean": returns.mean(),
         "return_std": returns.std(),
         "length_mean": trajectory.episode_length().mean(),
-        "success": trajectory.survived().mean(),
+        "success": success.mean(),
     }
 
 

@@ -3,13 +3,17 @@
 A run directory holds one event stream per seed, written by the driver's tensorboardX
 writers: `tensorboard/` when num_seeds == 1, `tensorboard/seed_k/` otherwise (the
 `hparams/` subfolders hold only the final hyperparameter summary and are not read). Every
-scalar is indexed by env steps per seed. The driver logs no time tag, so wall-clock
-seconds are each event's `wall_time` minus the run's first event (the writer opening,
-just after compilation): compile time is not on the axis, and a resumed run's pause is.
+scalar is indexed by env steps per seed. Wall-clock seconds are each event's `wall_time`
+minus the training process's start (`process_start` in summary.json: imports and compiles
+are on the axis; time to result counts from there), or with `clock=first_event` minus the
+run's first event (the writer opening, just after compilation). A resumed run's pause is on
+the axis either way.
 
 The image has two panels side by side, the metric against env steps (left) and against
 wall-clock seconds (right); each run is one line, the mean over its seeds, with a shaded
-band over seeds (min to max, or mean +- one standard deviation) when it has several.
+band over seeds (min to max, or mean +- one standard deviation) when it has several. Runs
+given the same label are pooled as the seeds of one line (one process per seed, the same
+config).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from agents.hparams import check, from_dict, hp, require
 
 DEFAULT_METRIC = "eval/return_mean"  # the driver's evaluation return (evaluation.evaluate)
 SPREADS = ("minmax", "std")
+CLOCKS = ("process", "first_event")  # where the wall-clock axis starts
 FIGSIZE = (11.0, 4.0)  # inches; the image is FIGSIZE * dpi pixels
 _FORMATS = tuple(sorted(Figure().canvas.get_supported_filetypes()))
 
@@ -38,11 +43,14 @@ class PlotConfig:
 
     runs: tuple[str, ...]  # train.py run directories
     out: str = "curves.png"  # output image; the format follows the suffix
-    labels: tuple[str, ...] = ()  # one legend label per run; (): agent names from config.json
+    # One legend label per run, runs sharing a label pooled as seeds of one line; (): agent
+    # names from config.json.
+    labels: tuple[str, ...] = ()
     metric: str = DEFAULT_METRIC  # scalar tag to plot
     spread: str = hp("minmax", choices=SPREADS)  # band over seeds: min to max, or mean +- std
     dpi: int = hp(100, ge=1, le=1000)  # pixels per inch
     log_steps: bool = False  # env steps on a log axis (agents whose budgets differ 10x)
+    clock: str = hp("process", choices=CLOCKS)  # seconds from the process start or first event
 
     def validate(self, where: str = "") -> None:
         p = f"{where}." if where else ""
@@ -53,9 +61,6 @@ class PlotConfig:
             f"{p}labels",
             list(self.labels),
             f"one label per run ({len(self.runs)}), or none",
-        )
-        require(
-            len(set(self.labels)) == len(self.labels), f"{p}labels", list(self.labels), "distinct"
         )
         suffix = Path(self.out).suffix.lower().lstrip(".")
         require(
@@ -82,7 +87,8 @@ class Curve:
     """One run's curve at the env steps that every one of its S seeds logged (N of them).
 
     steps: [N] int64 env steps per seed, increasing.
-    seconds: [N] float64 wall-clock seconds since each seed's first event, mean over seeds.
+    seconds: [N] float64 wall-clock seconds since the process start (or each seed's first
+      event, by the clock), mean over seeds.
     values: [S, N] float64 the metric of each seed.
     mean, low, high: [N] float64 the mean over seeds and the band's edges.
     """
@@ -148,10 +154,32 @@ def _load(event_dir: Path) -> event_accumulator.EventAccumulator:
     return acc
 
 
-def read_scalars(event_dir: Path, metric: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(steps [n] int64, seconds since the first event [n], values [n]) of `metric` in one
-    seed's event folder, by increasing step; a step logged twice (a resumed run redoing a
-    chunk) keeps its latest value. ValueError listing the scalar tags if `metric` is absent."""
+def process_start(run_dir: Path) -> float:
+    """Unix time at which the run's (last) training process started, from summary.json;
+    ValueError if the run has none."""
+    path = Path(run_dir) / "summary.json"
+    try:
+        start = json.loads(path.read_text()).get("process_start")
+    except (OSError, ValueError) as err:
+        raise ValueError(
+            f"clock=process needs {str(path)!r} (a finished train.py run): {err}; "
+            "use clock=first_event"
+        ) from None
+    if start is None:
+        raise ValueError(
+            f"clock=process: {str(path)!r} has no process_start (a run from before it was "
+            "recorded, or a platform without /proc); use clock=first_event"
+        )
+    return float(start)
+
+
+def read_scalars(
+    event_dir: Path, metric: str, origin: float | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(steps [n] int64, seconds since `origin` (a Unix time; None: the first event) [n],
+    values [n]) of `metric` in one seed's event folder, by increasing step; a step logged
+    twice (a resumed run redoing a chunk) keeps its latest value. ValueError listing the
+    scalar tags if `metric` is absent."""
     acc = _load(event_dir)
     tags = sorted(acc.Tags()["scalars"])
     if metric not in tags:
@@ -161,7 +189,7 @@ def read_scalars(event_dir: Path, metric: str) -> tuple[np.ndarray, np.ndarray, 
         )
     latest = {e.step: e for e in sorted(acc.Scalars(metric), key=lambda e: e.wall_time)}
     events = [latest[s] for s in sorted(latest)]
-    start = acc.FirstEventTimestamp()
+    start = acc.FirstEventTimestamp() if origin is None else origin
     steps = np.array([e.step for e in events], dtype=np.int64)
     seconds = np.array([e.wall_time - start for e in events], dtype=np.float64)
     return steps, seconds, np.array([e.value for e in events], dtype=np.float64)
@@ -175,22 +203,30 @@ def _band(values: np.ndarray, spread: str) -> tuple[np.ndarray, np.ndarray]:
     return values.min(axis=0), values.max(axis=0)
 
 
-def load_curve(run_dir: Path, metric: str, spread: str = "minmax") -> Curve:
-    """`metric` of every seed of `run_dir`, at the steps all seeds logged (a seed skips a
-    step whose value was not finite), with the mean and band over seeds."""
-    dirs = event_dirs(run_dir)
-    per_seed = [read_scalars(d, metric) for d in dirs]
+def load_curve(
+    run_dir: Path | Sequence[Path], metric: str, spread: str = "minmax", clock: str = "process"
+) -> Curve:
+    """`metric` of every seed of `run_dir` (or of several runs, pooled), at the steps all
+    seeds logged (a seed skips a step whose value was not finite), with the mean and band
+    over seeds; seconds by `clock` (CLOCKS), each run's from its own origin."""
+    require(clock in CLOCKS, "clock", clock, f"one of {', '.join(CLOCKS)}")
+    run_dirs = [Path(run_dir)] if isinstance(run_dir, str | Path) else [Path(r) for r in run_dir]
+    per_seed = []
+    for run in run_dirs:
+        origin = process_start(run) if clock == "process" else None
+        per_seed += [read_scalars(d, metric, origin) for d in event_dirs(run)]
     common = per_seed[0][0]
     for steps, _, _ in per_seed[1:]:
         common = np.intersect1d(common, steps)
     if common.size == 0:
-        raise ValueError(f"the seeds of {str(run_dir)!r} share no step with {metric!r} logged")
+        names = ", ".join(repr(str(r)) for r in run_dirs)
+        raise ValueError(f"the seeds of {names} share no step with {metric!r} logged")
     rows = [np.isin(steps, common) for steps, _, _ in per_seed]
     seconds = np.stack([s[r] for (_, s, _), r in zip(per_seed, rows, strict=True)])
     values = np.stack([v[r] for (_, _, v), r in zip(per_seed, rows, strict=True)])
     low, high = _band(values, spread)
     return Curve(
-        Path(run_dir), metric, common, seconds.mean(axis=0), values, values.mean(0), low, high
+        run_dirs[0], metric, common, seconds.mean(axis=0), values, values.mean(0), low, high
     )
 
 
@@ -208,6 +244,7 @@ def draw(
     spread: str = "minmax",
     dpi: int = 100,
     log_steps: bool = False,
+    clock: str = "process",
 ) -> None:
     """Save the two-panel figure (vs env steps, vs wall-clock seconds) of `curves` to `out`."""
     fig = Figure(figsize=FIGSIZE, layout="constrained")
@@ -223,7 +260,10 @@ def draw(
     band = "min to max" if spread == "minmax" else "mean ± 1 std"
     fig.suptitle(f"{metric}: mean over seeds, shaded {band}")
     ax_steps.set(xlabel="env steps (per seed)", ylabel=metric)
-    ax_time.set(xlabel="wall-clock seconds since the run's first event (after compiling)")
+    if clock == "process":
+        ax_time.set(xlabel="wall-clock seconds since the process started (compiling included)")
+    else:
+        ax_time.set(xlabel="wall-clock seconds since the run's first event (after compiling)")
     for ax in (ax_steps, ax_time):
         ax.grid(alpha=0.3)
     ax_time.set_xlim(left=0)
@@ -245,10 +285,14 @@ def plot_runs(config: PlotConfig) -> dict[str, Curve]:
     check(config, "plot")
     for run in config.runs:
         event_dirs(Path(run))
-    labels = _labels(config.runs, config.labels)
+        if config.clock == "process":
+            process_start(Path(run))
+    groups: dict[str, list[Path]] = {}
+    for label, run in zip(_labels(config.runs, config.labels), config.runs, strict=True):
+        groups.setdefault(label, []).append(Path(run))
     curves = {
-        label: load_curve(Path(run), config.metric, config.spread)
-        for label, run in zip(labels, config.runs, strict=True)
+        label: load_curve(runs, config.metric, config.spread, config.clock)
+        for label, runs in groups.items()
     }
-    draw(curves, Path(config.out), config.spread, config.dpi, config.log_steps)
+    draw(curves, Path(config.out), config.spread, config.dpi, config.log_steps, config.clock)
     return curves

@@ -67,14 +67,15 @@ def register_gymnasium_envs() -> tuple[str, ...]:
         if env_id in gymnasium.registry:
             continue
         task = get_task(name)
-        # Gymnasium's reward_threshold is the mean return that solves the env.
-        solved_return = task.solved_metric == "return_mean"
+        # Gymnasium's reward_threshold is the mean return that solves the env (where the
+        # return alone decides it).
+        solved_return = len(task.solved) == 1 and task.solved[0][0] == "return_mean"
         gymnasium.register(
             id=env_id,
             entry_point="rlcart.adapters.gym:GymEnv",
             vector_entry_point="rlcart.adapters.gym:GymVectorEnv",
             kwargs={"task": name},
-            reward_threshold=task.solved_threshold if solved_return else None,
+            reward_threshold=task.solved[0][1] if solved_return else None,
         )
         added.append(env_id)
     return tuple(added)

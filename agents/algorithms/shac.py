@@ -1,0 +1,288 @@
+"""SHAC (short-horizon actor-critic; Xu et al., ICLR 2022, NVlabs/DiffRL).
+
+Each update rolls a short window (`horizon` steps, 32 in the paper) on from where the last
+one ended, as APG does, and backpropagates through the simulator a return that ends in
+the discounted value of the window's last state, taken from a target critic: the critic
+stands in for everything past the window, so windows stay short (well-conditioned
+gradients) without the policy going myopic. At a termination the value after it is 0; at
+a truncation it is the target critic's value of the state the time limit cut
+(`info["final_obs"]`). The critic is then regressed to TD(lambda) targets of the window
+(minibatches, several passes) and the target critic follows it by Polyak averaging.
+
+The actor is a Gaussian over the pre-tanh action with a learned log-std; its samples are
+reparameterised, so the return is differentiable in the mean and the std. Evaluation acts
+with tanh(mean).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+import rlcart
+from agents.base import Agent, register_agent
+from agents.hparams import hp
+from agents.networks import MLP
+from agents.parts import (
+    EpisodeStats,
+    ObsNorm,
+    desynchronise_clocks,
+    make_optimizer,
+    skipped_updates,
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class SHACConfig:
+    """SHAC hyperparameters; defaults are DiffRL's for its cart-pole swing-up."""
+
+    horizon: int = hp(32, ge=1)  # steps per window (one actor update)
+    gamma: float = hp(0.99, gt=0, le=1)  # discount
+    td_lambda: float = hp(0.95, ge=0, le=1)  # lambda of the critic's TD(lambda) targets
+    actor_learning_rate: float = hp(1e-2, gt=0)  # actor's initial Adam step size
+    critic_learning_rate: float = hp(1e-3, gt=0)  # critic's initial Adam step size
+    anneal_lr: bool = True  # both step sizes fall linearly to 0 over the run (DiffRL's)
+    b1: float = hp(0.7, ge=0, lt=1)  # Adam's first-moment decay (both optimisers)
+    b2: float = hp(0.95, ge=0, lt=1)  # Adam's second-moment decay
+    max_grad_norm: float = hp(1.0, gt=0)  # global-norm clip (actor and critic)
+    critic_iterations: int = hp(16, ge=1)  # passes over each window's data
+    num_minibatches: int = hp(4, ge=1)  # critic minibatches per pass
+    target_alpha: float = hp(0.2, ge=0, lt=1)  # target <- alpha target + (1 - alpha) critic
+    actor_hidden: tuple[int, ...] = hp((64, 64), ge=1, nonempty=True)  # actor MLP widths
+    critic_hidden: tuple[int, ...] = hp((64, 64), ge=1, nonempty=True)  # critic MLP widths
+    activation: str = hp("elu", choices=("elu", "tanh", "relu"))  # hidden activation
+    init_log_std: float = -1.0  # the actor's initial log-std (pre-tanh)
+    normalize_obs: bool = True  # standardise actor and critic inputs (running statistics)
+
+
+@struct.dataclass
+class SHACState:
+    """What SHAC carries from update to update."""
+
+    actor: dict  # {"net": MLP params, "log_std": [1]}
+    critic: dict
+    target: dict  # the target critic (Polyak average of `critic`)
+    obs_norm: ObsNorm
+    actor_opt: optax.OptState
+    critic_opt: optax.OptState
+    env_state: rlcart.VecState
+    obs: jax.Array
+    stats: EpisodeStats
+    key: jax.Array
+
+
+class Window(struct.PyTreeNode):
+    """One window's data for the critic; each field [T, N] (obs [T, N, obs_size])."""
+
+    obs: jax.Array  # the observation each step acted on (normalised)
+    reward: jax.Array
+    done: jax.Array  # the episode ended at this step (terminated or truncated)
+    next_value: jax.Array  # target value after the step: 0 if terminated, V(final_obs) if truncated
+
+
+def td_lambda_targets(window: Window, gamma: float, lam: float) -> jax.Array:
+    """TD(lambda) targets [T, N]: G_t = r_t + gamma ((1 - lam) v_t + lam G_{t+1}), with
+    v_t = `next_value` (the value after step t), and G_t = r_t + gamma v_t where the episode
+    ended at t or the window ends."""
+
+    def backward(g_next, xs):
+        reward, done, value = xs
+        g = reward + gamma * jnp.where(done, value, (1.0 - lam) * value + lam * g_next)
+        return g, g
+
+    last = window.reward[-1] + gamma * window.next_value[-1]
+    xs = (window.reward[:-1], window.done[:-1], window.next_value[:-1])
+    _, targets = jax.lax.scan(backward, last, xs, reverse=True)
+    return jnp.concatenate([targets, last[None]], axis=0)
+
+
+def make_networks(config: SHACConfig):
+    """(actor network, critic network, act, value): act((actor, obs_norm), obs [N, obs_size],
+    key, deterministic) -> action [N, 1] in [-1, 1]; value(critic, obs_norm, obs) -> [N]."""
+    actor_net = MLP(config.actor_hidden, 1, activation=config.activation)
+    critic_net = MLP(config.critic_hidden, 1, activation=config.activation)
+
+    def act(policy_params, obs, key, deterministic):
+        actor, obs_norm = policy_params
+        mean = actor_net.apply(actor["net"], obs_norm.apply(obs))
+        if deterministic:
+            return jnp.tanh(mean)
+        # Reparameterised: the return is differentiable in the mean and in the std.
+        noise = jax.random.normal(key, mean.shape, mean.dtype)
+        return jnp.tanh(mean + jnp.exp(actor["log_std"]) * noise)
+
+    def value(critic, obs_norm, obs):
+        return critic_net.apply(critic, obs_norm.apply(obs))[..., 0]
+
+    return actor_net, critic_net, act, value
+
+
+def actor_loss(act, value, venv: rlcart.VecEnv, env_params, config: SHACConfig, actor, state):
+    """Minus the mean over envs and steps of one window's SHAC return, differentiable in
+    `actor` through the simulator and the target critic's bootstrap values; aux: the
+    carried (env_state, obs, stats), the Window for the critic and the raw observations.
+
+    Each env's return restarts at its episode's end: sum_k gamma^k r_k, plus gamma^K times
+    the target value after the last step (0 after a termination, V(final_obs) after a
+    truncation, V(s_T) at the window's end). Divided by N * horizon as in DiffRL.
+    """
+    target, obs_norm = state.target, state.obs_norm
+    num_envs = state.obs.shape[0]
+
+    def env_step(carry, t):
+        env_state, obs, stats, discount, total = carry
+        key_act, key_env = jax.random.split(jax.random.fold_in(state.key, t))
+        action = act((actor, obs_norm), obs, key_act, False)
+        next_obs, env_state, reward, term, trunc, info = venv.step(
+            key_env, env_state, action, env_params
+        )
+        done = term | trunc
+        # After a truncation the env has reset: info["final_obs"] is the state it cut.
+        after = jnp.where(trunc[:, None], info["final_obs"], next_obs)
+        next_value = jnp.where(term, 0.0, value(target, obs_norm, after))
+        bootstrap = done | (t == config.horizon - 1)
+        total = total + discount * (reward + jnp.where(bootstrap, config.gamma * next_value, 0.0))
+        discount = jnp.where(done, 1.0, discount * config.gamma)
+        stats = stats.record(reward, done)
+        data = Window(obs_norm.apply(obs), reward, done, next_value)
+        return (env_state, next_obs, stats, discount, total), (data, obs)
+
+    ones = jnp.ones(num_envs, state.obs.dtype)
+    carry = (state.env_state, state.obs, state.stats, ones, jnp.zeros_like(ones))
+    (env_state, obs, stats, _, total), (window, raw_obs) = jax.lax.scan(
+        env_step, carry, jnp.arange(config.horizon)
+    )
+    return -total.sum() / (num_envs * config.horizon), (env_state, obs, stats, window, raw_obs)
+
+
+@register_agent("shac", SHACConfig)
+def make_shac(config: SHACConfig, venv: rlcart.VecEnv, env_params, total_steps: int) -> Agent:
+    """SHAC for a continuous-action task (`balance`, `swingup`)."""
+    if venv.env.discrete:
+        raise ValueError(
+            f"agent=shac needs a continuous action; env {venv.env.name!r} is discrete "
+            "(use balance or swingup, or agent=ppo)"
+        )
+    num_envs = venv.num_envs
+    batch_size = num_envs * config.horizon
+    if batch_size % config.num_minibatches:
+        raise ValueError(
+            f"agent.num_minibatches={config.num_minibatches} does not divide num_envs * "
+            f"agent.horizon = {num_envs} * {config.horizon} = {batch_size}; use a divisor"
+        )
+    num_updates = max(1, math.ceil(total_steps / batch_size))  # as the driver counts them
+    critic_steps = config.critic_iterations * config.num_minibatches  # per update
+    if config.anneal_lr:
+        actor_lr = optax.linear_schedule(config.actor_learning_rate, 0.0, num_updates)
+        critic_lr = optax.linear_schedule(
+            config.critic_learning_rate, 0.0, num_updates * critic_steps
+        )
+    else:
+        actor_lr, critic_lr = config.actor_learning_rate, config.critic_learning_rate
+    actor_opt = make_optimizer(actor_lr, config.max_grad_norm, config.b1, config.b2)
+    critic_opt = make_optimizer(critic_lr, config.max_grad_norm, config.b1, config.b2)
+    actor_net, critic_net, act, value = make_networks(config)
+
+    def init(key):
+        key_actor, key_critic, key_env, key_clock, key = jax.random.split(key, 5)
+        obs, env_state = venv.reset(key_env, env_params)
+        env_state = desynchronise_clocks(key_clock, env_state, env_params.max_steps)
+        log_std = jnp.full((1,), config.init_log_std, obs.dtype)
+        actor = {"net": actor_net.init(key_actor, obs[:1]), "log_std": log_std}
+        critic = critic_net.init(key_critic, obs[:1])
+        obs_norm = ObsNorm.identity(obs.shape[-1])
+        if config.normalize_obs:
+            obs_norm = obs_norm.updated(obs)
+        return SHACState(
+            actor=actor,
+            critic=critic,
+            target=critic,
+            obs_norm=obs_norm,
+            actor_opt=actor_opt.init(actor),
+            critic_opt=critic_opt.init(critic),
+            env_state=env_state,
+            obs=obs,
+            stats=EpisodeStats.zeros(num_envs),
+            key=key,
+        )
+
+    def critic_loss(critic, obs, targets):
+        return jnp.mean((critic_net.apply(critic, obs)[..., 0] - targets) ** 2)
+
+    def critic_step(carry, minibatch):
+        critic, opt_state = carry
+        loss, grads = jax.value_and_grad(critic_loss)(critic, *minibatch)
+        updates, opt_state = critic_opt.update(grads, opt_state, critic)
+        return (optax.apply_updates(critic, updates), opt_state), (loss, optax.tree.norm(grads))
+
+    def critic_pass(carry, key):
+        obs, targets = carry[2]
+        order = jax.random.permutation(key, batch_size)
+        split = lambda x: x[order].reshape((config.num_minibatches, -1) + x.shape[1:])
+        (critic, opt_state), parts = jax.lax.scan(
+            critic_step, carry[:2], (split(obs), split(targets))
+        )
+        return (critic, opt_state, carry[2]), parts
+
+    def update(state: SHACState):
+        key, key_window, key_critic = jax.random.split(state.key, 3)
+        loss_fn = lambda actor: actor_loss(
+            act, value, venv, env_params, config, actor, state.replace(key=key_window)
+        )
+        (loss, (env_state, obs, stats, window, raw_obs)), grads = jax.value_and_grad(
+            loss_fn, has_aux=True
+        )(state.actor)
+        updates, actor_opt_state = actor_opt.update(grads, state.actor_opt, state.actor)
+        actor = optax.apply_updates(state.actor, updates)
+
+        targets = td_lambda_targets(window, config.gamma, config.td_lambda)
+        data = (window.obs.reshape(batch_size, -1), targets.reshape(batch_size))
+        (critic, critic_opt_state, _), (critic_losses, critic_norms) = jax.lax.scan(
+            critic_pass,
+            (state.critic, state.critic_opt, data),
+            jax.random.split(key_critic, config.critic_iterations),
+        )
+        alpha = config.target_alpha
+        target = jax.tree.map(lambda t, c: alpha * t + (1.0 - alpha) * c, state.target, critic)
+
+        obs_norm = state.obs_norm
+        if config.normalize_obs:  # the statistics are data for the next window, not learned
+            obs_norm = obs_norm.updated(raw_obs.reshape(batch_size, -1))
+        stats, episode_metrics = stats.summary()
+        metrics = {
+            "loss/actor": loss,
+            "loss/critic": critic_losses[-1].mean(),
+            "train/grad_norm": optax.tree.norm(grads),
+            "train/critic_grad_norm": critic_norms.mean(),
+            "train/params_norm": optax.tree.norm(actor),
+            "train/action_std": jnp.exp(actor["log_std"]).mean(),
+            "train/value_mean": window.next_value.mean(),
+            "train/skipped_updates": skipped_updates(actor_opt_state),
+            **{f"train/{k}": v for k, v in episode_metrics.items()},
+        }
+        new = SHACState(
+            actor=actor,
+            critic=critic,
+            target=target,
+            obs_norm=obs_norm,
+            actor_opt=actor_opt_state,
+            critic_opt=critic_opt_state,
+            env_state=env_state,
+            obs=obs,
+            stats=stats,
+            key=key,
+        )
+        return new, metrics
+
+    return Agent(
+        init=init,
+        update=update,
+        act=act,
+        policy_params=lambda state: (state.actor, state.obs_norm),
+        steps_per_update=batch_size,
+    )

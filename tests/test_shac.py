@@ -1,0 +1,200 @@
+"""SHAC's pieces against references: TD(lambda) targets against a Python loop of weighted
+n-step returns, the actor loss's gradient against float64 finite differences through a
+termination and a truncation, the critic's bootstrap at a truncation; a short learning run
+on swingup and its resume."""
+
+import shutil
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import serialization
+from jax.test_util import check_grads
+
+import rlcart
+from agents.algorithms.shac import (
+    SHACConfig,
+    Window,
+    actor_loss,
+    make_networks,
+    make_shac,
+    td_lambda_targets,
+)
+from agents.training import checkpoint
+from agents.training.cli import compose_config
+from agents.training.config import parse_config
+from agents.training.driver import Trainer, run
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+def _lambda_return_loop(reward, next_value, done, gamma, lam):
+    """The lambda-return of each step of one env, written from its definition: the
+    (1 - lam) lam^(n-1)-weighted average of the n-step returns inside the step's segment (up
+    to its episode's end or the window's end), the segment's full return taking the
+    remaining weight lam^(K-1). The n-step return from t sums n rewards and bootstraps from
+    the value after the n-th step."""
+    steps = len(reward)
+    targets = np.zeros(steps)
+    for t in range(steps):
+        end = t
+        while end < steps - 1 and not done[end]:
+            end += 1
+        k = end - t + 1  # steps from t to the segment's end, inclusive
+        n_step = []
+        for n in range(1, k + 1):
+            ret = sum(gamma**i * reward[t + i] for i in range(n))
+            n_step.append(ret + gamma**n * next_value[t + n - 1])
+        weights = [(1 - lam) * lam ** (n - 1) for n in range(1, k)] + [lam ** (k - 1)]
+        targets[t] = sum(w * g for w, g in zip(weights, n_step, strict=True))
+    return targets
+
+
+def test_td_lambda_targets_match_a_python_loop():
+    rng = np.random.default_rng(0)
+    steps, envs, gamma, lam = 9, 4, 0.97, 0.8
+    reward = rng.normal(size=(steps, envs))
+    next_value = rng.normal(size=(steps, envs))
+    done = rng.random((steps, envs)) < 0.25
+    done[3, 0] = done[8, 1] = True  # an episode end mid-window and one on the last step
+    window = Window(
+        obs=jnp.zeros((steps, envs, 1)),
+        reward=jnp.asarray(reward),
+        done=jnp.asarray(done),
+        next_value=jnp.asarray(next_value),
+    )
+    got = np.asarray(td_lambda_targets(window, gamma, lam))
+    for n in range(envs):
+        want = _lambda_return_loop(reward[:, n], next_value[:, n], done[:, n], gamma, lam)
+        np.testing.assert_allclose(got[:, n], want, rtol=1e-5, atol=1e-5)
+    # lambda = 0: one-step TD targets; lambda = 1 and no episode end: the discounted return.
+    np.testing.assert_allclose(
+        td_lambda_targets(window, gamma, 0.0), reward + gamma * next_value, rtol=1e-6
+    )
+
+
+def _state(task: str, num_envs: int, config: SHACConfig, total_steps: int = 10_000, **env):
+    venv, params = rlcart.make_vec(task, num_envs, **env)
+    agent = make_shac(config, venv, params, total_steps)
+    return venv, params, agent, agent.init(jax.random.key(0))
+
+
+def test_actor_loss_gradient_matches_finite_differences(x64):
+    """d(loss)/d(actor) of a 16-step window through the simulator, the reparameterised
+    noise, the observation normalisation and the target critic's bootstrap values, float64,
+    on a window with terminations (a tight angle limit) and truncations (max_steps 10)."""
+    config = SHACConfig(horizon=16, actor_hidden=(8,), critic_hidden=(8,), num_minibatches=1)
+    venv, params, _, state = _state("balance", 8, config, theta_limit=0.1, max_steps=10)
+    _, _, act, value = make_networks(config)
+    f64 = lambda tree: jax.tree.map(lambda x: x.astype(jnp.float64), tree)
+    state = state.replace(actor=f64(state.actor), critic=f64(state.critic))
+    state = state.replace(target=state.critic)
+
+    def loss(actor):
+        return actor_loss(act, value, venv, params, config, actor, state)
+
+    _, (env_state, _, _, window, _) = loss(state.actor)
+    terminated = window.done & (window.next_value == 0.0)
+    truncated = window.done & ~terminated
+    assert terminated.any() and truncated.any()
+    objective = lambda actor: loss(actor)[0]
+    check_grads(objective, (state.actor,), order=1, modes=("rev",), atol=1e-6, rtol=1e-6, eps=1e-6)
+    grad = jax.grad(objective)(state.actor)
+    assert float(jnp.abs(grad["log_std"]).sum()) > 0  # the std is learned through the return
+
+
+def test_critic_bootstraps_a_truncation_from_final_obs():
+    """swingup never terminates: the same window with max_steps 12 and 240 is the same
+    trajectory until the time limit cuts the first; there its value after step 12 (index 11)
+    is the target critic's value of the cut state (what the uncut run steps to), not of the
+    reset state it continues from, and its TD(lambda) target bootstraps from that value."""
+    config = SHACConfig(horizon=20, num_minibatches=1)
+    runs = {}
+    for max_steps in (12, 240):
+        venv, params, _, state = _state("swingup", 4, config, max_steps=max_steps)
+        state = state.replace(env_state=venv.reset(jax.random.key(1), params)[1])
+        state = state.replace(obs=venv.observation(state.env_state.env))
+        _, _, act, value = make_networks(config)
+        _, aux = actor_loss(act, value, venv, params, config, state.actor, state)
+        runs[max_steps] = aux
+    cut, whole = runs[12][3], runs[240][3]
+    assert bool(cut.done[11].all()) and not bool(cut.done[:11].any()) and not whole.done.any()
+    np.testing.assert_allclose(cut.next_value[:12], whole.next_value[:12], rtol=1e-5, atol=1e-6)
+    assert not np.allclose(cut.obs[12], whole.obs[12])  # the cut run continues from a reset
+    targets = td_lambda_targets(cut, config.gamma, config.td_lambda)
+    np.testing.assert_allclose(
+        targets[11], cut.reward[11] + config.gamma * whole.next_value[11], rtol=1e-5
+    )
+
+
+def test_shac_update_moves_actor_critic_and_target():
+    """One update: actor and critic change, the target moves a (1 - alpha) part of the way
+    to the critic, and the metrics are finite."""
+    config = SHACConfig(horizon=8, critic_iterations=2, num_minibatches=2)
+    _, _, agent, state = _state("swingup", 16, config)
+    new, metrics = jax.jit(agent.update)(state)
+    for name in ("actor", "critic"):
+        before, after = jax.tree.leaves(getattr(state, name)), jax.tree.leaves(getattr(new, name))
+        assert any(not np.allclose(a, b) for a, b in zip(before, after, strict=True)), name
+    alpha = config.target_alpha
+    leaves = map(jax.tree.leaves, (state.target, new.critic, new.target))
+    for t0, c, t1 in zip(*leaves, strict=True):
+        np.testing.assert_allclose(t1, alpha * t0 + (1 - alpha) * c, rtol=1e-5, atol=1e-7)
+    assert all(np.isfinite(v) for k, v in metrics.items() if not k.startswith("train/episode"))
+
+
+# A short SHAC run on swingup (its tuned config: 64 envs x 32-step windows = 2,048 env steps
+# per update), 160 updates in 4 chunks of 40, a checkpoint after each.
+SHAC_SMALL = (
+    "agent=shac",
+    "env=swingup",
+    "num_envs=64",
+    "total_steps=327_680",
+    "log_every=40",
+    "eval_envs=256",
+    "checkpoint_every=1",
+    "stop_when_solved=false",
+)
+
+
+def _cfg(*overrides: str) -> dict:
+    return compose_config(CONFIGS, "progress=false", *overrides)
+
+
+def _final_params(run_dir: Path):
+    data = checkpoint.latest(run_dir / "checkpoints").read_bytes()
+    return jax.tree.leaves(serialization.msgpack_restore(data))
+
+
+@pytest.fixture(scope="module")
+def shac_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("shac")
+    return run_dir, run(_cfg(*SHAC_SMALL), run_dir)
+
+
+def test_shac_learns_swingup(shac_run):
+    """Doing nothing scores about -1950 and the untrained policy about as badly; 160 SHAC
+    updates (0.33 M env steps) bring the pole up in most episodes."""
+    trainer = Trainer(*parse_config(_cfg(*SHAC_SMALL)))
+    state = trainer.init_fn()(trainer.seed_keys())
+    untrained = jax.device_get(trainer.eval_fn()(state, trainer.seed_keys()))
+    _, summary = shac_run
+    final = summary["final_eval"]
+    assert untrained["return_mean"][0] < -1500 and untrained["success"][0] < 0.05, untrained
+    assert final["return_mean"][0] > -1000 and final["success"][0] > 0.3, final
+
+
+def test_shac_resume_equals_uninterrupted(shac_run, tmp_path):
+    """Keep only the checkpoint after chunk 1, resume: the same actor, critic, target,
+    optimiser and env state, bit for bit."""
+    run_dir, _ = shac_run
+    resumed = tmp_path / "resumed"
+    shutil.copytree(run_dir / "checkpoints", resumed / "checkpoints")
+    for later in sorted((resumed / "checkpoints").glob("ckpt_*.msgpack"))[1:]:
+        later.unlink()
+    summary = run(_cfg(*SHAC_SMALL, "resume=true"), resumed)
+    assert summary["chunks_run"] == 2
+    for a, b in zip(_final_params(run_dir), _final_params(resumed), strict=True):
+        np.testing.assert_array_equal(a, b)
