@@ -147,11 +147,13 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--out", default="bench/results/compare_agents.json")
     args = parser.parse_args()
-    report = {"machine": machine(), "seeds": args.seeds, "tasks": {}}
+    out = ROOT / args.out
+    # Tasks run separately keep each other's results (each with its own machine reading).
+    report = json.loads(out.read_text()) if out.is_file() else {"tasks": {}}
     with tempfile.TemporaryDirectory() as keep:
         for task in args.tasks:
-            report["tasks"][task] = compare(task, args.seeds, Path(keep))
-    out = ROOT / args.out
+            found = compare(task, args.seeds, Path(keep))
+            report["tasks"][task] = {"machine": machine(), "seeds": args.seeds, **found}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2))
     print(f"wrote {out}")
