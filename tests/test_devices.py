@@ -110,7 +110,11 @@ TRAIN_SCRIPT = textwrap.dedent(
             for a, b in zip(ref_params, params, strict=True):
                 np.testing.assert_allclose(a, b, rtol=0, atol=1e-6, err_msg=f"{name} {devices}")
             for k, v in ref["final_eval"].items():
-                np.testing.assert_allclose(v, summary["final_eval"][k], rtol=1e-5, err_msg=k)
+                # A std is a difference of two large sums: swing-up's returns (about -1900,
+                # std 360) make it 25x more sensitive to the order of the sums than the mean
+                # (measured 3.5e-5 relative on 4 devices).
+                rtol = 1e-4 if k == "return_std" else 1e-5
+                np.testing.assert_allclose(v, summary["final_eval"][k], rtol=rtol, err_msg=k)
         print(name, "ok")
     try:
         Trainer(*parse_config(cfg("num_envs=66", "devices=4")))
