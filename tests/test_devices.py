@@ -71,7 +71,6 @@ TRAIN_SCRIPT = textwrap.dedent(
     import sys, tempfile
     from pathlib import Path
     import jax, numpy as np
-    from flax import serialization
     from agents.training import checkpoint
     from agents.training.cli import compose_config
     from agents.training.config import parse_config
@@ -96,8 +95,7 @@ TRAIN_SCRIPT = textwrap.dedent(
         for devices in device_counts:
             with tempfile.TemporaryDirectory() as tmp:
                 summary = run(cfg(*overrides, f"devices={devices}"), Path(tmp))
-                data = checkpoint.latest(Path(tmp) / "checkpoints").read_bytes()
-                saved = serialization.msgpack_restore(data)
+                saved = checkpoint.state_dict(checkpoint.latest(Path(tmp) / "checkpoints"))
                 learned = ("params", "actor", "critic", "target")  # APG/PPO; SHAC
                 params = jax.tree.leaves({k: saved[k] for k in learned if k in saved})
             assert summary["devices"] == (1 if devices == "null" else int(devices))

@@ -10,7 +10,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from flax import serialization
 from jax.test_util import check_grads
 
 import rlcart
@@ -164,8 +163,7 @@ def _cfg(*overrides: str) -> dict:
 
 
 def _final_params(run_dir: Path):
-    data = checkpoint.latest(run_dir / "checkpoints").read_bytes()
-    return jax.tree.leaves(serialization.msgpack_restore(data))
+    return jax.tree.leaves(checkpoint.state_dict(checkpoint.latest(run_dir / "checkpoints")))
 
 
 @pytest.fixture(scope="module")

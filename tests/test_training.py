@@ -53,10 +53,9 @@ def apg_run(tmp_path_factory):
 
 
 def _final_params(run_dir: Path):
-    data = checkpoint.latest(run_dir / "checkpoints").read_bytes()
-    from flax import serialization
-
-    return jax.tree.leaves(serialization.msgpack_restore(data)["params"])
+    return jax.tree.leaves(
+        checkpoint.state_dict(checkpoint.latest(run_dir / "checkpoints"))["params"]
+    )
 
 
 def _untrained_eval(*overrides):
@@ -127,6 +126,42 @@ def test_resume_equals_uninterrupted(apg_run, tmp_path):
     assert summary["chunks_run"] == 2
     for a, b in zip(_final_params(run_dir), _final_params(resumed), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_resume_passes_over_a_damaged_newest_checkpoint(apg_run, tmp_path, capsys):
+    """The newest checkpoint cut in half and a half-written one never renamed into place (a
+    kill mid-write): resume names the damaged file, starts from the one before, and ends
+    with the uninterrupted run's parameters."""
+    run_dir, _ = apg_run
+    resumed = tmp_path / "resumed"
+    shutil.copytree(run_dir / "checkpoints", resumed / "checkpoints")
+    newest = resumed / "checkpoints" / "ckpt_000003.msgpack"
+    newest.write_bytes(newest.read_bytes()[:1000])
+    (resumed / "checkpoints" / "ckpt_000004.tmp").write_bytes(b"partial")
+    summary = run(_cfg(*APG_SMALL, "resume=true"), resumed)
+    assert "ckpt_000003.msgpack' is corrupt" in capsys.readouterr().err
+    assert summary["chunks_run"] == 1  # chunk 3 again, from checkpoint 2
+    for a, b in zip(_final_params(run_dir), _final_params(resumed), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+TINY = ("agent=apg", "num_envs=16", "agent.horizon=5", "total_steps=800", "log_every=5")
+
+
+def test_a_fresh_run_into_a_used_run_dir_stops_unless_overwrite(apg_run, tmp_path):
+    """A run directory belongs to one run: a fresh run there stops before writing anything
+    (config.json untouched); overwrite=true deletes the old run's outputs first."""
+    run_dir, _ = apg_run
+    used = tmp_path / "used"
+    shutil.copytree(run_dir, used)
+    before = (used / "config.json").read_bytes()
+    with pytest.raises(ValueError, match=r"already holds a run's checkpoints .*resume=true"):
+        run(_cfg(*TINY), used)
+    assert (used / "config.json").read_bytes() == before
+    summary = run(_cfg(*TINY, "overwrite=true"), used)
+    names = [p.name for p in checkpoint.files(used / "checkpoints")]
+    assert names == ["ckpt_000001.msgpack"] and summary["env_steps"] == 800  # 2 chunks
+    assert len(list((used / "tensorboard").glob("events.out.tfevents.*"))) == 1
 
 
 def test_vmapped_seeds_equal_separate_runs(tmp_path):

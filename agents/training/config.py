@@ -65,6 +65,7 @@ class TrainConfig:
     eval_envs: int = hp(1024, ge=1)  # episodes per evaluation
     checkpoint_every: int = hp(10, ge=0)  # chunks between checkpoints (and at the end); 0: end
     resume: bool = False  # continue from the run directory's last checkpoint
+    overwrite: bool = False  # a fresh run may delete another run's outputs in its run_dir
     stop_when_solved: bool = False  # end at the first evaluation that meets the task's bar
     progress: bool = True  # show a progress bar
     diagnose_horizons: tuple[int, ...] = hp((), ge=1)  # gradient diagnostics at these horizons

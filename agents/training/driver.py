@@ -15,7 +15,9 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import time
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -224,6 +226,7 @@ class Progress:
     evaluations: int = 0
     solved_at: dict | None = None
     final_eval: dict | None = None
+    run_id: str = dataclasses.field(default_factory=lambda: uuid.uuid4().hex)
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.start + self.elapsed_before
@@ -235,8 +238,43 @@ class Progress:
         return self.startup_s + time.perf_counter() - self.start
 
     def meta(self) -> dict:
-        """What a checkpoint records besides the state."""
-        return {"chunk": self.last_chunk, "env_steps": self.env_steps, "elapsed_s": self.elapsed()}
+        """What a checkpoint records besides the state: where the run is, since when it was
+        solved, and which run it is (a resume continues the same run)."""
+        return {
+            "run_id": self.run_id,
+            "chunk": self.last_chunk,
+            "env_steps": self.env_steps,
+            "elapsed_s": self.elapsed(),
+            "solved": self.solved_at,
+        }
+
+
+# What a previous run left in a run directory, deleted by overwrite=true.
+_RUN_OUTPUTS = ("checkpoints", "tensorboard", "videos", "summary.json")
+
+
+def claim_run_dir(config: TrainConfig, run_dir: Path) -> None:
+    """Check that `run_dir` is this run's before anything is written there: a fresh run
+    (resume=false) into a directory holding another run's checkpoints stops with a
+    ValueError, unless overwrite=true, which deletes that run's outputs first."""
+    ckpt_dir = Path(run_dir) / "checkpoints"
+    found = checkpoint.files(ckpt_dir)
+    if config.resume or not found:
+        return
+    if not config.overwrite:
+        raise ValueError(
+            f"run_dir={str(run_dir)!r} already holds a run's checkpoints ({found[-1].name}); "
+            "pass resume=true to continue it, overwrite=true to delete it and start afresh, "
+            "or choose another run_dir"
+        )
+    if jax.process_index() != 0:
+        return
+    for name in _RUN_OUTPUTS:
+        path = Path(run_dir) / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink(missing_ok=True)
 
 
 def _restore(config: TrainConfig, ckpt_dir: Path, state, progress: Progress):
@@ -251,6 +289,8 @@ def _restore(config: TrainConfig, ckpt_dir: Path, state, progress: Progress):
     progress.first_chunk, progress.env_steps = meta["chunk"] + 1, meta["env_steps"]
     progress.last_chunk = meta["chunk"]
     progress.elapsed_before = meta.get("elapsed_s", 0.0)
+    progress.solved_at = meta.get("solved")
+    progress.run_id = meta.get("run_id") or progress.run_id
     return state
 
 
@@ -386,6 +426,7 @@ def train(
         "false with several processes (a restore onto devices of several processes is not "
         "implemented)",
     )
+    claim_run_dir(config, run_dir)
     use_compilation_cache(config.cache_dir)  # before the first program, however small
     trainer = Trainer(config, spec, agent_config)
     seed_keys = trainer.seed_keys()
@@ -456,6 +497,7 @@ def run(cfg: dict[str, Any], run_dir: Path) -> dict:
     """
     train_config, spec, agent_config = parse_config(cfg)
     run_dir = Path(run_dir)
+    claim_run_dir(train_config, run_dir)  # before config.json is written
     run_dir.mkdir(parents=True, exist_ok=True)
     saved = {k: v for k, v in cfg.items() if k not in ("hydra", "run_dir", "distributed")}
     if jax.process_index() == 0:
