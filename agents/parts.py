@@ -66,14 +66,18 @@ class ObsNorm:
         return jnp.clip((obs - self.mean) / jnp.sqrt(self.var + 1e-8), -10.0, 10.0)
 
     def updated(self, batch: jax.Array) -> ObsNorm:
-        """Merge a batch [B, obs_size] (Chan et al.'s parallel variance update)."""
+        """Merge a batch [B, obs_size] (Chan et al.'s parallel variance update). A batch
+        with a non-finite value is left out whole, so the statistics stay finite (as a
+        non-finite gradient's update is skipped)."""
         n = batch.shape[0]
         b_mean, b_var = batch.mean(0), batch.var(0)
         total = self.count + n
         delta = b_mean - self.mean
         mean = self.mean + delta * n / total
         m2 = self.var * self.count + b_var * n + delta**2 * self.count * n / total
-        return ObsNorm(mean, m2 / total, total)
+        merged = ObsNorm(mean, m2 / total, total)
+        finite = jnp.all(jnp.isfinite(batch))
+        return jax.tree.map(lambda new, old: jnp.where(finite, new, old), merged, self)
 
 
 @struct.dataclass

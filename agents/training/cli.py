@@ -7,7 +7,8 @@ PlotConfig); `store_train_schemas` and `store` put them in Hydra's ConfigStore, 
 `configs/tuned/`. The agent group has one entry per registered agent (built-ins, imports
 and entry points), the env group one per registered task. A composed config becomes a
 plain dict once (`OmegaConf.to_container(cfg, resolve=True)`), and only that reaches the
-library; a ValueError from it ends the command with status 2 and its message.
+library; a ValueError from it ends the command with status 2 and its message, a run stopped
+by a signal with 128 + its number and the line saying how to resume it.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import rlcart
 from agents.base import get_agent, registered_agents
 from agents.hparams import defaults
 from agents.training.config import ENV_FIELDS, TrainConfig
+from agents.training.rundir import Interrupted
 from rlcart.params import FIELD_NAMES, STATIC_FIELDS
 
 
@@ -83,6 +85,15 @@ def exit_on_error(job: Callable[[], Any], *quiet_loggers: str) -> Any:
         logging.getLogger(name).setLevel(logging.WARNING)
     try:
         return job()
+    except Interrupted as stopped:
+        print(stopped, file=sys.stderr)
+        sys.exit(stopped.exit_code)
+    except KeyboardInterrupt:  # a second SIGINT or SIGTERM: no checkpoint of the last chunk
+        print(
+            "stopped at once (asked twice); resume=true continues from the last checkpoint",
+            file=sys.stderr,
+        )
+        sys.exit(130)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)

@@ -10,12 +10,14 @@ depends on which agent is trained.
 from __future__ import annotations
 
 import collections
+import contextlib
 import dataclasses
 import hashlib
 import json
 import math
 import os
-import shutil
+import signal
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -29,7 +31,7 @@ from tqdm import tqdm
 import rlcart
 from agents.base import AgentSpec
 from agents.hparams import require
-from agents.training import checkpoint, evaluation
+from agents.training import checkpoint, evaluation, rundir
 from agents.training.config import (
     TrainConfig,
     check_devices,
@@ -227,6 +229,7 @@ class Progress:
     solved_at: dict | None = None
     final_eval: dict | None = None
     run_id: str = dataclasses.field(default_factory=lambda: uuid.uuid4().hex)
+    skipped_updates: int | None = None  # updates skipped for non-finite gradients (if counted)
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.start + self.elapsed_before
@@ -247,34 +250,6 @@ class Progress:
             "elapsed_s": self.elapsed(),
             "solved": self.solved_at,
         }
-
-
-# What a previous run left in a run directory, deleted by overwrite=true.
-_RUN_OUTPUTS = ("checkpoints", "tensorboard", "videos", "summary.json")
-
-
-def claim_run_dir(config: TrainConfig, run_dir: Path) -> None:
-    """Check that `run_dir` is this run's before anything is written there: a fresh run
-    (resume=false) into a directory holding another run's checkpoints stops with a
-    ValueError, unless overwrite=true, which deletes that run's outputs first."""
-    ckpt_dir = Path(run_dir) / "checkpoints"
-    found = checkpoint.files(ckpt_dir)
-    if config.resume or not found:
-        return
-    if not config.overwrite:
-        raise ValueError(
-            f"run_dir={str(run_dir)!r} already holds a run's checkpoints ({found[-1].name}); "
-            "pass resume=true to continue it, overwrite=true to delete it and start afresh, "
-            "or choose another run_dir"
-        )
-    if jax.process_index() != 0:
-        return
-    for name in _RUN_OUTPUTS:
-        path = Path(run_dir) / name
-        if path.is_dir():
-            shutil.rmtree(path)
-        else:
-            path.unlink(missing_ok=True)
 
 
 def _restore(config: TrainConfig, ckpt_dir: Path, state, progress: Progress):
@@ -373,6 +348,8 @@ def _train_chunk(chunk, state, c: int, trainer: Trainer, progress: Progress, tra
     progress.last_chunk = c
     steps = (c * config.log_every + np.arange(1, config.log_every + 1)) * trainer.steps_per_update
     progress.env_steps = int(steps[-1])
+    if "train/skipped_updates" in metrics:  # a running count: its last value, worst seed
+        progress.skipped_updates = int(np.max(metrics["train/skipped_updates"][..., -1]))
     tracker.scalars(metrics, steps)
     rate = config.log_every * trainer.steps_per_update / dt
     tracker.scalar_once("perf/env_steps_per_s", rate, progress.env_steps)
@@ -412,13 +389,59 @@ def _summary(trainer: Trainer, spec: AgentSpec, progress: Progress, compile_s, s
     }
 
 
+class _Signals:
+    """SIGINT and SIGTERM while training: the first asks the loop to stop after the current
+    chunk (which then checkpoints and writes the summary); a second stops at once."""
+
+    def __init__(self):
+        self.received: signal.Signals | None = None
+        self._previous = {}
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        if self.received is not None:
+            raise KeyboardInterrupt
+        self.received = signal.Signals(signum)
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def _strict(value):
+    """`value` with every non-finite float replaced by None (strict JSON)."""
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _count_non_finite(value) -> int:
+    if isinstance(value, dict):
+        return sum(_count_non_finite(v) for v in value.values())
+    if isinstance(value, list | tuple):
+        return sum(_count_non_finite(v) for v in value)
+    return int(isinstance(value, float) and not math.isfinite(value))
+
+
 def train(
     config: TrainConfig, spec: AgentSpec, agent_config, run_dir: Path, hparams: dict | None = None
 ) -> dict:
     """Train and evaluate; write TensorBoard logs, checkpoints and summary.json to
-    `run_dir`; return the summary."""
-    progress = Progress(start=time.perf_counter(), startup_s=process_age())
-    run_dir = Path(run_dir)
+    `run_dir`; return the summary.
+
+    Holds the run directory's lock throughout. SIGINT or SIGTERM ends the run after the
+    current chunk with a checkpoint and the summary, then raises rundir.Interrupted (a
+    second signal stops at once). A run whose final evaluation is not finite raises
+    ValueError after writing its summary."""
     require(
         not (config.resume and jax.process_count() > 1),
         "config.resume",
@@ -426,7 +449,44 @@ def train(
         "false with several processes (a restore onto devices of several processes is not "
         "implemented)",
     )
-    claim_run_dir(config, run_dir)
+    lead = jax.process_index() == 0
+    with rundir.Lock(run_dir) if lead else contextlib.nullcontext(), _Signals() as signals:
+        rundir.claim(config, run_dir)
+        summary = _train(config, spec, agent_config, Path(run_dir), hparams, signals)
+    if signals.received is not None:
+        ckpt = checkpoint.latest(Path(run_dir) / "checkpoints")
+        raise rundir.Interrupted(
+            f"stopped by {signals.received.name} after {summary['env_steps']:,} env steps; "
+            f"checkpoint {ckpt.name if ckpt else '(none)'} and summary.json written. To "
+            f"continue, run the same command with resume=true run_dir={run_dir}",
+            128 + int(signals.received),
+        )
+    final = summary["final_eval"]
+    if not all(math.isfinite(v) for v in final["return_mean"]):
+        skipped = summary.get("skipped_updates")
+        raise ValueError(
+            f"training diverged: the final evaluation's return is {final['return_mean']}"
+            + (
+                f" and {skipped} of {summary['updates']} updates were skipped for non-finite "
+                "gradients"
+                if skipped is not None
+                else ""
+            )
+            + f"; summary.json in {str(run_dir)!r} records it. Check the physics overrides "
+            "(e.g. a large dt) and the step size"
+        )
+    return summary
+
+
+def _train(
+    config: TrainConfig,
+    spec: AgentSpec,
+    agent_config,
+    run_dir: Path,
+    hparams: dict | None,
+    signals: _Signals,
+) -> dict:
+    progress = Progress(start=time.perf_counter(), startup_s=process_age())
     use_compilation_cache(config.cache_dir)  # before the first program, however small
     trainer = Trainer(config, spec, agent_config)
     seed_keys = trainer.seed_keys()
@@ -440,7 +500,10 @@ def train(
     # With several processes (jax.distributed) every process runs the same loop, since each
     # jitted call spans all of them; only process 0 writes logs, videos and checkpoints.
     lead = jax.process_index() == 0
-    tracker = Tracker(run_dir, config.num_seeds, enabled=lead)
+    # A resumed run's events after its checkpoint (written by the process that was stopped)
+    # are purged, so that no step appears twice.
+    purge = progress.env_steps + 1 if progress.first_chunk > 0 else None
+    tracker = Tracker(run_dir, config.num_seeds, enabled=lead, purge_step=purge)
     tracker.scalar_once("perf/compile_s", compile_s, progress.env_steps)
     evaluations.tracker = tracker
     bar = tqdm(
@@ -457,6 +520,7 @@ def train(
         if (c + 1) % config.eval_every == 0 or is_last:
             evaluations(state, c, progress)
         stop = config.stop_when_solved and progress.solved_at is not None
+        stop = stop or signals.received is not None
         if (config.checkpoint_every and (c + 1) % config.checkpoint_every == 0) or is_last or stop:
             checkpoint.save(ckpt_dir, c, state, progress.meta(), write=lead)
         if stop:
@@ -466,9 +530,14 @@ def train(
         progress.final_eval = evaluations.final(state, progress.last_chunk)
     summary = _summary(trainer, spec, progress, compile_s, state)
     summary["programs"] = programs
+    summary["interrupted"] = None if signals.received is None else signals.received.name
+    summary["skipped_updates"] = progress.skipped_updates
+    summary["updates"] = (progress.last_chunk + 1) * config.log_every
     tracker.close(hparams or {}, progress.final_eval)
     if lead:
-        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        strict = _strict(summary)
+        strict["non_finite_values"] = _count_non_finite(summary)  # written as null
+        (run_dir / "summary.json").write_text(json.dumps(strict, indent=2, allow_nan=False))
     return summary
 
 
@@ -497,15 +566,29 @@ def run(cfg: dict[str, Any], run_dir: Path) -> dict:
     """
     train_config, spec, agent_config = parse_config(cfg)
     run_dir = Path(run_dir)
-    claim_run_dir(train_config, run_dir)  # before config.json is written
-    run_dir.mkdir(parents=True, exist_ok=True)
     saved = {k: v for k, v in cfg.items() if k not in ("hydra", "run_dir", "distributed")}
-    if jax.process_index() == 0:
-        (run_dir / "config.json").write_text(json.dumps(saved, indent=2))
+    lead = jax.process_index() == 0
+    with rundir.Lock(run_dir) if lead else contextlib.nullcontext():
+        # Before config.json is written: the directory is this run's, and a resume changes
+        # nothing it may not.
+        rundir.claim(train_config, run_dir)
+        previous = rundir.saved_config(run_dir)
+        if train_config.resume and previous is not None:
+            if checkpoint.files(run_dir / "checkpoints"):
+                rundir.check_resume(previous, saved, run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if lead:
+            (run_dir / "config.json").write_text(json.dumps(saved, indent=2))
+        return train(
+            train_config, spec, agent_config, run_dir, _hparams(train_config, agent_config)
+        )
+
+
+def _hparams(train_config: TrainConfig, agent_config) -> dict:
     hparams = {
         f"agent.{k}": str(v) if isinstance(v, tuple) else v for k, v in vars(agent_config).items()
     }
     hparams.update(
         {k: v for k, v in vars(train_config).items() if isinstance(v, int | float | str | bool)}
     )
-    return train(train_config, spec, agent_config, run_dir, hparams)
+    return hparams

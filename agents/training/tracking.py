@@ -12,21 +12,34 @@ class Tracker:
     """TensorBoard writers (one per seed; none when `enabled` is False, e.g. on every
     process but the first)."""
 
-    def __init__(self, run_dir: Path, num_seeds: int, enabled: bool = True):
+    def __init__(
+        self, run_dir: Path, num_seeds: int, enabled: bool = True, purge_step: int | None = None
+    ):
+        """`purge_step`: TensorBoard drops the events at and after it already in the log (a
+        resumed run's, logged after its checkpoint by the process that was stopped)."""
         base = Path(run_dir) / "tensorboard"
         names = [base] if num_seeds == 1 else [base / f"seed_{k}" for k in range(num_seeds)]
-        self.writers = [SummaryWriter(str(n)) for n in names] if enabled else []
+        self.writers = (
+            [SummaryWriter(str(n), purge_step=purge_step) for n in names] if enabled else []
+        )
 
     def scalars(self, metrics: dict[str, np.ndarray], steps: np.ndarray, prefix: str = ""):
         """metrics: name -> [num_seeds, len(steps)] values, written at `steps`."""
         if not self.writers:
             return
+        dropped = np.zeros(len(self.writers), int)
         for name, values in metrics.items():
             values = np.asarray(values).reshape(len(self.writers), -1)
-            for writer, row in zip(self.writers, values, strict=True):
+            for k, (writer, row) in enumerate(zip(self.writers, values, strict=True)):
                 for step, value in zip(steps, row, strict=True):
                     if np.isfinite(value):
                         writer.add_scalar(prefix + name, float(value), int(step))
+                    else:  # TensorBoard cannot show it: counted instead, visibly
+                        dropped[k] += 1
+        for writer, count in zip(self.writers, dropped, strict=True):
+            if count:
+                tag = f"{prefix or 'train/'}non_finite_values"
+                writer.add_scalar(tag, float(count), int(steps[-1]))
 
     def scalar_once(self, name: str, value: float, step: int) -> None:
         """One value, the same for every seed, at `step`."""
