@@ -66,3 +66,16 @@ def test_a_state_of_another_shape_is_refused(tmp_path):
     other = {"params": {"w": jnp.zeros((3, 3))}, "key": jax.random.key(0)}
     with pytest.raises(CheckpointError, match=r"does not fit this config's training state"):
         checkpoint.restore(path, other)
+
+
+def test_a_full_disk_leaves_the_older_checkpoints_intact(tmp_path, monkeypatch):
+    _save(tmp_path, 1)
+
+    def no_space(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(checkpoint.os, "fsync", no_space)
+    with pytest.raises(CheckpointError, match=r"could not write .*No space left on device"):
+        _save(tmp_path, 2)
+    assert [p.name for p in tmp_path.iterdir()] == ["ckpt_000001.msgpack"]  # no .tmp
+    assert checkpoint.latest(tmp_path) == tmp_path / "ckpt_000001.msgpack"

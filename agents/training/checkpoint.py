@@ -107,6 +107,11 @@ def save(directory: Path, index: int, state, meta: dict, write: bool = True) -> 
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as err:  # a full disk, a read-only directory, ...
+        tmp.unlink(missing_ok=True)
+        raise CheckpointError(
+            f"could not write checkpoint {str(path)!r}: {err}; the older checkpoints are intact"
+        ) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

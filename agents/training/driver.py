@@ -373,6 +373,7 @@ def _summary(trainer: Trainer, spec: AgentSpec, progress: Progress, compile_s, s
         "train_s": progress.train_s,
         "eval_s": progress.eval_s,
         "wall_s": time.perf_counter() - progress.start,
+        "elapsed_s": progress.elapsed(),  # with the processes a resume continues
         "startup_s": progress.startup_s,
         "process_s": progress.since_process_start(),
         # Unix time of the process's start: plot.py's wall-clock origin.
