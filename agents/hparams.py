@@ -61,12 +61,13 @@ class Accepts:
         return words
 
     def _bounds(self, integer: bool) -> str:
-        low = f"[{self.ge:g}" if self.ge is not None else None
-        low = f"({self.gt:g}" if self.gt is not None else low
-        high = f"{self.le:g}]" if self.le is not None else None
-        high = f"{self.lt:g})" if self.lt is not None else high
+        num = lambda v: f"{v:,}" if isinstance(v, int) else f"{v:g}"  # 16,777,216; 0.001
+        low = f"[{num(self.ge)}" if self.ge is not None else None
+        low = f"({num(self.gt)}" if self.gt is not None else low
+        high = f"{num(self.le)}]" if self.le is not None else None
+        high = f"{num(self.lt)})" if self.lt is not None else high
         if low and high:
-            return f"in {low}, {high}"
+            return f"{'an integer ' if integer else ''}in {low}, {high}"
         if low:
             words = f"{'>=' if low[0] == '[' else '>'} {low[1:]}"
             return f"an integer {words}" if integer else words

@@ -89,6 +89,11 @@ def _concrete_floats(name: str, value) -> list[float] | None:
     """The value's elements as floats, or None when it is a tracer (inside jit)."""
     if value is None or isinstance(value, jax.core.Tracer):
         return None
+    if isinstance(value, str | bytes | bool | list | tuple | dict):
+        raise ValueError(
+            f"EnvParams.{name}={value!r} is invalid; expected a number, or an array of one "
+            "value per env (jnp.asarray([...]))"
+        )
     try:
         return [float(v) for v in np.asarray(value, dtype=np.float64).ravel()]
     except (TypeError, ValueError) as err:

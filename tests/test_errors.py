@@ -29,7 +29,9 @@ import rlcart
         (lambda: rlcart.make("balance", gravity=float("nan")), r"gravity=nan is not finite"),
         (lambda: rlcart.make("balance", force_max=float("inf")), r"force_max=inf is not finite"),
         (lambda: rlcart.make("balance", cart_friction=-0.1), r"cart_friction=-0.1 .*>= 0"),
-        (lambda: rlcart.make("balance", pole_mass="heavy"), r"pole_mass must be a number"),
+        (lambda: rlcart.make("balance", pole_mass="heavy"), r"pole_mass='heavy' is invalid"),
+        (lambda: rlcart.make("balance", pole_mass="0.1"), r"pole_mass='0.1' is invalid"),
+        (lambda: rlcart.make("balance", pole_mass=[0.1, 0.2]), r"an array of one value per env"),
         (lambda: rlcart.make_vec("balance", 0), r"num_envs=0 .*integer >= 1"),
         (
             lambda: rlcart.randomize(jax.random.key(0), rlcart.EnvParams(), {"mass": (1, 2)}, 4),

@@ -204,7 +204,10 @@ def test_no_recompile_after_first_chunk():
 @pytest.mark.parametrize(
     "overrides, message",
     [
-        (("num_envs=0",), r"config.num_envs=0 is invalid; expected an integer >= 1"),
+        (
+            ("num_envs=0",),
+            r"config.num_envs=0 is invalid; expected an integer in \[1, 16,777,216\]",
+        ),
         (
             (
                 "agent=ppo",
@@ -229,6 +232,11 @@ def test_no_recompile_after_first_chunk():
             r"num_minibatches=4 does not divide .* 6 \* 3 = 18",
         ),
         (("eval_envs=-3",), r"config.eval_envs=-3"),
+        (
+            ("num_envs=100000000",),
+            r"num_envs=100000000 is invalid; expected an integer in \[1, 16,777,216\]",
+        ),
+        (("total_steps=1e20",), r"total_steps=100000000000000000000 is invalid; expected an integer in \[1, "),
         (("agent.learning_rate=0",), r"agent.learning_rate=0.0 is invalid; expected > 0$"),
         (("agent.lr_decay=1.5",), r"agent.lr_decay=1.5 is invalid; expected in \(0, 1\]$"),
         (("agent.hidden=[]",), r"agent.hidden=\[\] is invalid; expected a non-empty list"),
@@ -288,7 +296,7 @@ def test_train_py_sweep_and_bad_value(tmp_path, run_script):
     assert rates == [1e-3, 3e-3]
     bad = run_script("train.py", "num_envs=0", f"run_dir={tmp_path / 'bad'}", cwd=tmp_path)
     assert bad.returncode == 2
-    assert "config.num_envs=0 is invalid; expected an integer >= 1" in bad.stderr
+    assert "config.num_envs=0 is invalid; expected an integer in [1, 16,777,216]" in bad.stderr
     assert not (tmp_path / "bad" / "checkpoints").exists()
 
 

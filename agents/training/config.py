@@ -56,10 +56,12 @@ class TrainConfig:
     env: str = "balance"  # registered task name (env.name)
     env_overrides: tuple[tuple[str, Any], ...] = ()  # EnvParams keyword overrides
     randomize: tuple[tuple[str, tuple[float, float]], ...] = ()  # per-env U(low, high) physics
-    num_envs: int = hp(4096, ge=1)  # training envs per seed
+    num_envs: int = hp(4096, ge=1, le=2**24)  # training envs per seed
     seed: int = 0  # seed k of num_seeds uses seed + k
     num_seeds: int = hp(1, ge=1)  # independent seeds trained together with jax.vmap
-    total_steps: int = hp(10_000_000, ge=1)  # env steps per seed (rounded up to whole updates)
+    # env steps per seed (rounded up to whole updates); at most 1e15, a step count that
+    # TensorBoard's int64 steps and the progress bar hold
+    total_steps: int = hp(10_000_000, ge=1, le=10**15)
     log_every: int = hp(10, ge=1)  # updates per jitted chunk (and per log write)
     eval_every: int = hp(1, ge=1)  # chunks between evaluations (and one at the end)
     eval_envs: int = hp(1024, ge=1)  # episodes per evaluation
