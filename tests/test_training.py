@@ -236,7 +236,10 @@ def test_no_recompile_after_first_chunk():
             ("num_envs=100000000",),
             r"num_envs=100000000 is invalid; expected an integer in \[1, 16,777,216\]",
         ),
-        (("total_steps=1e20",), r"total_steps=100000000000000000000 is invalid; expected an integer in \[1, "),
+        (
+            ("total_steps=1e20",),
+            r"total_steps=100000000000000000000 is invalid; expected an integer in \[1, ",
+        ),
         (("agent.learning_rate=0",), r"agent.learning_rate=0.0 is invalid; expected > 0$"),
         (("agent.lr_decay=1.5",), r"agent.lr_decay=1.5 is invalid; expected in \(0, 1\]$"),
         (("agent.hidden=[]",), r"agent.hidden=\[\] is invalid; expected a non-empty list"),
