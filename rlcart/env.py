@@ -129,7 +129,10 @@ class Env:
         return self.task.obs_size
 
     def check_action(self, action, batch_shape: tuple[int, ...] = ()) -> None:
-        """Raise ValueError (at trace time, on the host) if `action` has the wrong shape."""
+        """Raise ValueError (at trace time, on the host) if `action` has the wrong shape.
+        (Values are not checked: a discrete task's force maps each value as its
+        documentation says; cartpole_v1 clips integers to 0/1 and takes a float as a
+        differentiable relaxation.)"""
         shape = tuple(jnp.shape(action))
         accepted = [batch_shape] if self.discrete else [batch_shape, batch_shape + (1,)]
         if shape not in accepted:

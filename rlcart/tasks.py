@@ -216,7 +216,12 @@ SWINGUP = register(
 
 
 def _discrete_force(params, action):
-    # Action 1 pushes +force_max, action 0 pushes -force_max (Gymnasium's convention).
+    # Action 1 pushes +force_max, action 0 pushes -force_max (Gymnasium's convention). An
+    # integer outside {0, 1} is clipped to it (jitted code cannot refuse a value, as
+    # Gymnasium's assert does): 5 pushes right, -7 left. A float action a is the relaxed
+    # force_max * (2a - 1), differentiable in a (gradient-based methods on the discrete task).
+    if jnp.issubdtype(jnp.result_type(action), jnp.integer):
+        action = jnp.clip(action, 0, 1)
     return params.force_max * (2.0 * action - 1.0)
 
 

@@ -81,3 +81,14 @@ def test_wrong_batched_action_shape():
     _, state = venv.reset(jax.random.key(0), params)
     with pytest.raises(ValueError, match=r"shape \(4,\); expected \(8,\) or \(8, 1\)"):
         venv.step(jax.random.key(0), state, jnp.zeros(4), params)
+
+
+def test_out_of_range_discrete_actions_clip():
+    """cartpole_v1: an integer action outside {0, 1} is clipped to it; a float is the
+    relaxed force (its gradient is tested in test_gradients)."""
+    env, params = rlcart.make("cartpole_v1")
+    _, state = env.reset(jax.random.key(0), params)
+    step = lambda a: float(env.step(jax.random.key(1), state, a, params)[1].x_dot)
+    assert step(jnp.int32(5)) == step(jnp.int32(1)) and step(jnp.int32(-7)) == step(jnp.int32(0))
+    assert step(jnp.int32(1)) > step(jnp.int32(0))
+    assert step(jnp.float32(0.5)) != step(jnp.int32(0))  # halfway: no force, not clipped
