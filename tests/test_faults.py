@@ -148,3 +148,12 @@ def test_diverging_physics_ends_with_a_message_and_strict_json(tmp_path):
     saved = checkpoint.state_dict(checkpoint.latest(tmp_path / "checkpoints"))
     for leaf in saved["obs_norm"].values():
         assert np.all(np.isfinite(leaf))
+
+
+def test_a_run_dir_that_is_a_file_is_refused_in_one_line(tmp_path):
+    """(Through train.py, Hydra makes the directory first and reports the file itself.)"""
+    path = tmp_path / "a_file"
+    path.write_text("not a run")
+    with pytest.raises(ValueError, match=r"run_dir='.*a_file' is a file; expected a directory"):
+        run(_cfg(*TINY), path)
+    assert path.read_text() == "not a run"

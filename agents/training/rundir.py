@@ -101,6 +101,20 @@ def saved_config(run_dir: Path) -> dict | None:
         raise ValueError(f"{str(path)!r} is not valid JSON ({err})") from None
 
 
+def usable(run_dir: Path) -> None:
+    """Create `run_dir` if needed; ValueError (one line) if it is a file, cannot be created
+    or cannot be written."""
+    path = Path(run_dir)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"run_dir={str(path)!r} is a file; expected a directory (or a new path)")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"run_dir={str(path)!r} cannot be created: {err.strerror}") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ValueError(f"run_dir={str(path)!r} is not writable")
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -124,7 +138,7 @@ class Lock:
     def __enter__(self) -> Lock:
         if self.path in Lock._held:
             return self
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        usable(self.path.parent)
         me = {"host": socket.gethostname(), "pid": os.getpid()}
         for _ in range(2):
             try:
