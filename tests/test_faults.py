@@ -91,6 +91,14 @@ def test_sigterm_then_sigint_then_resume_reaches_the_uninterrupted_run(tmp_path)
     final = json.loads((stopped / "summary.json").read_text())
     assert final["policy_checksum"] == reference["policy_checksum"]
     assert final["interrupted"] is None and final["env_steps"] == reference["env_steps"]
+    evaluated = subprocess.run(
+        [sys.executable, str(ROOT / "evaluate.py"), f"run_dir={stopped}", f"cache_dir={cache}"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
+    assert evaluated.returncode == 0, evaluated.stderr[-2000:]
 
 
 def test_a_second_writer_stops_and_a_stale_lock_is_taken_over(tmp_path, capsys):
