@@ -128,7 +128,7 @@ def test_resume_refuses_a_changed_config_and_allows_watching_keys(tmp_path):
     for change, names in (
         (("agent.learning_rate=0.5",), "agent.learning_rate (0.01 -> 0.5)"),
         (("num_envs=32",), "num_envs (16 -> 32)"),
-        (("+env.overrides.pole_mass=0.2",), "env.overrides.pole_mass (None -> 0.2)"),
+        (("env.overrides.pole_mass=0.2",), "env.overrides.pole_mass (None -> 0.2)"),
     ):
         with pytest.raises(ValueError, match=r"resume=true in .* with a changed config: "):
             try:
@@ -146,7 +146,7 @@ def test_diverging_physics_ends_with_a_message_and_strict_json(tmp_path):
     observation statistics stay finite, the run ends with a ValueError (train.py: status 2),
     and summary.json is strict JSON with null for what is not finite."""
     overrides = ("agent=apg", "env=swingup", "num_envs=64", "agent.horizon=20")
-    overrides += ("total_steps=5120", "log_every=2", "eval_envs=64", "+env.overrides.dt=0.1")
+    overrides += ("total_steps=5120", "log_every=2", "eval_envs=64", "env.overrides.dt=0.1")
     with pytest.raises(ValueError, match=r"training diverged: .* updates were skipped"):
         run(_cfg(*overrides), tmp_path)
     text = (tmp_path / "summary.json").read_text()

@@ -48,8 +48,11 @@ def store_train_schemas() -> None:
         store.store(group="agent", name=name, node=node)
     # Every float field can be randomised per env: env.randomize.<field>=[low,high].
     randomizable = dict.fromkeys(f for f in FIELD_NAMES if f not in STATIC_FIELDS)
+    # Every EnvParams field can be overridden (null: the task's value), so that
+    # env.overrides.pole_mass=0.2 and env.overrides={pole_mass:0.2} need no "+".
+    overridable = dict.fromkeys(FIELD_NAMES)
     for name in rlcart.registered():
-        node = {"name": name, "overrides": {}, "randomize": randomizable}
+        node = {"name": name, "overrides": overridable, "randomize": randomizable}
         store.store(group="env", name=name, node=node)
 
 

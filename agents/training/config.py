@@ -89,7 +89,7 @@ def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
         env_name,
         f"one of {', '.join(rlcart.registered())}",
     )
-    overrides = env.pop("overrides", None) or {}
+    overrides = {k: v for k, v in (env.pop("overrides", None) or {}).items() if v is not None}
     rlcart.make(env_name, **overrides)  # checks every override now, on the host
     ranges = {k: v for k, v in (env.pop("randomize", None) or {}).items() if v is not None}
     for name, bounds in ranges.items():
