@@ -1,5 +1,5 @@
 """Pieces agents share: episode statistics, observation normalisation, the training state
-of APG and PPO, the optimiser and the episode clocks."""
+of APG and PPO, the optimiser, the episode clocks and the factories' shared checks."""
 
 from __future__ import annotations
 
@@ -115,3 +115,25 @@ def desynchronise_clocks(key: jax.Array, state: rlcart.VecState, max_steps: int)
     env = state.env
     time = jax.random.randint(key, env.time.shape, 0, max_steps)
     return state.replace(env=env.replace(time=time.astype(env.time.dtype)))
+
+
+def require_continuous(agent: str, venv: rlcart.VecEnv) -> None:
+    """ValueError unless `venv`'s task has a continuous action (agents that differentiate
+    through the action)."""
+    if venv.env.discrete:
+        raise ValueError(
+            f"agent={agent} needs a continuous action; env {venv.env.name!r} is discrete "
+            "(use balance or swingup, or agent=ppo)"
+        )
+
+
+def check_minibatches(num_envs: int, steps_key: str, steps: int, num_minibatches: int) -> int:
+    """The batch num_envs * steps; ValueError unless agent.num_minibatches divides it
+    (`steps_key`: the agent's key for the steps per env, e.g. "num_steps")."""
+    batch_size = num_envs * steps
+    if batch_size % num_minibatches:
+        raise ValueError(
+            f"agent.num_minibatches={num_minibatches} does not divide num_envs * "
+            f"agent.{steps_key} = {num_envs} * {steps} = {batch_size}; use a divisor"
+        )
+    return batch_size

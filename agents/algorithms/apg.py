@@ -25,6 +25,7 @@ from agents.parts import (
     TrainState,
     desynchronise_clocks,
     make_optimizer,
+    require_continuous,
     skipped_updates,
 )
 
@@ -99,11 +100,7 @@ def window_loss(
 def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, total_steps: int) -> Agent:
     """APG for a continuous-action task (`balance`, `swingup`)."""
     del total_steps  # the step size decays per update (lr_decay), not over a fixed run
-    if venv.env.discrete:
-        raise ValueError(
-            f"agent=apg needs a continuous action; env {venv.env.name!r} is discrete "
-            "(use balance or swingup, or agent=ppo)"
-        )
+    require_continuous("apg", venv)
     network, act = make_actor(config)
     schedule = optax.exponential_decay(config.learning_rate, 1, config.lr_decay)
     optimizer = make_optimizer(schedule, config.max_grad_norm, config.b1, config.b2)

@@ -21,7 +21,14 @@ import rlcart
 from agents.base import Agent, register_agent
 from agents.hparams import hp
 from agents.networks import ActorCritic, action_distribution
-from agents.parts import EpisodeStats, ObsNorm, TrainState, desynchronise_clocks, make_optimizer
+from agents.parts import (
+    EpisodeStats,
+    ObsNorm,
+    TrainState,
+    check_minibatches,
+    desynchronise_clocks,
+    make_optimizer,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,12 +126,7 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, total_steps: in
     # `agents` package does not import it, so that other agents' runs never pay for it.
     importlib.import_module("distrax")
     num_envs, num_actions = venv.num_envs, venv.env.num_actions
-    batch_size = num_envs * config.num_steps
-    if batch_size % config.num_minibatches:
-        raise ValueError(
-            f"agent.num_minibatches={config.num_minibatches} does not divide num_envs * "
-            f"agent.num_steps = {num_envs} * {config.num_steps} = {batch_size}; use a divisor"
-        )
+    batch_size = check_minibatches(num_envs, "num_steps", config.num_steps, config.num_minibatches)
     num_updates = max(1, math.ceil(total_steps / batch_size))  # as the driver counts them
     network = ActorCritic(config.hidden, num_actions)
     minibatch_updates = config.update_epochs * config.num_minibatches

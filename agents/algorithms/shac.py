@@ -31,8 +31,10 @@ from agents.networks import MLP
 from agents.parts import (
     EpisodeStats,
     ObsNorm,
+    check_minibatches,
     desynchronise_clocks,
     make_optimizer,
+    require_continuous,
     skipped_updates,
 )
 
@@ -163,18 +165,9 @@ def actor_loss(act, value, venv: rlcart.VecEnv, env_params, config: SHACConfig, 
 @register_agent("shac", SHACConfig)
 def make_shac(config: SHACConfig, venv: rlcart.VecEnv, env_params, total_steps: int) -> Agent:
     """SHAC for a continuous-action task (`balance`, `swingup`)."""
-    if venv.env.discrete:
-        raise ValueError(
-            f"agent=shac needs a continuous action; env {venv.env.name!r} is discrete "
-            "(use balance or swingup, or agent=ppo)"
-        )
+    require_continuous("shac", venv)
     num_envs = venv.num_envs
-    batch_size = num_envs * config.horizon
-    if batch_size % config.num_minibatches:
-        raise ValueError(
-            f"agent.num_minibatches={config.num_minibatches} does not divide num_envs * "
-            f"agent.horizon = {num_envs} * {config.horizon} = {batch_size}; use a divisor"
-        )
+    batch_size = check_minibatches(num_envs, "horizon", config.horizon, config.num_minibatches)
     num_updates = max(1, math.ceil(total_steps / batch_size))  # as the driver counts them
     critic_steps = config.critic_iterations * config.num_minibatches  # per update
     if config.anneal_lr:

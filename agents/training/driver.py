@@ -230,6 +230,7 @@ class Progress:
     final_eval: dict | None = None
     run_id: str = dataclasses.field(default_factory=lambda: uuid.uuid4().hex)
     skipped_updates: int | None = None  # updates skipped for non-finite gradients (if counted)
+    checkpoint: str | None = None  # the last checkpoint this process wrote
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.start + self.elapsed_before
@@ -375,7 +376,7 @@ def _summary(trainer: Trainer, spec: AgentSpec, progress: Progress, compile_s, s
         "wall_s": time.perf_counter() - progress.start,
         "elapsed_s": progress.elapsed(),  # with the processes a resume continues
         "startup_s": progress.startup_s,
-        "process_s": progress.since_process_start(),
+        "process_s": age,
         # Unix time of the process's start: plot.py's wall-clock origin.
         "process_start": None if age is None else time.time() - age,
         "env_steps_per_s": chunks_run
@@ -414,23 +415,17 @@ class _Signals:
             signal.signal(sig, handler)
 
 
-def _strict(value):
-    """`value` with every non-finite float replaced by None (strict JSON)."""
+def _strict(value) -> tuple[Any, int]:
+    """(`value` with every non-finite float replaced by None (strict JSON), how many were)."""
     if isinstance(value, dict):
-        return {k: _strict(v) for k, v in value.items()}
+        pairs = {k: _strict(v) for k, v in value.items()}
+        return {k: v for k, (v, _) in pairs.items()}, sum(n for _, n in pairs.values())
     if isinstance(value, list | tuple):
-        return [_strict(v) for v in value]
+        pairs = [_strict(v) for v in value]
+        return [v for v, _ in pairs], sum(n for _, n in pairs)
     if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-def _count_non_finite(value) -> int:
-    if isinstance(value, dict):
-        return sum(_count_non_finite(v) for v in value.values())
-    if isinstance(value, list | tuple):
-        return sum(_count_non_finite(v) for v in value)
-    return int(isinstance(value, float) and not math.isfinite(value))
+        return None, 1
+    return value, 0
 
 
 def train(
@@ -455,10 +450,9 @@ def train(
         rundir.claim(config, run_dir)
         summary = _train(config, spec, agent_config, Path(run_dir), hparams, signals)
     if signals.received is not None:
-        ckpt = checkpoint.latest(Path(run_dir) / "checkpoints")
         raise rundir.Interrupted(
             f"stopped by {signals.received.name} after {summary['env_steps']:,} env steps; "
-            f"checkpoint {ckpt.name if ckpt else '(none)'} and summary.json written. To "
+            f"checkpoint {summary['checkpoint']} and summary.json written. To "
             f"continue, run the same command with resume=true run_dir={run_dir}",
             128 + int(signals.received),
         )
@@ -523,7 +517,7 @@ def _train(
         stop = config.stop_when_solved and progress.solved_at is not None
         stop = stop or signals.received is not None
         if (config.checkpoint_every and (c + 1) % config.checkpoint_every == 0) or is_last or stop:
-            checkpoint.save(ckpt_dir, c, state, progress.meta(), write=lead)
+            progress.checkpoint = checkpoint.save(ckpt_dir, c, state, progress.meta(), lead).name
         if stop:
             break
     bar.close()
@@ -532,12 +526,13 @@ def _train(
     summary = _summary(trainer, spec, progress, compile_s, state)
     summary["programs"] = programs
     summary["interrupted"] = None if signals.received is None else signals.received.name
+    summary["checkpoint"] = progress.checkpoint
     summary["skipped_updates"] = progress.skipped_updates
     summary["updates"] = (progress.last_chunk + 1) * config.log_every
     tracker.close(hparams or {}, progress.final_eval)
     if lead:
-        strict = _strict(summary)
-        strict["non_finite_values"] = _count_non_finite(summary)  # written as null
+        strict, count = _strict(summary)
+        strict["non_finite_values"] = count  # written as null
         (run_dir / "summary.json").write_text(json.dumps(strict, indent=2, allow_nan=False))
     return summary
 
