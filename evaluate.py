@@ -10,6 +10,7 @@ agents.training.saved_run.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import hydra
@@ -27,6 +28,13 @@ def main(cfg: DictConfig) -> None:
     result = cli.exit_on_error(lambda: evaluate_run(**plain), "jax")
     (Path(plain["run_dir"]) / "eval.json").write_text(json.dumps(result, indent=2))
     print(json.dumps(result))
+    if result["non_finite_values"]:  # a diverged policy or physics: said, and status 2
+        print(
+            f"error: {result['non_finite_values']} values of the evaluation are not finite "
+            "(null in eval.json); the policy or the physics diverged",
+            file=sys.stderr,
+        )
+        sys.exit(2)
 
 
 if __name__ == "__main__":

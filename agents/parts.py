@@ -67,7 +67,8 @@ class ObsNorm:
 
     def updated(self, batch: jax.Array) -> ObsNorm:
         """Merge a batch [B, obs_size] (Chan et al.'s parallel variance update). A batch
-        with a non-finite value is left out whole, so the statistics stay finite (as a
+        whose merge is not finite (a non-finite value, or values so large that the
+        variance overflows) is left out whole, so the statistics stay finite (as a
         non-finite gradient's update is skipped)."""
         n = batch.shape[0]
         b_mean, b_var = batch.mean(0), batch.var(0)
@@ -76,7 +77,7 @@ class ObsNorm:
         mean = self.mean + delta * n / total
         m2 = self.var * self.count + b_var * n + delta**2 * self.count * n / total
         merged = ObsNorm(mean, m2 / total, total)
-        finite = jnp.all(jnp.isfinite(batch))
+        finite = jnp.all(jnp.isfinite(merged.mean)) & jnp.all(jnp.isfinite(merged.var))
         return jax.tree.map(lambda new, old: jnp.where(finite, new, old), merged, self)
 
 

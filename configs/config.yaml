@@ -19,6 +19,9 @@ distributed:            # several processes or hosts: jax.distributed.initialize
 run_dir: runs/${now:%Y-%m-%d_%H-%M-%S}_${hydra:runtime.choices.agent}_${hydra:runtime.choices.env}
 
 hydra:
+  callbacks:
+    run_dir_check:         # a run_dir that is a file or unwritable: one line, status 2
+      _target_: agents.training.cli.RunDirCheck
   run:
     dir: ${run_dir}
   sweep:

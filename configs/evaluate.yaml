@@ -5,6 +5,9 @@ defaults:
   - _self_
 
 hydra:
+  callbacks:
+    run_dir_check:         # a run_dir that is a file or unwritable: one line, status 2
+      _target_: agents.training.cli.RunDirCheck
   run:
     dir: ${run_dir}/evaluate/${now:%Y-%m-%d_%H-%M-%S}
   job:

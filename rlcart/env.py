@@ -8,7 +8,9 @@
 no Python branch; `info["final_obs"]` is the observation the episode ended on. Nothing here
 applies `stop_gradient`: observation, reward and next state are differentiable in the
 action, the state and every physics parameter. A reset is a `jnp.where`, so no gradient
-flows from the new episode into the old one.
+flows from the new episode into the old one. A step whose next state or observation is
+not finite (the integration diverged) counts as a termination, so the auto-reset
+replaces it.
 """
 
 from __future__ import annotations
@@ -142,6 +144,23 @@ class Env:
                 f"{' or '.join(str(a) for a in accepted)} ({kind})"
             )
 
+    def check_params(self, params: EnvParams, batch_shape: tuple[int, ...] = ()) -> None:
+        """Raise ValueError (at trace time, on the host) if a leaf of `params` is neither a
+        scalar (shared) nor of shape `batch_shape` (one value per env)."""
+        if not isinstance(params, EnvParams):
+            raise ValueError(f"{self.name}: params is {type(params).__name__}; expected EnvParams")
+        accepted = [()] if batch_shape == () else [(), batch_shape]
+        for name in dataclasses.fields(params):
+            value = getattr(params, name.name)
+            shape = () if value is None else tuple(jnp.shape(value))
+            if shape not in accepted:
+                raise ValueError(
+                    f"{self.name}: params.{name.name} has shape {shape}; expected "
+                    f"{' or '.join(str(a) for a in accepted)} ("
+                    + ("a scalar for one env" if batch_shape == () else "shared, or one per env")
+                    + ")"
+                )
+
     def observation(self, state: EnvState) -> jax.Array:
         """[obs_size] observation of one env's state."""
         return self.task.observation(state)
@@ -152,16 +171,28 @@ class Env:
 
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
         """A fresh episode from the task's reset distribution: (obs, state)."""
+        self.check_params(params)
         state = EnvState.from_physics(self.task.sample_start(key, params))
         return self.observation(state), state
 
     def transition(self, state: EnvState, action, params: EnvParams):
         """One step with no reset: (next_state, reward, terminated, truncated)."""
         self.check_action(action)
+        self.check_params(params)
         force = self.force(action, params)
         next_state = physics_step(params, state, force).replace(time=state.time + 1)
         reward = self.task.reward(params, state, force, next_state)
-        terminated = self.task.terminated(params, next_state)
+        # A state or observation that is not finite (the integration diverged: too large a
+        # dt or force) ends its episode, so the auto-reset puts a fresh start in its place
+        # rather than carrying NaN on; that step's reward is left as computed (NaN shows it).
+        diverged = ~(
+            jnp.isfinite(next_state.x)
+            & jnp.isfinite(next_state.x_dot)
+            & jnp.isfinite(next_state.theta)
+            & jnp.isfinite(next_state.theta_dot)
+            & jnp.all(jnp.isfinite(self.observation(next_state)))
+        )
+        terminated = self.task.terminated(params, next_state) | diverged
         truncated = next_state.time >= params.max_steps
         return next_state, reward, terminated, truncated
 

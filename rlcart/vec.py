@@ -195,6 +195,7 @@ class VecEnv:
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, VecState]:
         """(obs [N, obs_size], state) for N fresh episodes; later resets also draw from
         `key` (env i's k-th start from fold_in(fold_in(key, i), k))."""
+        self.env.check_params(params, (self.num_envs,))
         env_keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, jnp.arange(self.num_envs))
         spec = PartitionSpec(_AXIS)
         reset = self._sharded(self._local_reset, (spec, self._params_spec(params)), spec)
@@ -206,6 +207,7 @@ class VecEnv:
         starts come from the key given to `reset`, so they never depend on batching."""
         del key
         self.env.check_action(action, (self.num_envs,))
+        self.env.check_params(params, (self.num_envs,))
         spec = PartitionSpec(_AXIS)
         step = self._sharded(self._local_step, (spec, spec, self._params_spec(params)), spec)
         return step(state, action, params)
@@ -213,6 +215,7 @@ class VecEnv:
     def transition(self, state: EnvState, action: jax.Array, params: EnvParams):
         """N steps with no reset: (next_state, reward, terminated, truncated), each [N]."""
         self.env.check_action(action, (self.num_envs,))
+        self.env.check_params(params, (self.num_envs,))
         return self._vmap(self.env.transition, params, state, action)
 
     def observation(self, state: EnvState) -> jax.Array:

@@ -136,7 +136,7 @@ def test_vec_env_with_randomized_params():
     action = jnp.full((N,), 0.7)
     nxt, *_ = venv.transition(state.env, action, batch)
     for i in (0, 5):
-        one = batch.replace(pole_mass=batch.pole_mass[i])
+        one = jax.tree.map(lambda leaf, i=i: leaf[i] if jnp.ndim(leaf) else leaf, batch)
         single = jax.tree.map(lambda leaf, i=i: leaf[i], state.env)
         expect, *_ = venv.env.transition(single, action[i], one)
         np.testing.assert_allclose(nxt.theta_dot[i], expect.theta_dot, rtol=1e-6)

@@ -1,6 +1,8 @@
 """Bad input raises ValueError on the host, before anything is compiled, naming the key,
 the value and what is accepted."""
 
+import re
+
 import jax
 import jax.numpy as jnp
 import pytest
@@ -92,3 +94,40 @@ def test_out_of_range_discrete_actions_clip():
     assert step(jnp.int32(5)) == step(jnp.int32(1)) and step(jnp.int32(-7)) == step(jnp.int32(0))
     assert step(jnp.int32(1)) > step(jnp.int32(0))
     assert step(jnp.float32(0.5)) != step(jnp.int32(0))  # halfway: no force, not clipped
+
+
+def test_params_of_the_wrong_shape():
+    env, params = rlcart.make("balance")
+    _, state = env.reset(jax.random.key(0), params)
+    with pytest.raises(ValueError, match=r"params.pole_mass has shape \(3,\); expected \(\)"):
+        jax.jit(env.step)(
+            jax.random.key(0), state, jnp.zeros(()), params.replace(pole_mass=jnp.ones(3))
+        )
+    venv, params = rlcart.make_vec("balance", 8)
+    _, vstate = venv.reset(jax.random.key(0), params)
+    for bad in (jnp.ones(3), jnp.ones((8, 2))):
+        shape = re.escape(str(bad.shape))
+        with pytest.raises(
+            ValueError, match=rf"pole_mass has shape {shape}; expected \(\) or \(8,\)"
+        ):
+            venv.step(jax.random.key(0), vstate, jnp.zeros(8), params.replace(pole_mass=bad))
+    with pytest.raises(ValueError, match=r"params.gravity has shape \(4,\)"):
+        venv.reset(jax.random.key(0), params.replace(gravity=jnp.ones(4)))
+
+
+def test_a_diverged_state_ends_its_episode():
+    """A step whose next state is not finite terminates, and the auto-reset replaces it
+    with a fresh start (the reward of that step is left as computed)."""
+    for name in ("swingup", "balance", "cartpole_v1"):
+        env, params = rlcart.make(name)
+        _, state = env.reset(jax.random.key(0), params)
+        state = state.replace(theta_dot=jnp.float32(jnp.inf))
+        obs, next_state, _, terminated, _, info = env.step(
+            jax.random.key(1),
+            state,
+            jnp.zeros((), jnp.int32 if env.discrete else jnp.float32),
+            params,
+        )
+        assert bool(terminated) and int(next_state.time) == 0, name
+        assert bool(jnp.all(jnp.isfinite(obs))), name
+        assert not bool(jnp.all(jnp.isfinite(info["final_obs"]))), name

@@ -31,6 +31,17 @@ SIGNALLED = (
     "progress=false",
 )
 TINY = ("agent=apg", "num_envs=16", "agent.horizon=5", "total_steps=800", "log_every=5")
+# Eight chunks of one update, a checkpoint after each: the fifth write prunes the first.
+STRUCK = (
+    "agent=apg",
+    "num_envs=16",
+    "agent.horizon=5",
+    "total_steps=640",
+    "log_every=1",
+    "eval_envs=16",
+    "checkpoint_every=1",
+    "progress=false",
+)
 
 
 def _cfg(*overrides: str) -> dict:
@@ -43,6 +54,124 @@ def _train_py(run_dir: Path, cache: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
         cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
+
+
+def _script(script: str, *args: str, timeout: int = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(ROOT / script), *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=timeout,
+    )
+
+
+def _summary(run_dir: Path) -> dict:
+    text = (run_dir / "summary.json").read_text()
+    return json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in summary.json"))
+
+
+@pytest.fixture(scope="module")
+def struck_reference(tmp_path_factory) -> tuple[str, Path]:
+    """(policy checksum of the uninterrupted STRUCK run, the compilation cache it filled)."""
+    base = tmp_path_factory.mktemp("struck")
+    done = _script("train.py", *STRUCK, f"run_dir={base / 'run'}", f"cache_dir={base / 'cache'}")
+    assert done.returncode == 0, done.stderr[-2000:]
+    return _summary(base / "run")["policy_checksum"], base / "cache"
+
+
+def _resumes_and_evaluates(run_dir: Path, cache: Path, checksum: str) -> None:
+    """resume=true ends where the uninterrupted run ends, bit for bit; evaluate.py works."""
+    resumed = _script(
+        "train.py", *STRUCK, "resume=true", f"run_dir={run_dir}", f"cache_dir={cache}"
+    )
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "Traceback" not in resumed.stderr
+    assert _summary(run_dir)["policy_checksum"] == checksum
+    evaluated = _script("evaluate.py", f"run_dir={run_dir}", f"cache_dir={cache}")
+    assert evaluated.returncode == 0, evaluated.stderr[-2000:]
+    assert json.loads((run_dir / "eval.json").read_text())["env_steps"] == 640
+
+
+@pytest.mark.parametrize("point", ["open", "write", "fsync", "rename", "renamed", "prune"])
+def test_a_kill_at_any_point_of_a_checkpoint_write_loses_nothing(tmp_path, struck_reference, point):
+    """SIGKILL at each step of the fifth checkpoint write (tests/fault_inject.py): the
+    directory keeps a whole, verified newest checkpoint, and resuming reaches the
+    uninterrupted run's policy."""
+    checksum, cache = struck_reference
+    run_dir = tmp_path / "run"
+    killed = _script(
+        "tests/fault_inject.py", point, "5", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}"
+    )
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
+    newest = checkpoint.latest(run_dir / "checkpoints")
+    assert newest is not None and newest in checkpoint.files(run_dir / "checkpoints")
+    _resumes_and_evaluates(run_dir, cache, checksum)
+    # TensorBoard's reader sees every update once: the events after the checkpoint resumed
+    # from were purged, and those before it were on disk before the kill.
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir / "tensorboard"))
+    events.Reload()
+    steps = [e.step for e in events.Scalars("loss/policy")]
+    assert steps == list(range(80, 641, 80)), steps
+
+
+def test_a_full_disk_stops_in_one_line_and_the_run_resumes(tmp_path, struck_reference):
+    checksum, cache = struck_reference
+    run_dir = tmp_path / "run"
+    full = _script(
+        "tests/fault_inject.py", "enospc", "5", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}"
+    )
+    assert full.returncode == 2 and "Traceback" not in full.stderr, full.stderr[-2000:]
+    assert "No space left on device; the older checkpoints are intact" in full.stderr
+    assert not list((run_dir / "checkpoints").glob("*.tmp"))
+    _resumes_and_evaluates(run_dir, cache, checksum)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbage in the middle"])
+def test_a_corrupt_newest_checkpoint_is_named_and_the_run_resumes(
+    tmp_path, struck_reference, damage
+):
+    checksum, cache = struck_reference
+    run_dir = tmp_path / "run"
+    killed = _script(
+        "tests/fault_inject.py", "renamed", "5", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}"
+    )
+    assert killed.returncode == -signal.SIGKILL
+    newest = checkpoint.files(run_dir / "checkpoints")[-1]
+    data = bytearray(newest.read_bytes())
+    if damage == "truncated":
+        del data[len(data) // 2 :]
+    else:
+        data[len(data) // 2 : len(data) // 2 + 100] = os.urandom(100)
+    newest.write_bytes(bytes(data))
+    evaluated = _script("evaluate.py", f"run_dir={run_dir}", f"cache_dir={cache}")
+    assert evaluated.returncode == 0, evaluated.stderr[-2000:]
+    assert f"{newest.name}' is corrupt" in evaluated.stderr and "using an older" in evaluated.stderr
+    assert json.loads((run_dir / "eval.json").read_text())["checkpoint"] != newest.name
+    _resumes_and_evaluates(run_dir, cache, checksum)
+
+
+def test_a_fresh_run_into_a_used_directory_stops_and_keeps_it(tmp_path, struck_reference):
+    checksum, cache = struck_reference
+    run_dir = tmp_path / "run"
+    killed = _script(
+        "tests/fault_inject.py", "renamed", "5", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}"
+    )
+    assert killed.returncode == -signal.SIGKILL
+    before = {p.name: p.read_bytes() for p in checkpoint.files(run_dir / "checkpoints")}
+    again = _script("train.py", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}")
+    assert again.returncode == 2 and "Traceback" not in again.stderr
+    assert "already holds a run's checkpoints" in again.stderr and "overwrite=true" in again.stderr
+    after = {p.name: p.read_bytes() for p in checkpoint.files(run_dir / "checkpoints")}
+    assert after == before
+    _resumes_and_evaluates(run_dir, cache, checksum)
+    fresh = _script(
+        "train.py", *STRUCK, "overwrite=true", f"run_dir={run_dir}", f"cache_dir={cache}"
+    )
+    assert fresh.returncode == 0, fresh.stderr[-2000:]
+    assert _summary(run_dir)["policy_checksum"] == checksum
 
 
 def _event_files(run_dir: Path) -> int:
@@ -121,47 +250,88 @@ def test_a_second_writer_stops_and_a_stale_lock_is_taken_over(tmp_path, capsys):
     assert not (run_dir / rundir.LOCK).exists()  # released at the end
 
 
-def test_resume_refuses_a_changed_config_and_allows_watching_keys(tmp_path):
+def test_resume_refuses_a_changed_config_and_allows_watching_keys(tmp_path, struck_reference):
+    checksum, cache = struck_reference
     run_dir = tmp_path / "run"
-    run(_cfg(*TINY, "checkpoint_every=1"), run_dir)
+    killed = _script(
+        "tests/fault_inject.py", "renamed", "5", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}"
+    )
+    assert killed.returncode == -signal.SIGKILL
     before = (run_dir / "config.json").read_bytes()
     for change, names in (
-        (("agent.learning_rate=0.5",), "agent.learning_rate (0.01 -> 0.5)"),
-        (("num_envs=32",), "num_envs (16 -> 32)"),
-        (("env.overrides.pole_mass=0.2",), "env.overrides.pole_mass (None -> 0.2)"),
+        ("agent.learning_rate=0.5", "agent.learning_rate (0.01 -> 0.5)"),
+        ("num_envs=32", "num_envs (16 -> 32)"),
+        ("agent.hidden=[8]", "agent.hidden ([32, 32] -> [8])"),
+        ("env.overrides.pole_mass=0.2", "env.overrides.pole_mass (None -> 0.2)"),
+        ("agent=ppo", "agent.name ('apg' -> 'ppo')"),
     ):
-        with pytest.raises(ValueError, match=r"resume=true in .* with a changed config: "):
-            try:
-                run(_cfg(*TINY, "checkpoint_every=1", "resume=true", *change), run_dir)
-            except ValueError as err:
-                assert names in str(err), err
-                raise
+        base = [o for o in STRUCK if change != "agent=ppo" or not o.startswith("agent")]
+        where = (f"run_dir={run_dir}", f"cache_dir={cache}")
+        refused = _script("train.py", *base, "resume=true", change, *where)
+        assert refused.returncode == 2 and "Traceback" not in refused.stderr, refused.stderr
+        assert "with a changed config: " in refused.stderr and names in refused.stderr
         assert (run_dir / "config.json").read_bytes() == before
-    summary = run(_cfg(*TINY, "checkpoint_every=2", "eval_envs=32", "resume=true"), run_dir)
-    assert summary["chunks_run"] == 0  # nothing left: the same run, re-evaluated
+    # Watching keys may change: the same policy, evaluated on more envs.
+    allowed = ("resume=true", "eval_envs=32", "checkpoint_every=2", "progress=false")
+    resumed = _script("train.py", *STRUCK, *allowed, f"run_dir={run_dir}", f"cache_dir={cache}")
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert _summary(run_dir)["policy_checksum"] == checksum
 
 
-def test_diverging_physics_ends_with_a_message_and_strict_json(tmp_path):
-    """dt = 0.1 on swingup blows the simulation up: every update is skipped (counted), the
-    observation statistics stay finite, the run ends with a ValueError (train.py: status 2),
-    and summary.json is strict JSON with null for what is not finite."""
-    overrides = ("agent=apg", "env=swingup", "num_envs=64", "agent.horizon=20")
-    overrides += ("total_steps=5120", "log_every=2", "eval_envs=64", "env.overrides.dt=0.1")
-    with pytest.raises(ValueError, match=r"training diverged: .* updates were skipped"):
-        run(_cfg(*overrides), tmp_path)
-    text = (tmp_path / "summary.json").read_text()
-    summary = json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in summary.json"))
+def _all_finite(tree) -> bool:
+    if isinstance(tree, dict):
+        return all(_all_finite(v) for v in tree.values())
+    leaf = np.asarray(tree)
+    return leaf.dtype.kind != "f" or bool(np.all(np.isfinite(leaf)))
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ("agent=apg", "env=swingup", "agent.horizon=20", "env.overrides.dt=0.1"),
+        ("agent=apg", "agent.horizon=20", "env.overrides.force_max=1e30"),
+        ("agent=shac", "env=swingup", "agent.horizon=20", "env.overrides.dt=0.1"),
+    ],
+    ids=["apg-swingup-dt", "apg-balance-force", "shac-swingup-dt"],
+)
+def test_diverging_physics_ends_with_a_message_and_strict_json(tmp_path, overrides):
+    """dt = 0.1 on swingup, or a 1e30 N force on balance, blows the simulation up: the
+    diverged envs are reset (a non-finite state ends its episode), every update that saw NaN
+    is skipped (counted), nothing non-finite enters a checkpoint, and train.py ends with one
+    line and status 2; summary.json and eval.json are strict JSON with null for what is not
+    finite, and evaluate.py says so with status 2."""
+    run_dir, cache = tmp_path / "run", tmp_path / "cache"
+    common = ("num_envs=64", "total_steps=5120", "log_every=2", "eval_envs=64", "progress=false")
+    trained = _script("train.py", *overrides, *common, f"run_dir={run_dir}", f"cache_dir={cache}")
+    assert trained.returncode == 2, trained.stderr[-2000:]
+    assert "Traceback" not in trained.stderr and "error: training diverged: " in trained.stderr
+    summary = _summary(run_dir)
     assert summary["non_finite_values"] > 0 and summary["final_eval"]["return_mean"] == [None]
-    assert summary["skipped_updates"] == summary["updates"] == 4
-    saved = checkpoint.state_dict(checkpoint.latest(tmp_path / "checkpoints"))
-    for leaf in saved["obs_norm"].values():
-        assert np.all(np.isfinite(leaf))
+    assert summary["skipped_updates"] == summary["updates"] > 0
+    for path in checkpoint.files(run_dir / "checkpoints"):
+        assert _all_finite(checkpoint.state_dict(path)), path.name
+    evaluated = _script("evaluate.py", f"run_dir={run_dir}", f"cache_dir={cache}")
+    assert evaluated.returncode == 2 and "Traceback" not in evaluated.stderr
+    assert "values of the evaluation are not finite" in evaluated.stderr
+    result = json.loads(
+        (run_dir / "eval.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in eval")
+    )
+    assert result["return_mean"] == [None] and result["non_finite_values"] > 0
 
 
 def test_a_run_dir_that_is_a_file_is_refused_in_one_line(tmp_path):
-    """(Through train.py, Hydra makes the directory first and reports the file itself.)"""
+    """By the library, and by train.py and evaluate.py before Hydra would make the
+    directory (agents.training.cli.RunDirCheck)."""
     path = tmp_path / "a_file"
     path.write_text("not a run")
     with pytest.raises(ValueError, match=r"run_dir='.*a_file' is a file; expected a directory"):
         run(_cfg(*TINY), path)
+    for script, run_dir in (
+        ("train.py", path),
+        ("train.py", path / "inside"),
+        ("evaluate.py", path),
+    ):
+        done = _script(script, *TINY if script == "train.py" else (), f"run_dir={run_dir}")
+        assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+        assert f"error: run_dir={str(run_dir)!r}" in done.stderr and "a file" in done.stderr
     assert path.read_text() == "not a run"

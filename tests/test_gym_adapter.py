@@ -344,6 +344,19 @@ def test_vector_seeding(cartpole_vec):
     np.testing.assert_array_equal(mixed[[1, 3]], again[[1, 3]])
 
 
+def test_vector_seeds_of_any_size(cartpole_vec):
+    """Seeds >= 2**32 are accepted, as by Gymnasium's own vector envs: each 32-bit word of
+    the seed counts, and a seed below 2**32 keeps its stream."""
+    big = 2**40 + 7
+    first = _rollout(cartpole_vec, big, 20)
+    np.testing.assert_array_equal(_rollout(cartpole_vec, [big + i for i in range(N)], 20), first)
+    assert not np.array_equal(_rollout(cartpole_vec, 7, 20)[0], first[0])
+    assert not np.array_equal(
+        _rollout(cartpole_vec, 2**32, 20)[0], _rollout(cartpole_vec, 0, 20)[0]
+    )
+    assert _rollout(cartpole_vec, 2**200, 20).shape == first.shape
+
+
 def test_vector_env_i_depends_only_on_its_seed(cartpole_vec):
     # One batch of N against N single-env batches, the same actions: vmap equals a loop.
     batch = _rollout(cartpole_vec, [11, 12, 13, 14], 40)
@@ -450,7 +463,7 @@ def test_vector_works_with_gymnasium_episode_statistics():
     "call, message",
     [
         (lambda e: e.reset(seed=-1), r"seed=-1 is invalid"),
-        (lambda e: e.reset(seed=2**32), r"seed=4294967296 is invalid.*2\*\*32"),
+        (lambda e: e.reset(seed=True), r"seed=True is invalid; expected None or an integer >= 0"),
         (lambda e: e.reset(seed=[1, 2]), r"seed has 2 entries; expected num_envs=4"),
         (lambda e: e.reset(seed=[0, 1, 2, "3"]), r"seed\[3\]='3' is invalid"),
         (lambda e: e.step(np.array([0, 1, 2, 0])), r"action .* not in the action space Multi"),

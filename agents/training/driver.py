@@ -354,7 +354,8 @@ def _train_chunk(chunk, state, c: int, trainer: Trainer, progress: Progress, tra
     tracker.scalars(metrics, steps)
     rate = config.log_every * trainer.steps_per_update / dt
     tracker.scalar_once("perf/env_steps_per_s", rate, progress.env_steps)
-    ret = np.nanmean(metrics.get("train/episode_return", np.array([np.nan])))
+    returns = np.asarray(metrics.get("train/episode_return", np.nan))
+    ret = np.nanmean(returns) if np.isfinite(returns).any() else np.nan
     bar.set_postfix(steps_per_s=f"{rate:.3g}", ret=f"{ret:.4g}")
     bar.update(config.log_every * trainer.steps_per_update)
     return state
@@ -413,19 +414,6 @@ class _Signals:
     def __exit__(self, *exc) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
-
-
-def _strict(value) -> tuple[Any, int]:
-    """(`value` with every non-finite float replaced by None (strict JSON), how many were)."""
-    if isinstance(value, dict):
-        pairs = {k: _strict(v) for k, v in value.items()}
-        return {k: v for k, (v, _) in pairs.items()}, sum(n for _, n in pairs.values())
-    if isinstance(value, list | tuple):
-        pairs = [_strict(v) for v in value]
-        return [v for v, _ in pairs], sum(n for _, n in pairs)
-    if isinstance(value, float) and not math.isfinite(value):
-        return None, 1
-    return value, 0
 
 
 def train(
@@ -517,6 +505,7 @@ def _train(
         stop = config.stop_when_solved and progress.solved_at is not None
         stop = stop or signals.received is not None
         if (config.checkpoint_every and (c + 1) % config.checkpoint_every == 0) or is_last or stop:
+            tracker.flush()  # the events up to this checkpoint are on disk before it is
             progress.checkpoint = checkpoint.save(ckpt_dir, c, state, progress.meta(), lead).name
         if stop:
             break
@@ -531,7 +520,7 @@ def _train(
     summary["updates"] = (progress.last_chunk + 1) * config.log_every
     tracker.close(hparams or {}, progress.final_eval)
     if lead:
-        strict, count = _strict(summary)
+        strict, count = rundir.strict_json(summary)
         strict["non_finite_values"] = count  # written as null
         (run_dir / "summary.json").write_text(json.dumps(strict, indent=2, allow_nan=False))
     return summary

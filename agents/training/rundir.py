@@ -13,6 +13,7 @@ resume may change. Every check here runs before anything in the directory is wri
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import socket
@@ -79,7 +80,8 @@ def check_resume(saved: dict, cfg: dict, run_dir: Path) -> None:
     (config.json) and the resuming `cfg`, but the RESUMABLE ones."""
     old, new = _flat(saved), _flat(cfg)
     changed = sorted(
-        k for k in set(old) | set(new) if k not in RESUMABLE and old.get(k, None) != new.get(k)
+        (k for k in set(old) | set(new) if k not in RESUMABLE and old.get(k) != new.get(k)),
+        key=lambda k: (k not in ("agent.name", "env.name"), k),  # another agent or task first
     )
     if changed:
         shown = ", ".join(f"{k} ({old.get(k)!r} -> {new.get(k)!r})" for k in changed[:4])
@@ -101,18 +103,33 @@ def saved_config(run_dir: Path) -> dict | None:
         raise ValueError(f"{str(path)!r} is not valid JSON ({err})") from None
 
 
-def usable(run_dir: Path) -> None:
-    """Create `run_dir` if needed; ValueError (one line) if it is a file, cannot be created
-    or cannot be written."""
+def usable(run_dir: Path, key: str = "run_dir") -> None:
+    """Create `run_dir` if needed; ValueError (one line, naming `key`) if it or a folder
+    above it is a file, or it cannot be created or written."""
     path = Path(run_dir)
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"run_dir={str(path)!r} is a file; expected a directory (or a new path)")
+    existing = next(p for p in (path, *path.parents) if p.exists())
+    if not existing.is_dir():
+        what = "is a file" if existing == path else f"is inside a file ({str(existing)!r})"
+        raise ValueError(f"{key}={str(path)!r} {what}; expected a directory (or a new path)")
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise ValueError(f"run_dir={str(path)!r} cannot be created: {err.strerror}") from None
+        raise ValueError(f"{key}={str(path)!r} cannot be created: {err.strerror}") from None
     if not os.access(path, os.W_OK | os.X_OK):
-        raise ValueError(f"run_dir={str(path)!r} is not writable")
+        raise ValueError(f"{key}={str(path)!r} is not writable")
+
+
+def strict_json(value) -> tuple[Any, int]:
+    """(`value` with every non-finite float replaced by None (strict JSON), how many were)."""
+    if isinstance(value, dict):
+        pairs = {k: strict_json(v) for k, v in value.items()}
+        return {k: v for k, (v, _) in pairs.items()}, sum(n for _, n in pairs.values())
+    if isinstance(value, list | tuple):
+        pairs = [strict_json(v) for v in value]
+        return [v for v, _ in pairs], sum(n for _, n in pairs)
+    if isinstance(value, float) and not math.isfinite(value):
+        return None, 1
+    return value, 0
 
 
 def _alive(pid: int) -> bool:

@@ -11,7 +11,7 @@ import jax
 import numpy as np
 
 from agents.hparams import from_dict, hp
-from agents.training import checkpoint
+from agents.training import checkpoint, rundir
 from agents.training.config import default_cache_dir, parse_config, use_compilation_cache
 from agents.training.driver import Trainer
 from agents.training.evaluation import balance_cost, lqr_act
@@ -53,7 +53,8 @@ def load_run(run_dir: Path, **changes):
 
 
 def evaluate_run(run_dir: Path | str, **keys) -> dict:
-    """Metrics (lists over seeds) of the run's last checkpoint; for a task that compares
+    """Metrics (lists over seeds) of the run's last checkpoint, strict JSON (a non-finite
+    value is None, and `non_finite_values` counts them); for a task that compares
     with LQR, seed 0's balance cost against LQR's; with `render`, a video of one
     deterministic episode per seed in run_dir/videos/. `keys` are EvaluateConfig's others,
     checked before anything is built."""
@@ -73,7 +74,8 @@ def evaluate_run(run_dir: Path | str, **keys) -> dict:
     if config.render:
         videos = render_videos(trainer, state, keys, run_dir / "videos", config.video_format)
         result["videos"] = videos
-    return result
+    strict, count = rundir.strict_json(result)
+    return {**strict, "non_finite_values": count}
 
 
 def render_videos(trainer: Trainer, state, keys, out_dir: Path, video_format: str) -> list[str]:

@@ -50,8 +50,16 @@ class Tracker:
         if self.writers:
             self.writers[0].add_image(tag, image, int(step), dataformats="HWC")
 
+    def flush(self) -> None:
+        """Write every queued event to disk (before a checkpoint, so that a kill after it
+        loses no event at or before the checkpoint's step)."""
+        for writer in self.writers:
+            writer.flush()
+
     def close(self, hparams: dict, final: dict[str, np.ndarray]):
         for k, writer in enumerate(self.writers):
-            metrics = {f"hparam/{n}": float(np.asarray(v)[k]) for n, v in final.items()}
+            values = {n: float(np.asarray(v)[k]) for n, v in final.items()}
+            # A non-finite final value is left out (the run's non_finite_values tag counts it).
+            metrics = {f"hparam/{n}": v for n, v in values.items() if np.isfinite(v)}
             writer.add_hparams(hparams, metrics, name="hparams")
             writer.close()

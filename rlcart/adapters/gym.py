@@ -353,10 +353,28 @@ class GymEnv(gymnasium.Env):
 def _check_seed(seed: Any, what: str) -> int | None:
     if seed is None:
         return None
-    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-        if 0 <= seed < _SEED_LIMIT:
-            return int(seed)
-    raise ValueError(f"{what}={seed!r} is invalid; expected None or an integer in [0, 2**32)")
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0:
+        return int(seed)  # any size, as Gymnasium's np_random seeding accepts
+    raise ValueError(f"{what}={seed!r} is invalid; expected None or an integer >= 0")
+
+
+def _seed_keys(seeds: list[int]) -> jax.Array:
+    """One PRNG key per non-negative integer seed of any size: key(its low 32 bits), then
+    each further 32-bit word folded in (a seed below 2**32 is simply key(seed))."""
+    words = [
+        [(s >> (32 * j)) & 0xFFFFFFFF for j in range(max(1, -(-s.bit_length() // 32)))]
+        for s in seeds
+    ]
+    width = max(len(w) for w in words)
+    table = np.array([w + [0] * (width - len(w)) for w in words], np.uint32)
+    count = np.array([len(w) for w in words])
+    keys = jax.vmap(jax.random.key)(table[:, 0])
+    for j in range(1, width):
+        folded = jax.vmap(jax.random.fold_in)(keys, table[:, j])
+        keys = jax.random.wrap_key_data(
+            jnp.where((j < count)[:, None], jax.random.key_data(folded), jax.random.key_data(keys))
+        )
+    return keys
 
 
 def _per_env_seeds(seed: int | Sequence[int | None] | None, num_envs: int) -> list[int | None]:
@@ -458,7 +476,7 @@ class GymVectorEnv(VectorEnv):
         if self.state is None:  # never reset: draw seeds for the unseeded envs
             seeds = [int(self.np_random.integers(_SEED_LIMIT)) if s is None else s for s in seeds]
         reseed = np.array([s is not None for s in seeds])
-        keys = jax.vmap(jax.random.key)(np.array([s or 0 for s in seeds], np.uint32))
+        keys = _seed_keys([s or 0 for s in seeds])
         key_data, episodes = jax.random.key_data(keys), jnp.zeros(self.num_envs, jnp.int32)
         if not reseed.all():
             old = self.state

@@ -1,0 +1,110 @@
+"""Run train.py with one fault struck during its Nth checkpoint write (a test helper, run
+as a subprocess by tests/test_faults.py):
+
+    python tests/fault_inject.py POINT N train.py-overrides...
+
+POINT is where the process is killed with SIGKILL inside checkpoint.save: `open` (as the
+temporary file is opened), `write` (half the bytes written), `fsync` (all written, not yet
+flushed to disk), `rename` (before the rename into place), `renamed` (after it, before
+pruning) or `prune` (the same run's oldest checkpoint just removed); or `enospc`: the write
+fails as on a full disk.
+"""
+
+from __future__ import annotations
+
+import builtins
+import errno
+import os
+import pathlib
+import runpy
+import signal
+import sys
+import types
+from pathlib import Path
+
+from agents.training import checkpoint
+
+POINTS = ("open", "write", "fsync", "rename", "renamed", "prune", "enospc")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _kill() -> None:
+    sys.stdout.flush()
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+class _Torn:
+    """A file whose write stops the process half-way (or fails: no space left)."""
+
+    def __init__(self, f, point: str):
+        self._f, self._point = f, point
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._f.close()
+
+    def write(self, data: bytes) -> int:
+        if self._point == "enospc":
+            self._f.write(data[: len(data) // 3])
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        self._f.write(data[: len(data) // 2])
+        self._f.flush()
+        _kill()
+
+    def __getattr__(self, name):
+        return getattr(self._f, name)
+
+
+def main() -> None:
+    point, nth, overrides = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
+    if point not in POINTS:
+        raise SystemExit(f"POINT={point!r}; expected one of {', '.join(POINTS)}")
+    saves = 0
+    real_save, real_open = checkpoint.save, builtins.open
+    real_fsync, real_replace, real_unlink = os.fsync, os.replace, pathlib.Path.unlink
+
+    def save(*args, **kwargs):
+        nonlocal saves
+        saves += 1
+        return real_save(*args, **kwargs)
+
+    def struck() -> bool:
+        return saves == nth
+
+    def open_(file, mode="r", *args, **kwargs):
+        if struck() and str(file).endswith(".tmp") and point == "open":
+            _kill()
+        f = real_open(file, mode, *args, **kwargs)
+        if struck() and str(file).endswith(".tmp") and point in ("write", "enospc"):
+            return _Torn(f, point)
+        return f
+
+    def fsync(fd):
+        if struck() and point == "fsync":
+            _kill()
+        return real_fsync(fd)
+
+    def replace(src, dst):
+        if struck() and point == "rename":
+            _kill()
+        real_replace(src, dst)
+        if struck() and point == "renamed":
+            _kill()
+
+    def unlink(self, missing_ok=False):
+        real_unlink(self, missing_ok=missing_ok)
+        if struck() and point == "prune" and self.suffix == ".msgpack":
+            _kill()
+
+    checkpoint.save = save
+    checkpoint.open = open_  # the module's own name for open: no other file is touched
+    checkpoint.os = types.SimpleNamespace(**{**vars(os), "fsync": fsync, "replace": replace})
+    pathlib.Path.unlink = unlink
+    sys.argv = [str(ROOT / "train.py"), *overrides]
+    runpy.run_path(str(ROOT / "train.py"), run_name="__main__")
+
+
+if __name__ == "__main__":
+    main()
