@@ -8,9 +8,9 @@
 no Python branch; `info["final_obs"]` is the observation the episode ended on. Nothing here
 applies `stop_gradient`: observation, reward and next state are differentiable in the
 action, the state and every physics parameter. A reset is a `jnp.where`, so no gradient
-flows from the new episode into the old one. A step whose next state or observation is
-not finite (the integration diverged) counts as a termination, so the auto-reset
-replaces it.
+flows from the new episode into the old one. A step whose next state is not finite, or
+beyond `DIVERGED_AT` in |x| + |x_dot| + |theta| + |theta_dot| (the integration diverged),
+counts as a termination, so the auto-reset replaces it.
 """
 
 from __future__ import annotations
@@ -26,6 +26,10 @@ from flax import struct
 
 from rlcart.params import EnvParams
 from rlcart.physics import CartPoleState, physics_step
+
+# |x| + |x_dot| + |theta| + |theta_dot| at which a state has diverged: far beyond any
+# cart-pole (metres, m/s, radians, rad/s), where float32 keeps no digit of the angle.
+DIVERGED_AT = 1e8
 
 
 @struct.dataclass
@@ -182,16 +186,18 @@ class Env:
         force = self.force(action, params)
         next_state = physics_step(params, state, force).replace(time=state.time + 1)
         reward = self.task.reward(params, state, force, next_state)
-        # A state or observation that is not finite (the integration diverged: too large a
-        # dt or force) ends its episode, so the auto-reset puts a fresh start in its place
-        # rather than carrying NaN on; that step's reward is left as computed (NaN shows it).
-        diverged = ~(
-            jnp.isfinite(next_state.x)
-            & jnp.isfinite(next_state.x_dot)
-            & jnp.isfinite(next_state.theta)
-            & jnp.isfinite(next_state.theta_dot)
-            & jnp.all(jnp.isfinite(self.observation(next_state)))
+        # A state that is not finite, or so large that no cart-pole reaches it (float32
+        # then carries no digit of the angle), has diverged (too large a dt or force): it
+        # ends its episode, so the auto-reset puts a fresh start in its place rather than
+        # carrying NaN on. One sum, so the check costs nothing in the fused step; that
+        # step's reward is left as computed.
+        size = (
+            jnp.abs(next_state.x)
+            + jnp.abs(next_state.x_dot)
+            + jnp.abs(next_state.theta)
+            + jnp.abs(next_state.theta_dot)
         )
+        diverged = ~(size < DIVERGED_AT)  # NaN compares False: diverged
         terminated = self.task.terminated(params, next_state) | diverged
         truncated = next_state.time >= params.max_steps
         return next_state, reward, terminated, truncated
