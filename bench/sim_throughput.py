@@ -13,8 +13,16 @@ same cheap closed-loop policy, written the way each library's users write it:
 Compile time is measured apart (`jit(...).lower(...).compile()`); each timed run calls the
 compiled function and `block_until_ready`s the final state and the summed rewards it
 returns, so nothing is optimised away. Figures are medians of `--repeats` runs.
-Policies: `lqr` (sign of an LQR feedback, episodes of 500 steps: resets at the time limit)
-and `naive` (push towards the lean, episodes of tens of steps: resets all the time).
+Policies (deterministic, mean episode length in brackets): `lqr` (sign of an LQR feedback:
+500, resets at the time limit), `lean_rate` (theta + 0.3 theta_dot: 500), `naive` (push
+towards the lean: 43), `two_obs` (x_dot + theta: about 10, uneven) and `right` (always push
+right: 9.4).
+
+Reductions (`--reduce`): `acc` keeps per-env accumulators in the scan and sums them once at
+the end; `sum` sums the reward and counts the finished episodes over envs on every step,
+as a training loop's logging does. With `devices="all"` the `sum` rows are written twice:
+as a scan around `VecEnv.step` (each step's sum meets across devices) and with
+`VecEnv.rollout` (the whole loop per device, the per-step sums combined once).
 
     python bench/sim_throughput.py [--sizes 1 64 1024 4096 16384] [--steps 1000]
 """
@@ -23,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import statistics
 import time
 from pathlib import Path
@@ -40,11 +49,20 @@ LQR_K = np.array([-0.91, -2.13, -30.6, -7.84])  # Gymnasium's model, Q = I, R = 
 
 
 def policy(name: str, obs, xp=jnp):
-    """Discrete action [N] from observations [N, 4] (jnp or numpy): four multiply-adds."""
+    """Discrete action [N] from observations [N, 4] (jnp or numpy): a few multiply-adds."""
     if name == "lqr":
         u = sum(-LQR_K[i] * obs[:, i] for i in range(4))
-        return (u > 0).astype(xp.int32)
-    return (obs[:, 2] > 0).astype(xp.int32)
+    elif name == "lean_rate":
+        u = obs[:, 2] + 0.3 * obs[:, 3]
+    elif name == "naive":
+        u = obs[:, 2]
+    elif name == "two_obs":
+        u = obs[:, 1] + obs[:, 2]
+    elif name == "right":
+        return xp.ones(obs.shape[0], xp.int32)
+    else:
+        raise ValueError(f"policy={name!r}; expected lqr, lean_rate, naive, two_obs or right")
+    return (u > 0).astype(xp.int32)
 
 
 def _timed(fn, *args, repeats):
@@ -62,7 +80,7 @@ def _compile(fn, *args):
     return compiled, time.perf_counter() - start
 
 
-def rlcart_vec(num_envs, steps, pol, devices=None):
+def rlcart_vec(num_envs, steps, pol, devices=None, reduce="acc"):
     if devices == "all" and num_envs % CORES:
         devices = None  # a batch smaller than the core count runs on one device
     venv, params = rlcart.make_vec("cartpole_v1", num_envs, devices=devices)
@@ -70,6 +88,9 @@ def rlcart_vec(num_envs, steps, pol, devices=None):
     def run(key):
         key, key_reset = jax.random.split(key)
         obs, state = venv.reset(key_reset, params)
+        if reduce == "rollout":  # the per-step sums per device, combined once
+            _, state, sums = venv.rollout(lambda o: policy(pol, o), obs, state, params, steps)
+            return state, sums["reward"].sum(), sums["episodes"].sum()
 
         def one_step(carry, _):
             key, obs, state, total, episodes = carry
@@ -77,9 +98,17 @@ def rlcart_vec(num_envs, steps, pol, devices=None):
             obs, state, reward, term, trunc, _ = venv.step(
                 key_step, state, policy(pol, obs), params
             )
+            if reduce == "sum":  # over envs, every step
+                return (
+                    key,
+                    obs,
+                    state,
+                    total + reward.sum(),
+                    episodes + (term | trunc).sum(),
+                ), None
             return (key, obs, state, total + reward, episodes + (term | trunc)), None
 
-        zeros = jnp.zeros(num_envs)
+        zeros = jnp.zeros(()) if reduce == "sum" else jnp.zeros(num_envs)
         carry = (key, obs, state, zeros, zeros)
         (_, _, state, total, episodes), _ = jax.lax.scan(one_step, carry, None, length=steps)
         return state, total.sum(), episodes.sum()
@@ -125,15 +154,33 @@ def gymnax_vmap(num_envs, steps, pol):
     return _vmapped(*gymnax.make("CartPole-v1"), num_envs, steps, pol)
 
 
+def kernels_per_step(compiled) -> int:
+    """Kernels (fusions, copies, conditionals) in the largest while-loop body of the
+    optimised HLO: what one step of the rollout runs (a conditional's taken branch adds
+    its own)."""
+    text = compiled.as_text()
+    counts = []
+    for body in set(re.findall(r"body=(%[\w.\-]+)", text)):
+        start = text.find("\n" + body + " ")
+        block = text[start : text.find("\n}", start)]
+        counts.append(sum(block.count(f" {op}(") for op in ("fusion", "copy", "conditional")))
+    return max(counts, default=0)
+
+
 def bench_jax(make_run, num_envs, steps, pol, repeats):
     key = jax.random.key(0)
     compiled, compile_s = _compile(make_run(num_envs, steps, pol), key)
     compiled(key)  # warm-up run, not timed
     seconds, (_, _, episodes) = _timed(compiled, key, repeats=repeats)
-    return {"compile_s": compile_s, "run_s": seconds, "episodes": float(episodes)}
+    return {
+        "compile_s": compile_s,
+        "run_s": seconds,
+        "episodes": float(episodes),
+        "kernels_per_step": kernels_per_step(compiled),
+    }
 
 
-def bench_gymnasium(num_envs, steps, pol, repeats):
+def bench_gymnasium(num_envs, steps, pol, repeats, reduce="acc"):
     import gymnasium
 
     env = gymnasium.make_vec(
@@ -153,16 +200,28 @@ def bench_gymnasium(num_envs, steps, pol, repeats):
     return {"compile_s": 0.0, "run_s": statistics.median(times), "episodes": float(episodes)}
 
 
-def _all_devices(n, s, p):
-    return rlcart_vec(n, s, p, devices="all")
+def _all_devices(reduce):
+    return lambda n, s, p: rlcart_vec(n, s, p, devices="all", reduce=reduce)
+
+
+def _one_device(reduce):
+    return lambda n, s, p: rlcart_vec(n, s, p, reduce=reduce)
 
 
 IMPLS = {
-    "rlcart VecEnv/all": lambda n, s, p, r: bench_jax(_all_devices, n, s, p, r),
-    "rlcart VecEnv": lambda n, s, p, r: bench_jax(rlcart_vec, n, s, p, r),
-    "rlcart vmap(step)": lambda n, s, p, r: bench_jax(rlcart_vmap, n, s, p, r),
-    "gymnax": lambda n, s, p, r: bench_jax(gymnax_vmap, n, s, p, r),
-    "gymnasium": bench_gymnasium,
+    "rlcart VecEnv/all": lambda n, s, p, r, red: bench_jax(_all_devices(red), n, s, p, r),
+    "rlcart rollout/all": lambda n, s, p, r, red: bench_jax(_all_devices("rollout"), n, s, p, r),
+    "rlcart VecEnv": lambda n, s, p, r, red: bench_jax(_one_device(red), n, s, p, r),
+    "rlcart vmap(step)": lambda n, s, p, r, red: bench_jax(rlcart_vmap, n, s, p, r),
+    "gymnax": lambda n, s, p, r, red: bench_jax(gymnax_vmap, n, s, p, r),
+    "gymnasium": lambda n, s, p, r, red: bench_gymnasium(n, s, p, r),
+}
+# Rows each reduction runs: the per-env-accumulator table has every library; the per-step
+# sums compare rlcart's two ways on all devices with one device (and Gymnasium, which sums
+# on the host either way).
+PER_REDUCE = {
+    "acc": ("rlcart VecEnv/all", "rlcart VecEnv", "rlcart vmap(step)", "gymnax", "gymnasium"),
+    "sum": ("rlcart VecEnv/all", "rlcart rollout/all", "rlcart VecEnv", "gymnasium"),
 }
 
 
@@ -171,29 +230,36 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 4096, 16384])
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--policies", nargs="+", default=["lqr", "naive"])
+    parser.add_argument(
+        "--policies", nargs="+", default=["lqr", "lean_rate", "naive", "two_obs", "right"]
+    )
+    parser.add_argument("--reduce", nargs="+", default=["acc", "sum"], choices=list(PER_REDUCE))
     parser.add_argument("--impls", nargs="+", default=list(IMPLS))
     parser.add_argument("--out", default="bench/results/sim_throughput.json")
     args = parser.parse_args()
 
     rows = []
-    for pol in args.policies:
-        for n in args.sizes:
-            for impl in args.impls:
-                result = IMPLS[impl](n, args.steps, pol, args.repeats)
-                result.update(
-                    impl=impl,
-                    policy=pol,
-                    num_envs=n,
-                    steps=args.steps,
-                    msteps_per_s=n * args.steps / result["run_s"] / 1e6,
-                )
-                rows.append(result)
-                print(
-                    f"{pol:6s} {n:6d} {impl:18s} {result['msteps_per_s']:9.2f} M steps/s"
-                    f"  (compile {result['compile_s']:.2f} s)",
-                    flush=True,
-                )
+    for red in args.reduce:
+        for pol in args.policies:
+            for n in args.sizes:
+                for impl in args.impls:
+                    if impl not in PER_REDUCE[red]:
+                        continue
+                    result = IMPLS[impl](n, args.steps, pol, args.repeats, red)
+                    result.update(
+                        impl=impl,
+                        policy=pol,
+                        reduce=red,
+                        num_envs=n,
+                        steps=args.steps,
+                        msteps_per_s=n * args.steps / result["run_s"] / 1e6,
+                    )
+                    rows.append(result)
+                    print(
+                        f"{red:3s} {pol:9s} {n:6d} {impl:18s} {result['msteps_per_s']:9.2f} "
+                        f"M steps/s  (compile {result['compile_s']:.2f} s)",
+                        flush=True,
+                    )
     _print_table(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -211,24 +277,29 @@ def _print_table(rows) -> None:
         f"\nM env-steps/s (median), auto-reset; rlcart = VecEnv over {CORES} CPU cores, "
         "1 dev = one device; ratios against the anchors in the same run"
     )
-    header = (
-        f"{'policy':6s} {'envs':>6s} {'rlcart':>9s} {'1 dev':>9s} {'vmap':>9s} {'gymnax':>9s} "
-        f"{'gymnasium':>9s} {'x gymnasium':>11s} {'x gymnax':>8s} {'ep. len':>7s} "
-        f"{'compile':>7s}"
+    keyed = {(r["reduce"], r["policy"], r["num_envs"], r["impl"]): r for r in rows}
+    fmt = lambda r: f"{r['msteps_per_s']:9.2f}" if r else f"{'-':>9s}"
+    ratio = lambda a, b: f"{a['msteps_per_s'] / b['msteps_per_s']:.1f}x" if a and b else "-"
+    print(
+        f"{'reduce':6s} {'policy':9s} {'envs':>6s} {'rlcart':>9s} {'rollout':>9s} "
+        f"{'1 dev':>9s} {'vmap':>9s} {'gymnax':>9s} {'gymnasium':>9s} {'x gymnasium':>11s} "
+        f"{'all/1dev':>8s} {'ep. len':>7s} {'kernels':>7s}"
     )
-    print(header)
-    keyed = {(r["policy"], r["num_envs"], r["impl"]): r for r in rows}
-    for pol, n in sorted({(r["policy"], r["num_envs"]) for r in rows}):
-        get = lambda impl, pol=pol, n=n: keyed.get((pol, n, impl))
-        ours, one, vm, gx, gy = (get(i) for i in IMPLS)
-        fmt = lambda r: f"{r['msteps_per_s']:9.2f}" if r else f"{'-':>9s}"
-        ratio = lambda a, b: f"{a['msteps_per_s'] / b['msteps_per_s']:.1f}x" if a and b else "-"
-        ep = f"{n * ours['steps'] / max(ours['episodes'], 1):.0f}" if ours else "-"
-        comp = f"{ours['compile_s']:.2f}s" if ours else "-"
+    for red, pol, n in sorted({(r["reduce"], r["policy"], r["num_envs"]) for r in rows}):
+        get = lambda impl, red=red, pol=pol, n=n: keyed.get((red, pol, n, impl))
+        ours, roll, one = get("rlcart VecEnv/all"), get("rlcart rollout/all"), get("rlcart VecEnv")
+        vm, gx, gy = get("rlcart vmap(step)"), get("gymnax"), get("gymnasium")
+        best = roll if red == "sum" and roll else ours
+        ep = f"{n * best['steps'] / max(best['episodes'], 1):.1f}" if best else "-"
         print(
-            f"{pol:6s} {n:6d} {fmt(ours)} {fmt(one)} {fmt(vm)} {fmt(gx)} {fmt(gy)} "
-            f"{ratio(ours, gy):>11s} {ratio(ours, gx):>8s} {ep:>7s} {comp:>7s}"
+            f"{red:6s} {pol:9s} {n:6d} {fmt(ours)} {fmt(roll)} {fmt(one)} {fmt(vm)} {fmt(gx)} "
+            f"{fmt(gy)} {ratio(best, gy):>11s} {ratio(best, one):>8s} {ep:>7s} "
+            f"{one['kernels_per_step'] if one else '-':>7}"
         )
+    print(
+        "kernels: per step of the one-device rollout (fusions, copies, conditionals in the "
+        "loop body). The issue's hand-vectorised C runs about 1,100 M steps/s on one core."
+    )
 
 
 if __name__ == "__main__":

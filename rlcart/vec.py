@@ -8,16 +8,24 @@ refilled are new starts drawn, for every env whose buffer was used, all at once.
 which the buffers suffice pay for no random numbers; with episodes of L steps the refill
 runs about once every L steps.
 
-Env i's k-th start is drawn from `fold_in(fold_in(key, i), k)`, with `key` the key given to
-`reset`: every reset gets its own independent start, and the starts do not depend on when
-the refills happen, on the batch size around env i, or on how many devices share the batch.
+Env i's k-th start is drawn from `fold_in(key_i, k)`, where `key_i` is a start-stream key
+(`rlcart.streams.COUNTER`, a counter-based generator of a few fused integer operations per
+word) made from `fold_in(key, i)` of the key given to `reset`: every reset gets its own
+independent start, and the starts do not depend on when the refills happen, on the batch
+size around env i, or on how many devices share the batch. With threefry a refill cost
+about ten env steps per env, so short, uneven episodes (a refill every few steps) ran at
+half speed; with the counter streams the speed hardly depends on the episode lengths
+(`bench/sim_throughput.py`).
 
 With `devices="all"` (or a count) the batch is split across devices with `shard_map` on a
 one-axis mesh ("envs"); each device steps its own envs with no communication, and whatever
 the caller computes from the sharded results (a mean return, its gradient) is reduced
-across devices by XLA inside the same jit. "all" means every device of every process once
-`jax.distributed.initialize` has run. On a CPU, call `rlcart.use_cpu_cores()` before JAX
-starts to get one device per core.
+across devices by XLA inside the same jit. A sum over envs taken on every step of a
+`lax.scan` around `step` (a summed reward, a count of finished episodes) makes the devices
+meet on every step, which costs more than the step; `rollout` runs the whole loop on each
+device and combines such per-step sums once, at the end. "all" means every device of
+every process once `jax.distributed.initialize` has run. On a CPU, call
+`rlcart.use_cpu_cores()` before JAX starts to get one device per core.
 
 Parameters may be shared (scalar leaves) or per env (leaves with a leading [N] axis, e.g.
 from `rlcart.randomize`).
@@ -37,6 +45,7 @@ from jax.sharding import Mesh, PartitionSpec
 from rlcart.env import Env, EnvState, _select
 from rlcart.params import EnvParams
 from rlcart.physics import CartPoleState
+from rlcart.streams import COUNTER
 from rlcart.tasks import make
 
 _AXIS = "envs"
@@ -46,7 +55,7 @@ _AXIS = "envs"
 class VecState:
     """The state of N envs. `env` fields are [N]. `start` [N] holds each env's next start
     (its start number `starts_drawn - 1`), unused while `start_used` [N] is False;
-    `env_keys` [N] are the per-env keys the starts are drawn from."""
+    `env_keys` [N] are the per-env start-stream keys (`rlcart.streams.COUNTER`)."""
 
     env: EnvState
     start: CartPoleState
@@ -194,9 +203,13 @@ class VecEnv:
 
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, VecState]:
         """(obs [N, obs_size], state) for N fresh episodes; later resets also draw from
-        `key` (env i's k-th start from fold_in(fold_in(key, i), k))."""
+        `key` (env i's k-th start from fold_in(key_i, k), key_i the COUNTER key made from
+        fold_in(key, i))."""
         self.env.check_params(params, (self.num_envs,))
-        env_keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, jnp.arange(self.num_envs))
+        words = jax.vmap(lambda i: jax.random.key_data(jax.random.fold_in(key, i)))(
+            jnp.arange(self.num_envs)
+        )
+        env_keys = jax.random.wrap_key_data(words.reshape(self.num_envs, -1)[:, :2], impl=COUNTER)
         spec = PartitionSpec(_AXIS)
         reset = self._sharded(self._local_reset, (spec, self._params_spec(params)), spec)
         return reset(env_keys, params)
@@ -211,6 +224,38 @@ class VecEnv:
         spec = PartitionSpec(_AXIS)
         step = self._sharded(self._local_step, (spec, spec, self._params_spec(params)), spec)
         return step(state, action, params)
+
+    def rollout(self, policy, obs, state: VecState, params: EnvParams, steps: int):
+        """`steps` auto-resetting steps of `policy` (obs [n, obs_size] -> actions [n], env
+        by env: it sees one device's slice of the batch) from (obs, state), the whole
+        `lax.scan` inside one `shard_map`, so the devices meet once, after the loop.
+
+        Returns (obs, state, sums) with `sums["reward"]` [steps] the reward summed over all
+        N envs at each step and `sums["episodes"]` [steps] the episodes that ended (terminated
+        or truncated) at each step: each device sums its envs, and the per-device sums are
+        added once at the end. A scan around `step` that sums over envs every step gives
+        the same numbers (to float rounding) but costs a cross-device reduction per step."""
+        self.env.check_params(params, (self.num_envs,))
+        many = self.device_count > 1
+
+        def local(obs, state, params):
+            def body(carry, _):
+                obs, state = carry
+                obs, state, reward, term, trunc, _ = self._local_step(state, policy(obs), params)
+                return (obs, state), (reward.sum(), (term | trunc).sum())
+
+            (obs, state), (reward, episodes) = jax.lax.scan(body, (obs, state), None, steps)
+            if many:  # one reduction of [steps] sums, after the loop
+                reward, episodes = jax.lax.psum((reward, episodes), _AXIS)
+            return obs, state, {"reward": reward, "episodes": episodes}
+
+        spec = PartitionSpec(_AXIS)
+        run = self._sharded(
+            local,
+            (spec, spec, self._params_spec(params)),
+            (spec, spec, {"reward": PartitionSpec(), "episodes": PartitionSpec()}),
+        )
+        return run(obs, state, params)
 
     def transition(self, state: EnvState, action: jax.Array, params: EnvParams):
         """N steps with no reset: (next_state, reward, terminated, truncated), each [N]."""

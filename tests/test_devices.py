@@ -110,8 +110,10 @@ TRAIN_SCRIPT = textwrap.dedent(
             for k, v in ref["final_eval"].items():
                 # A std is a difference of two large sums: swing-up's returns (about -1900,
                 # std 360) make it 25x more sensitive to the order of the sums than the mean
-                # (measured 3.5e-5 relative on 4 devices).
-                rtol = 1e-4 if k == "return_std" else 1e-5
+                # (measured 3.5e-5 relative on 4 devices). SHAC's swing-up mean moved by
+                # 1.3e-5 relative, and its std 1.3e-4, once the start streams changed (the
+                # same order-of-sums effect on other starts): 3e-5 and 3e-4.
+                rtol = 3e-4 if k == "return_std" else 3e-5
                 np.testing.assert_allclose(v, summary["final_eval"][k], rtol=rtol, err_msg=k)
         print(name, "ok")
     try:

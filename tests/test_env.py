@@ -271,3 +271,36 @@ def test_policy_rollout_gradient_matches_finite_differences(x64):
         rtol=1e-6,
         eps=1e-6,
     )
+
+
+def test_start_streams_are_uniform_and_independent():
+    """rlcart.streams.COUNTER, the VecEnv's start generator: 4,096 envs x 16 episodes x 4
+    coordinates of U(0, 1) have the right moments and histogram, no correlation between
+    coordinates, episodes or neighbouring envs, and a batched draw equals a looped one."""
+    from rlcart.streams import COUNTER
+
+    words = jax.random.bits(jax.random.key(0), (4096, 2), jnp.uint32)
+    keys = jax.random.wrap_key_data(words, impl=COUNTER)
+
+    def starts(key):
+        return jax.vmap(lambda k: jax.random.uniform(jax.random.fold_in(key, k), (4,)))(
+            jnp.arange(16)
+        )
+
+    u = np.asarray(jax.jit(jax.vmap(starts))(keys))  # [env, episode, coordinate]
+    flat = u.reshape(-1, 4)
+    np.testing.assert_allclose(flat.mean(0), 0.5, atol=0.005)
+    np.testing.assert_allclose(flat.var(0), 1 / 12, rtol=0.02)
+    counts = np.stack([np.histogram(flat[:, j], bins=16, range=(0, 1))[0] for j in range(4)])
+    expected = len(flat) / 16
+    chi2 = ((counts - expected) ** 2 / expected).sum(1)
+    assert np.all(chi2 < 40), chi2  # 15 degrees of freedom: P(chi2 > 40) ~ 5e-4
+    pairs = {
+        "coordinates": (flat[:, 0], flat[:, 1]),
+        "episodes": (u[:, :-1, 0].ravel(), u[:, 1:, 0].ravel()),
+        "envs": (u[:-1, :, 2].ravel(), u[1:, :, 2].ravel()),
+    }
+    for name, (a, b) in pairs.items():
+        assert abs(np.corrcoef(a, b)[0, 1]) < 0.01, name
+    assert len(np.unique(flat, axis=0)) == len(flat)
+    np.testing.assert_array_equal(np.asarray(starts(keys[7])), u[7])
