@@ -52,8 +52,12 @@ def test_sysid_example():
 def test_robustness_example(tmp_path):
     out = _run("robustness", "--out", str(tmp_path / "grid.png"))
     nominal, randomised = out["nominal"], out["randomised"]
-    assert randomised["min_success"] > nominal["min_success"] + 0.2
-    assert randomised["mean_success"] > nominal["mean_success"]
+    # Trained over the grid's range, the policy holds across all of it. How far the
+    # nominal policy generalises depends on its seed (the small run's worst cell,
+    # measured: 1.0, 0.98 and 0.59 for seeds 0, 1, 2), so it is only bounded above.
+    assert randomised["min_success"] > 0.95
+    assert randomised["min_success"] >= nominal["min_success"]
+    assert randomised["mean_success"] >= nominal["mean_success"]
     assert (tmp_path / "grid_randomised.png").is_file() and (
         tmp_path / "grid_nominal.png"
     ).is_file()

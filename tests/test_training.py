@@ -66,13 +66,14 @@ def _untrained_eval(*overrides):
 
 
 def test_apg_learns_balance(apg_run):
-    """The untrained policy's evaluation episodes last about 230 steps (measured); 40 APG
-    updates on 256 envs (1 M env steps) bring them to about 500 (measured 497.6)."""
+    """The untrained policy's evaluation episodes last about 230-300 steps (measured 230
+    with threefry starts, 303 with the counter streams); 40 APG updates on 256 envs (1 M
+    env steps) bring them to about 500 (measured 497.6)."""
     run_dir, summary = apg_run
     baseline = _untrained_eval(*APG_SMALL)
     final = summary["final_eval"]
     assert summary["env_steps"] == 1_024_000
-    assert baseline["length_mean"][0] < 300, baseline
+    assert baseline["length_mean"][0] < 350, baseline
     assert final["length_mean"][0] > 450 and final["success"][0] > 0.5, final
     assert json.loads((run_dir / "summary.json").read_text())["env_steps"] == 1_024_000
 
