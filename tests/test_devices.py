@@ -31,6 +31,13 @@ SCRIPT = textwrap.dedent(
         obs, reward, done = run(jax.random.key(0))
         assert int(done.sum()) > 300  # episodes of ~43 steps: about 450 resets
         results[devices] = np.asarray(obs)
+        # rollout: the same loop per device, its per-step sums over envs combined once.
+        obs0, state0 = venv.reset(jax.random.key(0), batch)
+        policy = lambda o: (o[:, 2] > 0).astype(jnp.int32)
+        last, _, sums = jax.jit(lambda o, s: venv.rollout(policy, o, s, batch, 300))(obs0, state0)
+        np.testing.assert_array_equal(np.asarray(last), np.asarray(obs[-1]), err_msg=str(devices))
+        np.testing.assert_array_equal(np.asarray(sums["episodes"]), np.asarray(done.sum(1)))
+        np.testing.assert_allclose(np.asarray(sums["reward"]), np.asarray(reward.sum(1)))
     for devices, obs in results.items():
         np.testing.assert_array_equal(obs, results[None], err_msg=str(devices))
     # The sharded step's gradients (through shard_map, across resets) against float64
