@@ -291,7 +291,10 @@ def test_reset_options_are_rejected():
 
 @pytest.fixture(scope="module")
 def cartpole_vec():
-    return gymnasium.make_vec("rlcart/CartPole-v1", num_envs=N)
+    """SAME_STEP (the functional env's own mode): the tests of its info format use it."""
+    return gymnasium.make_vec(
+        "rlcart/CartPole-v1", num_envs=N, autoreset_mode=AutoresetMode.SAME_STEP
+    )
 
 
 def _rollout(envs, seed, steps: int, actions_seed: int = 0):
@@ -360,7 +363,7 @@ def test_vector_seeds_of_any_size(cartpole_vec):
 def test_vector_env_i_depends_only_on_its_seed(cartpole_vec):
     # One batch of N against N single-env batches, the same actions: vmap equals a loop.
     batch = _rollout(cartpole_vec, [11, 12, 13, 14], 40)
-    single = gymnasium.make_vec("rlcart/CartPole-v1", num_envs=1)
+    single = gymnasium.make_vec("rlcart/CartPole-v1", num_envs=1, autoreset_mode="SameStep")
     rng = np.random.default_rng(0)
     actions = rng.integers(0, 2, (40, N))
     for i, seed in enumerate([11, 12, 13, 14]):
@@ -423,7 +426,9 @@ def test_vector_same_step_autoreset(cartpole_vec):
 def test_vector_info_format_is_sync_vector_envs():
     """Truncation with both: rlcart's vector env and Gymnasium's SyncVectorEnv over
     CartPole-v1 in SAME_STEP mode give the same infos, structure and types."""
-    ours = gymnasium.make_vec("rlcart/CartPole-v1", num_envs=2, max_episode_steps=3)
+    ours = gymnasium.make_vec(
+        "rlcart/CartPole-v1", num_envs=2, max_episode_steps=3, autoreset_mode="SameStep"
+    )
     assert ours.unwrapped.params.max_steps == 3  # Gymnasium's name for max_steps
     sync = gymnasium.make_vec(
         "CartPole-v1",
@@ -449,7 +454,9 @@ def test_vector_info_format_is_sync_vector_envs():
 )
 def test_vector_works_with_gymnasium_episode_statistics():
     envs = gymnasium.wrappers.vector.RecordEpisodeStatistics(
-        gymnasium.make_vec("rlcart/CartPole-v1", num_envs=2, max_steps=5)
+        gymnasium.make_vec(
+            "rlcart/CartPole-v1", num_envs=2, max_steps=5, autoreset_mode=AutoresetMode.SAME_STEP
+        )
     )
     envs.reset(seed=0)
     for t in range(1, 11):
@@ -457,6 +464,118 @@ def test_vector_works_with_gymnasium_episode_statistics():
         assert trunc.all() == (t % 5 == 0)
     np.testing.assert_array_equal(info["episode"]["l"], [5, 5])  # SAME_STEP counted right
     np.testing.assert_array_equal(info["episode"]["r"], [5.0, 5.0])
+
+
+def test_vector_default_is_next_step_as_gymnasiums_cartpole():
+    """NEXT_STEP, Gymnasium's default: a step that ends an episode returns its last
+    observation; the next one ignores the action and returns the new episode's first
+    observation with reward 0 and both flags False. Same physics and same start as
+    Gymnasium's CartPoleVectorEnv (its state set to ours): the same steps, step for step."""
+    ours = gymnasium.make_vec("rlcart/CartPole-v1", num_envs=N)
+    theirs = gymnasium.make_vec("CartPole-v1", num_envs=N, vectorization_mode="vector_entry_point")
+    assert ours.metadata["autoreset_mode"] == theirs.metadata["autoreset_mode"]
+    assert ours.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    obs, _ = ours.reset(seed=0)
+    theirs.reset(seed=0)
+    theirs.unwrapped.state = obs.T.astype(np.float64)
+    ended, restarts = np.zeros(N, bool), 0
+    for _ in range(25):
+        a = ours.step(np.ones(N, int))
+        b = theirs.step(np.ones(N, int))
+        assert a[4] == {}
+        restarted = ended
+        np.testing.assert_array_equal(a[1], b[1])  # rewards: 0 on the restart step
+        np.testing.assert_array_equal(a[2], b[2])
+        np.testing.assert_array_equal(a[3], b[3])
+        same = ~restarted & ~np.any(restarted)  # the starts differ after a restart
+        np.testing.assert_allclose(a[0][same], b[0][same], rtol=1e-4, atol=1e-5)
+        if restarted.any():
+            assert np.all(a[1][restarted] == 0) and np.all(np.abs(a[0][restarted]) <= 0.05)
+            assert np.all(ours.unwrapped.state.time[restarted] == 0)
+            restarts += 1
+            break
+        ended = a[2] | a[3]
+    assert restarts == 1
+
+
+def test_vector_disabled_autoreset_and_reset_mask():
+    envs = gymnasium.make_vec("rlcart/CartPole-v1", num_envs=N, autoreset_mode="Disabled")
+    envs.reset(seed=0)
+    for _ in range(15):
+        obs, *_, term, trunc, info = envs.step(np.ones(N, int))
+    assert term.all() and info == {}  # fallen, and nothing restarted them
+    mask = np.array([True, False, True, False])
+    new, _ = envs.reset(options={"reset_mask": mask})
+    np.testing.assert_array_equal(new[~mask], obs[~mask])
+    assert np.all(np.abs(new[mask]) <= 0.05)
+    np.testing.assert_array_equal(envs.unwrapped.state.time, [0, 15, 0, 15])
+    with pytest.raises(ValueError, match=r"reset_mask'\] has shape \(2,\)"):
+        envs.reset(options={"reset_mask": np.array([True, False])})
+    with pytest.raises(ValueError, match=r"autoreset_mode='later' is invalid.*'NextStep'"):
+        gymnasium.make_vec("rlcart/CartPole-v1", num_envs=2, autoreset_mode="later")
+
+
+def _run_wrapped(envs, steps: int, action):
+    envs.reset(seed=0)
+    out = [envs.step(action) for _ in range(steps)]
+    return envs, out
+
+
+@pytest.mark.parametrize(
+    "wrapper",
+    [
+        gymnasium.wrappers.vector.RecordEpisodeStatistics,
+        gymnasium.wrappers.vector.NormalizeObservation,
+        gymnasium.wrappers.vector.NormalizeReward,
+    ],
+    ids=lambda w: w.__name__,
+)
+def test_vector_wrappers_as_on_gymnasiums_cartpole(wrapper):
+    """Gymnasium's vector wrappers take make_vec's default env, and give what they give on
+    Gymnasium's CartPole under the same policy (episodes of ~10 steps, so NEXT_STEP's
+    restarts are exercised): the same output types, episode statistics and running
+    normalisation (starts differ, so statistically)."""
+    right = np.ones(16, int)
+    ours, a = _run_wrapped(
+        wrapper(gymnasium.make_vec("rlcart/CartPole-v1", num_envs=16)), 300, right
+    )
+    theirs, b = _run_wrapped(
+        wrapper(
+            gymnasium.make_vec("CartPole-v1", num_envs=16, vectorization_mode="vector_entry_point")
+        ),
+        300,
+        right,
+    )
+    for x, y in zip(a[-1][:4], b[-1][:4], strict=True):
+        assert (x.shape, x.dtype) == (y.shape, y.dtype)
+    if wrapper is gymnasium.wrappers.vector.RecordEpisodeStatistics:
+        ours_l = np.concatenate([o[4]["episode"]["l"][o[4]["_episode"]] for o in a if o[4]])
+        theirs_l = np.concatenate([o[4]["episode"]["l"][o[4]["_episode"]] for o in b if o[4]])
+        assert abs(len(ours_l) - len(theirs_l)) < 0.05 * len(theirs_l)
+        assert abs(ours_l.mean() - theirs_l.mean()) < 0.5  # about 9.4 steps
+    elif wrapper is gymnasium.wrappers.vector.NormalizeObservation:
+        np.testing.assert_allclose(ours.obs_rms.mean, theirs.obs_rms.mean, atol=0.05)
+        np.testing.assert_allclose(ours.obs_rms.var, theirs.obs_rms.var, rtol=0.1)
+    else:
+        np.testing.assert_allclose(ours.return_rms.var, theirs.return_rms.var, rtol=0.1)
+
+
+def test_vector_action_wrappers_on_a_continuous_task():
+    """ClipAction and RescaleAction on Balance-v0's Box(-1, 1) action: 1.5 is clipped to 1,
+    and RescaleAction(-2, 2)'s 2 is the env's 1 (the same next state)."""
+    make = lambda: gymnasium.make_vec("rlcart/Balance-v0", num_envs=4)
+    full = np.ones((4, 1), np.float32)
+    runs = {
+        "plain": (make(), full),
+        "clip": (gymnasium.wrappers.vector.ClipAction(make()), 1.5 * full),
+        "rescale": (gymnasium.wrappers.vector.RescaleAction(make(), -2.0, 2.0), 2 * full),
+    }
+    obs = {}
+    for name, (envs, action) in runs.items():
+        envs.reset(seed=0)
+        obs[name] = envs.step(action)[0]
+    np.testing.assert_array_equal(obs["clip"], obs["plain"])
+    np.testing.assert_allclose(obs["rescale"], obs["plain"], rtol=1e-6)
 
 
 @pytest.mark.parametrize(

@@ -22,8 +22,9 @@ CartPole's start distribution) draw it on the host exactly as `CartPoleEnv.reset
 round-off with x64 enabled; float32 by default). Other tasks draw a JAX key from
 `np_random` and use the task's sampler. Observation spaces are bounded by `Task.obs_high`.
 
-`GymVectorEnv` steps all N envs with one jitted, vmapped `Env.step`, which auto-resets in
-the same step (`AutoresetMode.SAME_STEP`, see the class).
+`GymVectorEnv` steps all N envs with one jitted, vmapped step, autoresetting in any of
+Gymnasium's modes (`NEXT_STEP` by default, as Gymnasium's own vector envs; `SAME_STEP`,
+the functional env's own; `DISABLED`; see the class).
 
 Episodes end as Gymnasium defines: `terminated` when the task's termination holds,
 `truncated` when `params.max_steps` steps have been taken (500 for CartPole-v1, the step
@@ -158,6 +159,11 @@ class _VecFns(NamedTuple):
     reset: Callable  # (key_data [N, ...], episodes [N], values) -> (obs [N, obs], _VecState)
     # (state, actions, values) -> (state, [N, obs, final obs, reward, term, trunc, force])
     step: Callable
+    # (state, actions, values, restart [N] bool) -> the same: NEXT_STEP autoreset, where the
+    # envs in `restart` start their next episode instead of stepping (reward 0, not done)
+    # and the others step with no reset (DISABLED: restart all False).
+    step_next: Callable
+    observe: Callable  # (x [N, 4], time [N]) -> obs [N, obs]
 
 
 _CACHE: dict[tuple, tuple[Task, NamedTuple]] = {}
@@ -238,7 +244,29 @@ def _vec_fns(env: Env, treedef: Any) -> _VecFns:
         done = out[:, -3] + out[:, -2] > 0
         return state.replace(x=x, time=time, episodes=state.episodes + done), out
 
-    return _VecFns(jax.jit(reset), jax.jit(step))
+    def step_next(state, actions, values, restart):
+        def one(key, x, time, action, values, restart):
+            params = _unflatten_params(values, treedef)
+            s, reward, term, trunc = env.transition(_env_state(x, time), action, params)
+            new_obs, new = env.reset(key, params)
+            s = jax.tree.map(lambda a, b: jnp.where(restart, a, b), new, s)
+            obs = jnp.where(restart, new_obs, env.observation(s))
+            force = jnp.where(restart, 0.0, env.force(action, params))
+            rest = jnp.stack([reward, term, trunc, force]) * ~restart
+            return state_vector(s), s.time, jnp.concatenate([obs, obs, rest.astype(obs.dtype)])
+
+        keys = jax.random.wrap_key_data(state.key_data)
+        reset_keys = jax.vmap(jax.random.fold_in)(keys, state.episodes + 1)
+        axes = (0, 0, 0, 0, params_axis(values), 0)
+        x, time, out = jax.vmap(one, in_axes=axes)(
+            reset_keys, state.x, state.time, actions, values, restart
+        )
+        return state.replace(x=x, time=time, episodes=state.episodes + restart), out
+
+    def observe(x, time):
+        return jax.vmap(lambda x, t: env.observation(_env_state(x, t)))(x, time)
+
+    return _VecFns(jax.jit(reset), jax.jit(step), jax.jit(step_next), jax.jit(observe))
 
 
 def _render(params: EnvParams, state: EnvState, force) -> np.ndarray:
@@ -406,13 +434,18 @@ class GymVectorEnv(VectorEnv):
     """`num_envs` copies of an rlcart task as a `gymnasium.vector.VectorEnv`, all stepped by
     one jitted, vmapped `Env.step`.
 
-    Autoreset: `AutoresetMode.SAME_STEP`, the functional env's own. An env that terminates
-    or truncates is reset within the same `step`: the returned observation is its new
-    episode's first; reward, terminated and truncated are the finished episode's last. As in
+    Autoreset (`autoreset_mode=`, as `gymnasium.make_vec` passes it; an `AutoresetMode` or
+    its value): `NEXT_STEP` by default, as Gymnasium's own vector envs. An env that
+    terminates or truncates returns that step's observation, reward and flags; on the next
+    `step` its action is ignored and it starts a new episode, returning the new first
+    observation with reward 0 and both flags False; `infos` is {}. `SAME_STEP` (the
+    functional env's own) resets within the same `step`: the returned observation is the
+    new episode's first, reward and flags the finished episode's last, and, as in
     Gymnasium's SyncVectorEnv in SAME_STEP mode, `infos` then holds "final_obs" (object
     array [N]: the [obs_size] float32 observation the episode ended on, None for envs that
-    did not finish), "_final_obs" (bool [N] mask), "final_info" ({}) and "_final_info";
-    on a step where no env finished, `infos` is {}.
+    did not finish), "_final_obs" (bool [N] mask), "final_info" ({}) and "_final_info" ({}
+    on a step where no env finished). `DISABLED` never resets in `step`: call
+    `reset(options={"reset_mask": mask})` for the envs that ended (others keep going).
 
     Seeding: `reset(seed=s)` seeds env i with s + i (as SyncVectorEnv does);
     `reset(seed=[s_0, ..., s_{N-1}])` seeds each env, None leaving that env unseeded.
@@ -434,7 +467,7 @@ class GymVectorEnv(VectorEnv):
     metadata = {
         "render_modes": list(RENDER_MODES),
         "render_fps": 50,
-        "autoreset_mode": AutoresetMode.SAME_STEP,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
 
     def __init__(
@@ -444,12 +477,21 @@ class GymVectorEnv(VectorEnv):
         render_mode: str | None = None,
         params: EnvParams | None = None,
         max_episode_steps: int | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         **overrides,
     ):
         """As `GymEnv`; `max_episode_steps` (the name Gymnasium's vector envs take) is an
-        alias of the `max_steps` override."""
+        alias of the `max_steps` override; `autoreset_mode` as the class says."""
         if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r} is invalid; expected an integer >= 1")
+        modes = {m.value: m for m in AutoresetMode}
+        mode = autoreset_mode.value if isinstance(autoreset_mode, AutoresetMode) else autoreset_mode
+        if mode not in modes:
+            raise ValueError(
+                f"autoreset_mode={autoreset_mode!r} is invalid; expected an AutoresetMode or "
+                f"one of {', '.join(repr(m) for m in modes)}"
+            )
+        self.autoreset_mode = modes[mode]
         _check_render_mode(render_mode)
         if max_episode_steps is not None:
             overrides["max_steps"] = max_episode_steps
@@ -461,7 +503,11 @@ class GymVectorEnv(VectorEnv):
             )
         self.num_envs = num_envs
         self.render_mode = render_mode
-        self.metadata = {**type(self).metadata, "render_fps": 1.0 / float(np.max(self.params.dt))}
+        self.metadata = {
+            **type(self).metadata,
+            "render_fps": 1.0 / float(np.max(self.params.dt)),
+            "autoreset_mode": self.autoreset_mode,
+        }
         self.single_observation_space = observation_space(self.env.task, self.params)
         self.single_action_space = action_space(self.env.task)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -469,6 +515,7 @@ class GymVectorEnv(VectorEnv):
         self._fns = _cached(_vec_fns, self.env, treedef)
         self.state: _VecState | None = None
         self._force = np.zeros(num_envs)
+        self._ended = np.zeros(num_envs, bool)  # envs whose episode ended on the last step
 
     def _streams(self, seeds: list[int | None]) -> tuple[jax.Array, jax.Array]:
         """(key data [N, ...], episode numbers [N]) for the episodes a reset starts: seeded
@@ -490,26 +537,59 @@ class GymVectorEnv(VectorEnv):
         seed: int | Sequence[int | None] | None = None,
         options: dict | None = None,
     ) -> tuple[np.ndarray, dict]:
-        """(obs [N, obs_size] float32, {}) of N new episodes; see the class for `seed`."""
+        """(obs [N, obs_size] float32, {}) of N new episodes; see the class for `seed`.
+        `options={"reset_mask": mask}` (bool [N]) resets only the envs in `mask` (their
+        next episode, or their seeded one); the others keep their state and observation."""
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
         _check_no_options(options)
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
+                raise ValueError(
+                    f"options['reset_mask'] has shape {mask.shape} and dtype {mask.dtype}; "
+                    f"expected bool [{self.num_envs}]"
+                )
+            if self.state is None:
+                raise gymnasium.error.ResetNeeded("call reset() before a reset with reset_mask")
         seeds = _per_env_seeds(seed, self.num_envs)
         if isinstance(seed, (int, np.integer)):
             super().reset(seed=int(seed))
+        old = self.state
         obs, self.state = self._fns.reset(*self._streams(seeds), self._values)
-        self._force = np.zeros(self.num_envs)
+        if mask is not None:  # the others keep going
+            keep = ~mask
+            self.state = jax.tree.map(
+                lambda new, prev: jnp.where(keep.reshape(-1, *[1] * (new.ndim - 1)), prev, new),
+                self.state,
+                old,
+            )
+            obs = np.where(keep[:, None], np.asarray(self._fns.observe(old.x, old.time)), obs)
+            self._force = np.where(keep, self._force, 0.0)
+            self._ended = self._ended & keep
+        else:
+            self._force = np.zeros(self.num_envs)
+            self._ended = np.zeros(self.num_envs, bool)
         return np.array(obs, np.float32), {}
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """(obs [N, obs_size] float32, rewards [N] float32, terminations [N] bool,
-        truncations [N] bool, infos) with same-step autoreset (see the class)."""
+        truncations [N] bool, infos), autoresetting as `autoreset_mode` says (the class)."""
         if self.state is None:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
         actions = as_action(self.action_space, actions)
-        self.state, out = self._fns.step(self.state, actions, self._values)
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            self.state, out = self._fns.step(self.state, actions, self._values)
+        else:  # NEXT_STEP restarts the envs that ended last step; DISABLED none
+            restart = self._ended if self.autoreset_mode == AutoresetMode.NEXT_STEP else None
+            restart = np.zeros(self.num_envs, bool) if restart is None else restart
+            self.state, out = self._fns.step_next(self.state, actions, self._values, restart)
         out, n = np.asarray(out), self.env.obs_size
         term, trunc = out[:, 2 * n + 1] > 0, out[:, 2 * n + 2] > 0
         self._force = out[:, 2 * n + 3].copy()
-        infos = _final_infos(term | trunc, out[:, n : 2 * n])
+        self._ended = term | trunc
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        infos = _final_infos(term | trunc, out[:, n : 2 * n]) if same_step else {}
         return out[:, :n].astype(np.float32), out[:, 2 * n].astype(np.float32), term, trunc, infos
 
     def render(self) -> tuple[np.ndarray, ...] | None:
