@@ -1,9 +1,12 @@
-"""What a benchmark ran on, for its JSON: platform, CPU model, core count, JAX backend."""
+"""What a benchmark ran on, for its JSON: platform, CPU model, core count, JAX backend and
+the versions of the packages it compares (Gymnasium and gymnax included, so that a row's
+anchor version is on record)."""
 
 from __future__ import annotations
 
 import os
 import platform
+from importlib import metadata
 from pathlib import Path
 
 import jax
@@ -19,6 +22,20 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+PACKAGES = ("jax", "jaxlib", "flax", "optax", "numpy", "gymnasium", "gymnax", "brax")
+
+
+def versions() -> dict[str, str | None]:
+    """Installed version of each of PACKAGES (None where it is not installed)."""
+    found = {}
+    for name in PACKAGES:
+        try:
+            found[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            found[name] = None
+    return found
+
+
 def machine(**extra) -> dict:
     """The machine's description, with `extra` entries added."""
     return {
@@ -28,5 +45,6 @@ def machine(**extra) -> dict:
         "jax": jax.__version__,
         "backend": jax.default_backend(),
         "devices": [str(d) for d in jax.devices()],
+        "versions": versions(),
         **extra,
     }
