@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from rlcart import spaces
 from rlcart.params import EnvParams
 from rlcart.physics import CartPoleState, physics_step
 
@@ -133,6 +134,26 @@ class Env:
     @property
     def obs_size(self) -> int:
         return self.task.obs_size
+
+    # --- gymnax's interface (PureJaxRL-style code runs on an Env unchanged) -------------
+
+    @property
+    def default_params(self) -> EnvParams:
+        """The task's default parameters (gymnax's `env.default_params`)."""
+        return self.task.default_params
+
+    def action_space(self, params: EnvParams | None = None):
+        """gymnax-style: Discrete(num_actions) (`.n`), or Box(-1, 1, (1,)) for a
+        continuous task; `.sample(key)`, `.contains(x)` (`rlcart.spaces`: gymnax's own
+        classes where gymnax is installed)."""
+        del params
+        return spaces.action_space(self.task)
+
+    def observation_space(self, params: EnvParams | None = None):
+        """gymnax-style Box [obs_size] float32, bounded by the task's `obs_high`."""
+        return spaces.observation_space(
+            self.task, self.default_params if params is None else params
+        )
 
     def check_action(self, action, batch_shape: tuple[int, ...] = ()) -> None:
         """Raise ValueError (at trace time, on the host) if `action` has the wrong shape.

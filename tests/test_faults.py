@@ -248,6 +248,8 @@ def test_a_second_writer_stops_and_a_stale_lock_is_taken_over(tmp_path, capsys):
     run(_cfg(*TINY), run_dir)
     assert "is gone" in capsys.readouterr().err
     assert not (run_dir / rundir.LOCK).exists()  # released at the end
+    evaluated = _script("evaluate.py", f"run_dir={run_dir}")
+    assert evaluated.returncode == 0, evaluated.stderr[-2000:]
 
 
 def test_resume_refuses_a_changed_config_and_allows_watching_keys(tmp_path, struck_reference):

@@ -49,6 +49,7 @@ from gymnasium.vector.utils import batch_space
 from rlcart.env import Env, EnvState, Task
 from rlcart.params import EnvParams
 from rlcart.physics import state_vector
+from rlcart.spaces import observation_high
 from rlcart.tasks import get_task, make
 
 ENV_IDS: dict[str, str] = {
@@ -88,8 +89,7 @@ def register_gymnasium_envs() -> tuple[str, ...]:
 def observation_space(task: Task, params: EnvParams) -> spaces.Box:
     """Box [obs_size] float32, symmetric: `task.obs_high(params)`, unbounded (inf) where the
     task sets no bound (every component when `obs_high` is None)."""
-    bound = task.obs_high
-    high = np.array(bound(params) if bound else [np.inf] * task.obs_size, np.float32)
+    high = observation_high(task, params)
     return spaces.Box(-high, high, dtype=np.float32)
 
 
