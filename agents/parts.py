@@ -105,6 +105,16 @@ def make_optimizer(learning_rate, max_grad_norm: float, b1: float = 0.9, b2: flo
     return optax.apply_if_finite(adam, max_consecutive_errors=1_000_000)
 
 
+def learning_rate(schedule, opt_state) -> jax.Array:
+    """The step size the next update of `make_optimizer(schedule, ...)`'s state applies:
+    `schedule(count)` for a schedule (count: the updates applied so far), else the
+    constant."""
+    if not callable(schedule):
+        return jnp.asarray(schedule, jnp.float32)
+    counts = optax.tree_utils.tree_get_all_with_path(opt_state, "count")
+    return jnp.asarray(schedule(counts[0][1]), jnp.float32)
+
+
 def skipped_updates(opt_state) -> jax.Array:
     """Total updates skipped for non-finite gradients so far."""
     return opt_state.total_notfinite

@@ -113,7 +113,7 @@ def test_a_kill_at_any_point_of_a_checkpoint_write_loses_nothing(tmp_path, struc
 
     events = EventAccumulator(str(run_dir / "tensorboard"))
     events.Reload()
-    steps = [e.step for e in events.Scalars("loss/policy")]
+    steps = [e.step for e in events.Scalars("loss/total")]
     assert steps == list(range(80, 641, 80)), steps
 
 

@@ -105,9 +105,9 @@ def test_first_event_clock(runs):
 
 
 def test_other_metric_and_std_band(runs):
-    """loss/policy is logged after every update (twice per chunk); std: mean +- std."""
+    """loss/total is logged after every update (twice per chunk); std: mean +- std."""
     run_dir, _, spec = runs["apg"]
-    curve = load_curve(run_dir, "loss/policy", spread="std")
+    curve = load_curve(run_dir, "loss/total", spread="std")
     updates = np.arange(1, 2 * spec["chunks"] + 1)
     np.testing.assert_array_equal(curve.steps, spec["steps_per_chunk"] // 2 * updates)
     std = curve.values.std(axis=0)

@@ -85,6 +85,20 @@ def test_ppo_learns_cartpole(tmp_path):
     summary = run(_cfg(*PPO_SMALL), tmp_path)
     final = summary["final_eval"]["return_mean"][0]
     assert baseline < 60 and final > 150, (baseline, summary["final_eval"])
+    # The diagnostics PPO users read (CleanRL, SB3), as TensorBoard reads them back.
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(tmp_path / "tensorboard"))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    for tag in ("train/explained_variance", "loss/clip_fraction", "train/learning_rate"):
+        assert tag in tags, (tag, sorted(tags))
+    explained = [e.value for e in acc.Scalars("train/explained_variance")]
+    assert explained[-1] > explained[0] and explained[-1] <= 1  # the critic learns
+    clipped = [e.value for e in acc.Scalars("loss/clip_fraction")]
+    assert all(0 <= c <= 1 for c in clipped) and max(clipped) > 0
+    session, _ = _hparams_plugin(tmp_path / "tensorboard")
+    assert session["agent"].string_value == "ppo" and "agent.clip_eps" in session
 
 
 def test_event_files_have_the_expected_tags(apg_run):
@@ -100,17 +114,48 @@ def test_event_files_have_the_expected_tags(apg_run):
         "train/grad_norm",
         "train/params_norm",
         "train/skipped_updates",
-        "loss/policy",
+        "loss/apg_window",
+        "loss/total",
+        "train/learning_rate",
         "eval/success",
         "eval/return_mean",
         "perf/env_steps_per_s",
         "perf/compile_s",
     ):
         assert tag in tags, (tag, sorted(tags))
-    steps = [e.step for e in acc.Scalars("loss/policy")]
+    steps = [e.step for e in acc.Scalars("loss/total")]
     assert steps[0] == 256 * 100 and steps[-1] == 1_024_000  # indexed by env steps
-    hparams_dirs = list((run_dir / "tensorboard").glob("hparams*"))
-    assert hparams_dirs, "the run's hyperparameters are logged"
+    rates = [e.value for e in acc.Scalars("train/learning_rate")]
+    assert rates[0] == pytest.approx(1e-2, rel=1e-6)  # the configured step size ...
+    assert all(b <= a for a, b in zip(rates, rates[1:], strict=False))  # ... decaying
+    # One run per seed, no hparams sub-run; the session names the agent, the seed and
+    # the agent's own fields, in an experiment whose columns cover every agent.
+    assert not [p for p in (run_dir / "tensorboard").iterdir() if p.is_dir()]
+    session, experiment = _hparams_plugin(run_dir / "tensorboard")
+    assert session["agent"].string_value == "apg" and session["seed"].number_value == 0
+    assert session["agent.horizon"].number_value == 100 and "agent.lr_decay" in session
+    assert "progress" not in session and "resume" not in session
+    columns = {h.name for h in experiment.hparam_infos}
+    assert {"agent.clip_eps", "agent.td_lambda", "agent.lr_decay", "seed"} <= columns
+    assert "hparam/return_mean" in {m.name.tag for m in experiment.metric_infos}
+
+
+def _hparams_plugin(log_dir):
+    """(session start hparams, experiment) of the run in `log_dir`, read back with
+    TensorBoard's own event reader and hparams plugin protos."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    acc = EventAccumulator(str(log_dir))
+    acc.Reload()
+    content = acc.PluginTagToContent("hparams")
+    start = plugin_data_pb2.HParamsPluginData.FromString(
+        content["_hparams_/session_start_info"]
+    ).session_start_info.hparams
+    experiment = plugin_data_pb2.HParamsPluginData.FromString(
+        content["_hparams_/experiment"]
+    ).experiment
+    return start, experiment
 
 
 def test_resume_equals_uninterrupted(apg_run, tmp_path):
@@ -188,6 +233,9 @@ def test_vmapped_seeds_equal_separate_runs(tmp_path):
             rtol=1e-4,
         )
     assert (tmp_path / "both" / "tensorboard" / "seed_1").is_dir()
+    for k, s in enumerate((5, 6)):  # each seed's run records the seed it used
+        session, _ = _hparams_plugin(tmp_path / "both" / "tensorboard" / f"seed_{k}")
+        assert session["seed"].number_value == s
 
 
 def test_no_recompile_after_first_chunk():

@@ -24,6 +24,7 @@ from agents.parts import (
     ObsNorm,
     TrainState,
     desynchronise_clocks,
+    learning_rate,
     make_optimizer,
     require_continuous,
     skipped_updates,
@@ -145,7 +146,11 @@ def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, total_steps: in
         params = optax.apply_updates(state.params, updates)
         stats, episode_metrics = stats.summary()
         metrics = {
-            "loss/policy": loss_value,
+            # APG's loss is minus the window's mean return: its own tag, not loss/policy
+            # (PPO's surrogate), so that a tag means one thing whatever the agent.
+            "loss/apg_window": loss_value,
+            "loss/total": loss_value,
+            "train/learning_rate": learning_rate(schedule, state.opt_state),
             "train/grad_norm": optax.tree.norm(grads),
             "train/params_norm": optax.tree.norm(params),
             "train/skipped_updates": skipped_updates(opt_state),

@@ -27,6 +27,7 @@ from agents.parts import (
     TrainState,
     check_minibatches,
     desynchronise_clocks,
+    learning_rate,
     make_optimizer,
 )
 
@@ -111,10 +112,12 @@ def ppo_loss(
     total = policy_loss + vf_coef * value_loss - ent_coef * entropy
     approx_kl = ((ratio - 1) - jnp.log(ratio)).mean()
     return total, {
+        "loss/total": total,
         "loss/policy": policy_loss,
         "loss/value": value_loss,
         "loss/entropy": entropy,
         "loss/approx_kl": approx_kl,
+        "loss/clip_fraction": (jnp.abs(ratio - 1) > clip_eps).mean(),
     }
 
 
@@ -194,6 +197,7 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, total_steps: in
         (_, parts), grads = jax.value_and_grad(_loss, has_aux=True)(params, *minibatch)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         parts["train/grad_norm"] = optax.tree.norm(grads)
+        parts["train/learning_rate"] = learning_rate(lr, opt_state)
         return (optax.apply_updates(params, updates), opt_state), parts
 
     def _update_epoch(carry, key):
@@ -229,6 +233,10 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, total_steps: in
         metrics = {k: v.mean() for k, v in parts.items()}
         metrics.update({f"train/{k}": v for k, v in episode_metrics.items()})
         metrics["train/params_norm"] = optax.tree.norm(params)
+        # How much of the return targets' variance the rollout's values explain (CleanRL's
+        # and SB3's explained_variance: 1 is perfect, 0 no better than a constant).
+        residual = jnp.var(targets - traj.value)
+        metrics["train/explained_variance"] = 1.0 - residual / (jnp.var(targets) + 1e-8)
         return TrainState(params, obs_norm, opt_state, env_state, obs, stats, key), metrics
 
     return Agent(

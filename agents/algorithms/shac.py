@@ -33,6 +33,7 @@ from agents.parts import (
     ObsNorm,
     check_minibatches,
     desynchronise_clocks,
+    learning_rate,
     make_optimizer,
     require_continuous,
     skipped_updates,
@@ -249,6 +250,9 @@ def make_shac(config: SHACConfig, venv: rlcart.VecEnv, env_params, total_steps: 
         stats, episode_metrics = stats.summary()
         metrics = {
             "loss/actor": loss,
+            "loss/total": loss,
+            "train/learning_rate": learning_rate(actor_lr, state.actor_opt),
+            "train/critic_learning_rate": learning_rate(critic_lr, state.critic_opt),
             "loss/critic": critic_losses[-1].mean(),
             "train/grad_norm": optax.tree.norm(grads),
             "train/critic_grad_norm": critic_norms.mean(),

@@ -29,8 +29,8 @@ import numpy as np
 from tqdm import tqdm
 
 import rlcart
-from agents.base import AgentSpec
-from agents.hparams import require
+from agents.base import AgentSpec, get_agent, registered_agents
+from agents.hparams import defaults, require
 from agents.training import checkpoint, evaluation, rundir
 from agents.training.config import (
     TrainConfig,
@@ -518,7 +518,8 @@ def _train(
     summary["checkpoint"] = progress.checkpoint
     summary["skipped_updates"] = progress.skipped_updates
     summary["updates"] = (progress.last_chunk + 1) * config.log_every
-    tracker.close(hparams or {}, progress.final_eval)
+    seeds = [config.seed + k for k in range(config.num_seeds)]
+    tracker.close(hparams or {}, progress.final_eval, progress.env_steps, seeds, hparams_schema())
     if lead:
         strict, count = rundir.strict_json(summary)
         strict["non_finite_values"] = count  # written as null
@@ -565,15 +566,42 @@ def run(cfg: dict[str, Any], run_dir: Path) -> dict:
         if lead:
             (run_dir / "config.json").write_text(json.dumps(saved, indent=2))
         return train(
-            train_config, spec, agent_config, run_dir, _hparams(train_config, agent_config)
+            train_config,
+            spec,
+            agent_config,
+            run_dir,
+            _hparams(train_config, agent_config, spec.name),
         )
 
 
-def _hparams(train_config: TrainConfig, agent_config) -> dict:
-    hparams = {
-        f"agent.{k}": str(v) if isinstance(v, tuple) else v for k, v in vars(agent_config).items()
-    }
+def _hparam_value(value):
+    """A value TensorBoard's hparams plugin shows: numbers, strings and booleans as they
+    are, tuples and None as text."""
+    return value if isinstance(value, int | float | str | bool) else str(value)
+
+
+def _hparams(train_config: TrainConfig, agent_config, agent: str) -> dict:
+    """The run's hyperparameters for TensorBoard: the agent's name and every field of its
+    config (`agent.<field>`), and the run-level keys that change what is trained (the
+    RESUMABLE ones only change how a run is watched and are left out)."""
+    hparams = {"agent": agent}
+    hparams.update({f"agent.{k}": _hparam_value(v) for k, v in vars(agent_config).items()})
     hparams.update(
-        {k: v for k, v in vars(train_config).items() if isinstance(v, int | float | str | bool)}
+        {
+            k: v
+            for k, v in vars(train_config).items()
+            if isinstance(v, int | float | str | bool) and k not in rundir.RESUMABLE
+        }
     )
+    hparams.pop("seed", None)  # per seed: Tracker.close adds the one each run used
     return hparams
+
+
+def hparams_schema() -> dict:
+    """Every registered agent's fields (`agent.<field>`: its default), so that runs of
+    different agents share one HParams table."""
+    schema = {"agent": "", "seed": 0}
+    for name in registered_agents():
+        fields = defaults(get_agent(name).config_cls)
+        schema.update({f"agent.{k}": _hparam_value(v) for k, v in fields.items()})
+    return schema

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 from tensorboardX import SummaryWriter
+from tensorboardX.summary import hparams as hparams_summary
 
 
 class Tracker:
@@ -56,10 +57,30 @@ class Tracker:
         for writer in self.writers:
             writer.flush()
 
-    def close(self, hparams: dict, final: dict[str, np.ndarray]):
+    def close(
+        self,
+        hparams: dict,
+        final: dict[str, np.ndarray],
+        step: int,
+        seeds: list[int] | None = None,
+        schema: dict | None = None,
+    ):
+        """Write each seed's hparams session into its own run (no sub-run): its
+        `hparams` plus the seed it used (`seeds[k]`), and the final metrics as
+        `hparam/<name>` scalars at `step`. The experiment's columns are `schema`'s keys
+        (every agent's fields, so runs of different agents share one table), else the
+        run's own."""
         for k, writer in enumerate(self.writers):
             values = {n: float(np.asarray(v)[k]) for n, v in final.items()}
             # A non-finite final value is left out (the run's non_finite_values tag counts it).
             metrics = {f"hparam/{n}": v for n, v in values.items() if np.isfinite(v)}
-            writer.add_hparams(hparams, metrics, name="hparams")
+            session = {**hparams, **({"seed": seeds[k]} if seeds else {})}
+            columns = {**(schema or {}), **session}
+            experiment, _, _ = hparams_summary(columns, metrics)
+            _, start, end = hparams_summary(session, metrics)
+            events = writer._get_file_writer()
+            for summary in (experiment, start, end):
+                events.add_summary(summary)
+            for name, value in metrics.items():
+                writer.add_scalar(name, value, int(step))
             writer.close()
