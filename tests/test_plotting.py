@@ -67,6 +67,17 @@ def test_image_is_a_png_of_the_figure_size(plotted):
         assert image.size == (int(FIGSIZE[0] * 100), int(FIGSIZE[1] * 100))
 
 
+def test_svg_output_has_labelled_axes_with_units(runs, tmp_path):
+    import matplotlib
+
+    out = tmp_path / "curves.svg"
+    with matplotlib.rc_context({"svg.fonttype": "none"}):  # text kept as text, to read
+        plot_runs(PlotConfig(runs=(str(runs["apg"][0]),), out=str(out), dpi=20))
+    text = out.read_text()
+    assert text.startswith("<?xml") and "evaluation return (mean over episodes)" in text
+    assert "env steps (per seed)" in text and "compiling included" in text
+
+
 def test_curves_match_the_event_files(plotted, runs):
     """Eval points at the end of every chunk, one row per seed, and the last point equal to
     the final evaluation that summary.json records (written by the driver, not read back

@@ -31,6 +31,21 @@ from tensorboard.backend.event_processing import event_accumulator
 from agents.hparams import check, from_dict, hp, require
 
 DEFAULT_METRIC = "eval/return_mean"  # the driver's evaluation return (evaluation.evaluate)
+# Axis labels, with units, for the tags the driver and the built-in agents log; any other
+# tag is labelled with its name.
+AXIS_LABELS = {
+    "eval/return_mean": "evaluation return (mean over episodes)",
+    "eval/return_std": "evaluation return, std over episodes",
+    "eval/success": "evaluation success (fraction of episodes)",
+    "eval/length_mean": "evaluation episode length (steps)",
+    "train/episode_return": "training episode return (mean)",
+    "train/episode_length": "training episode length (steps)",
+    "train/learning_rate": "learning rate",
+    "train/grad_norm": "gradient norm (before clipping)",
+    "train/explained_variance": "explained variance of the value targets",
+    "loss/total": "loss (each agent's optimised objective)",
+    "perf/env_steps_per_s": "env steps per second",
+}
 SPREADS = ("minmax", "std")
 CLOCKS = ("process", "first_event")  # where the wall-clock axis starts
 FIGSIZE = (11.0, 4.0)  # inches; the image is FIGSIZE * dpi pixels
@@ -259,7 +274,7 @@ def draw(
                 ax.fill_between(x, curve.low, curve.high, color=line.get_color(), alpha=0.2)
     band = "min to max" if spread == "minmax" else "mean ± 1 std"
     fig.suptitle(f"{metric}: mean over seeds, shaded {band}")
-    ax_steps.set(xlabel="env steps (per seed)", ylabel=metric)
+    ax_steps.set(xlabel="env steps (per seed)", ylabel=AXIS_LABELS.get(metric, metric))
     if clock == "process":
         ax_time.set(xlabel="wall-clock seconds since the process started (compiling included)")
     else:
