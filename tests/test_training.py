@@ -431,9 +431,9 @@ def test_rollout_video_logged_every_video_every_evaluations(tmp_path):
     )
     acc = EventAccumulator(str(tmp_path / "tensorboard"), size_guidance={"images": 0})
     acc.Reload()
-    strips = acc.Images("eval/rollout")
-    assert [s.step for s in strips] == [320, 640]  # 4 evaluations, every 2nd one
-    assert strips[0].width == 8 * 240 and strips[0].height == 160
+    grids = acc.Images("eval/rollout")
+    assert [s.step for s in grids] == [320, 640]  # 4 evaluations, every 2nd one
+    assert grids[0].width == 3 * 480 and grids[0].height == 2 * 320  # 2 x 3 full frames
     assert sorted(p.name for p in (tmp_path / "videos").glob("*.gif")) == [
         "step_000000000320.gif",
         "step_000000000640.gif",

@@ -326,15 +326,15 @@ class _Evaluations:
         return jax.device_get(self.evaluate(state, self.seed_keys, jnp.int32(chunk)))
 
     def _log_rollout(self, state, step: int) -> None:
-        """Seed 0's deterministic episode: an image strip in TensorBoard (eval/rollout) and a
-        GIF in run_dir/videos/."""
+        """Seed 0's deterministic episode: a 2 x 3 grid of full-size frames in TensorBoard
+        (eval/rollout) and a GIF in run_dir/videos/."""
         policy = _first_seed(self.trainer.agent.policy_params(state))
         states, forces, length = self.record(policy, jax.random.fold_in(self.seed_keys[0], step))
         if not self.tracker.writers:  # not process 0: it recorded (a jitted call spans processes)
             return
         params = self.trainer.env_params
         frames = self.video.episode_frames(params, states, forces, length)
-        self.tracker.image("eval/rollout", self.video.image_strip(frames[:, ::2, ::2]), step)
+        self.tracker.image("eval/rollout", self.video.image_grid(frames), step)
         self.video.write_video(frames, self.run_dir / "videos" / f"step_{step:012d}.gif", params)
 
 

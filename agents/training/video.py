@@ -47,7 +47,17 @@ def write_video(frames: np.ndarray, path: Path, env_params) -> Path:
     return save_video(frames, path, fps)
 
 
-def image_strip(frames: np.ndarray, count: int = 8) -> np.ndarray:
-    """`count` frames evenly spaced over the episode, side by side: uint8 [H, count W, 3]."""
-    picks = np.linspace(0, len(frames) - 1, min(count, len(frames))).round().astype(int)
-    return np.concatenate(list(frames[picks]), axis=1)
+def image_grid(frames: np.ndarray, rows: int = 2, columns: int = 3) -> np.ndarray:
+    """`rows * columns` full-size frames evenly spaced over the episode (each labelled with
+    its step by the renderer), row by row: uint8 [rows H, columns W, 3]. A grid rather than
+    a strip, so that TensorBoard's Images tab shows frames that can be read."""
+    count = rows * columns
+    picks = np.linspace(0, len(frames) - 1, count).round().astype(int)
+    chosen = frames[picks]
+    return np.concatenate(
+        [
+            np.concatenate(list(chosen[r * columns : (r + 1) * columns]), axis=1)
+            for r in range(rows)
+        ],
+        axis=0,
+    )
