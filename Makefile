@@ -4,7 +4,6 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-BENCH_STAMP := $(VENV)/.installed-bench
 
 .PHONY: setup test bench lint format train clean
 
@@ -16,17 +15,28 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 
-# The benchmark's anchors (gymnax) live in the `bench` extra.
-$(BENCH_STAMP): $(STAMP)
-	$(BIN)/python -m pip install --quiet -e ".[dev,bench]"
-	touch $(BENCH_STAMP)
+# The benchmark's anchors (gymnax) get their own environment: gymnax 1.1.0 needs
+# Gymnasium < 1.4, and the project's .venv (Gymnasium 1.4, what the tests run with) is
+# never downgraded. The anchors get the same jax as .venv; the bench JSON records both
+# environments' versions.
+ANCHORS := .venv-anchors
+ANCHORS_STAMP := $(ANCHORS)/.installed
+
+$(ANCHORS_STAMP): $(STAMP)
+	test -x $(ANCHORS)/bin/python || $(PYTHON) -m venv $(ANCHORS)
+	$(ANCHORS)/bin/python -m pip install --quiet --upgrade pip
+	$(ANCHORS)/bin/python -m pip install --quiet "gymnax==1.1.0" distrax \
+		"jax==$$($(BIN)/python -c 'import jax; print(jax.__version__)')"
+	touch $(ANCHORS_STAMP)
 
 test: setup
 	$(BIN)/python -m pytest
 
-bench: $(BENCH_STAMP)
-	$(BIN)/python bench/sim_throughput.py --out bench/results/sim_throughput.json
-	$(BIN)/python bench/train_bench.py --out bench/results/train_bench.json
+bench: $(ANCHORS_STAMP)
+	$(BIN)/python bench/sim_throughput.py --anchor-python $(ANCHORS)/bin/python \
+		--out bench/results/sim_throughput.json
+	$(BIN)/python bench/train_bench.py --anchor-python $(ANCHORS)/bin/python \
+		--out bench/results/train_bench.json
 
 # The main job: APG on the article's balance task with 4096 envs (see README).
 train: setup
@@ -41,4 +51,4 @@ format: setup
 	$(BIN)/ruff format .
 
 clean:
-	rm -rf $(VENV) .pytest_cache build *.egg-info
+	rm -rf $(VENV) $(ANCHORS) .pytest_cache build *.egg-info

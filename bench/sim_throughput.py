@@ -31,8 +31,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import statistics
+import subprocess
 import time
 from pathlib import Path
 
@@ -40,44 +40,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from machine_info import machine
+from rollouts import bench_jax, policy, vmapped_rollout
 
 import rlcart
 
 CORES = rlcart.use_cpu_cores()  # before JAX starts: one CPU device per core
-
-LQR_K = np.array([-0.91, -2.13, -30.6, -7.84])  # Gymnasium's model, Q = I, R = 1
-
-
-def policy(name: str, obs, xp=jnp):
-    """Discrete action [N] from observations [N, 4] (jnp or numpy): a few multiply-adds."""
-    if name == "lqr":
-        u = sum(-LQR_K[i] * obs[:, i] for i in range(4))
-    elif name == "lean_rate":
-        u = obs[:, 2] + 0.3 * obs[:, 3]
-    elif name == "naive":
-        u = obs[:, 2]
-    elif name == "two_obs":
-        u = obs[:, 1] + obs[:, 2]
-    elif name == "right":
-        return xp.ones(obs.shape[0], xp.int32)
-    else:
-        raise ValueError(f"policy={name!r}; expected lqr, lean_rate, naive, two_obs or right")
-    return (u > 0).astype(xp.int32)
-
-
-def _timed(fn, *args, repeats):
-    times, out = [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        out = jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), out
-
-
-def _compile(fn, *args):
-    start = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
-    return compiled, time.perf_counter() - start
 
 
 def rlcart_vec(num_envs, steps, pol, devices=None, reduce="acc"):
@@ -116,68 +83,8 @@ def rlcart_vec(num_envs, steps, pol, devices=None, reduce="acc"):
     return run
 
 
-def _vmapped(env, params, num_envs, steps, pol):
-    """A gymnax-style rollout: `jax.vmap(env.step)` with one key per env per step."""
-    step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
-
-    def run(key):
-        key, key_reset = jax.random.split(key)
-        obs, state = jax.vmap(env.reset, in_axes=(0, None))(
-            jax.random.split(key_reset, num_envs), params
-        )
-
-        def one_step(carry, _):
-            key, obs, state, total, episodes = carry
-            key, key_step = jax.random.split(key)
-            keys = jax.random.split(key_step, num_envs)
-            out = step(keys, state, policy(pol, obs), params)
-            obs, state, reward = out[:3]
-            # rlcart returns (terminated, truncated, info); gymnax 1.0 (done, info).
-            done = out[3] | out[4] if len(out) == 6 else out[3]
-            return (key, obs, state, total + reward, episodes + done), None
-
-        zeros = jnp.zeros(num_envs)
-        carry = (key, obs, state, zeros, zeros)
-        (_, _, state, total, episodes), _ = jax.lax.scan(one_step, carry, None, length=steps)
-        return state, total.sum(), episodes.sum()
-
-    return run
-
-
 def rlcart_vmap(num_envs, steps, pol):
-    return _vmapped(*rlcart.make("cartpole_v1"), num_envs, steps, pol)
-
-
-def gymnax_vmap(num_envs, steps, pol):
-    import gymnax
-
-    return _vmapped(*gymnax.make("CartPole-v1"), num_envs, steps, pol)
-
-
-def kernels_per_step(compiled) -> int:
-    """Kernels (fusions, copies, conditionals) in the largest while-loop body of the
-    optimised HLO: what one step of the rollout runs (a conditional's taken branch adds
-    its own)."""
-    text = compiled.as_text()
-    counts = []
-    for body in set(re.findall(r"body=(%[\w.\-]+)", text)):
-        start = text.find("\n" + body + " ")
-        block = text[start : text.find("\n}", start)]
-        counts.append(sum(block.count(f" {op}(") for op in ("fusion", "copy", "conditional")))
-    return max(counts, default=0)
-
-
-def bench_jax(make_run, num_envs, steps, pol, repeats):
-    key = jax.random.key(0)
-    compiled, compile_s = _compile(make_run(num_envs, steps, pol), key)
-    compiled(key)  # warm-up run, not timed
-    seconds, (_, _, episodes) = _timed(compiled, key, repeats=repeats)
-    return {
-        "compile_s": compile_s,
-        "run_s": seconds,
-        "episodes": float(episodes),
-        "kernels_per_step": kernels_per_step(compiled),
-    }
+    return vmapped_rollout(*rlcart.make("cartpole_v1"), num_envs, steps, pol)
 
 
 def bench_gymnasium(num_envs, steps, pol, repeats, reduce="acc"):
@@ -200,6 +107,20 @@ def bench_gymnasium(num_envs, steps, pol, repeats, reduce="acc"):
     return {"compile_s": 0.0, "run_s": statistics.median(times), "episodes": float(episodes)}
 
 
+ANCHOR_PYTHON: str | None = None  # --anchor-python: the anchors' environment
+
+
+def bench_gymnax(num_envs, steps, pol, repeats) -> dict | None:
+    """gymnax's row, in the anchors' own environment (a subprocess of ANCHOR_PYTHON); None
+    (the row left out) without one."""
+    if ANCHOR_PYTHON is None:
+        return None
+    cmd = [ANCHOR_PYTHON, str(Path(__file__).with_name("gymnax_rollout.py"))]
+    cmd += [str(num_envs), str(steps), pol, str(repeats)]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def _all_devices(reduce):
     return lambda n, s, p: rlcart_vec(n, s, p, devices="all", reduce=reduce)
 
@@ -213,7 +134,7 @@ IMPLS = {
     "rlcart rollout/all": lambda n, s, p, r, red: bench_jax(_all_devices("rollout"), n, s, p, r),
     "rlcart VecEnv": lambda n, s, p, r, red: bench_jax(_one_device(red), n, s, p, r),
     "rlcart vmap(step)": lambda n, s, p, r, red: bench_jax(rlcart_vmap, n, s, p, r),
-    "gymnax": lambda n, s, p, r, red: bench_jax(gymnax_vmap, n, s, p, r),
+    "gymnax": lambda n, s, p, r, red: bench_gymnax(n, s, p, r),
     "gymnasium": lambda n, s, p, r, red: bench_gymnasium(n, s, p, r),
 }
 # Rows each reduction runs: the per-env-accumulator table has every library; the per-step
@@ -236,7 +157,14 @@ def main() -> None:
     parser.add_argument("--reduce", nargs="+", default=["acc", "sum"], choices=list(PER_REDUCE))
     parser.add_argument("--impls", nargs="+", default=list(IMPLS))
     parser.add_argument("--out", default="bench/results/sim_throughput.json")
+    parser.add_argument(
+        "--anchor-python",
+        default=None,
+        help="the anchors' environment's python (gymnax): `make bench` builds .venv-anchors",
+    )
     args = parser.parse_args()
+    global ANCHOR_PYTHON
+    ANCHOR_PYTHON = args.anchor_python
 
     rows = []
     for red in args.reduce:
@@ -246,6 +174,8 @@ def main() -> None:
                     if impl not in PER_REDUCE[red]:
                         continue
                     result = IMPLS[impl](n, args.steps, pol, args.repeats, red)
+                    if result is None:  # no anchors' environment given: no gymnax row
+                        continue
                     result.update(
                         impl=impl,
                         policy=pol,

@@ -103,9 +103,10 @@ def run_once(overrides: list[str], seed: int) -> dict:
     return {"seed": seed, "cold": cold, "warm": warm, "cost_ratio_to_lqr": ratio}
 
 
-def purejaxrl_once(mirror: Path, seed: int) -> dict:
-    """PureJaxRL's default ppo.py on gymnax CartPole-v1 (its own process, cold)."""
-    cmd = [sys.executable, str(RUN_PJRL), str(mirror), "gymnax", str(seed)]
+def purejaxrl_once(mirror: Path, seed: int, python: str | None = None) -> dict:
+    """PureJaxRL's default ppo.py on gymnax CartPole-v1 (its own process, cold), in the
+    anchors' environment (`python`, which holds gymnax; default: this interpreter)."""
+    cmd = [python or sys.executable, str(RUN_PJRL), str(mirror), "gymnax", str(seed)]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
     row = json.loads(out.stdout.strip().splitlines()[-1])
     return {**row, "seed": seed, "total_s": row["compile_s"] + row["run_s"]}
@@ -139,6 +140,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--runs", nargs="*", default=list(RUNS))
     parser.add_argument("--purejaxrl", type=Path, help="a git repository of PureJaxRL")
+    parser.add_argument(
+        "--anchor-python", help="the anchors' environment's python (gymnax): .venv-anchors"
+    )
     parser.add_argument("--out", default="bench/results/train_bench.json")
     parser.add_argument("--figure", help="also save the APG-against-PPO learning curves here")
     args = parser.parse_args()
@@ -152,7 +156,7 @@ def main() -> None:
         rows = []
         for seed in args.seeds:
             if name == "ppo_cartpole_v1" and side_by_side:  # interleaved, one round per seed
-                purejaxrl.append(purejaxrl_once(args.purejaxrl, seed))
+                purejaxrl.append(purejaxrl_once(args.purejaxrl, seed, args.anchor_python))
             rows.append(run_once(RUNS[name], seed))
             cold = rows[-1]["cold"]
             print(

@@ -1,0 +1,101 @@
+"""The rollouts the simulator benchmark times, in a module that needs only jax and numpy:
+`bench/sim_throughput.py` imports it, and `bench/gymnax_rollout.py` imports it in the
+anchors' own environment (gymnax, which rlcart's environment does not hold)."""
+
+from __future__ import annotations
+
+import re
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+LQR_K = np.array([-0.91, -2.13, -30.6, -7.84])  # Gymnasium's model, Q = I, R = 1
+
+
+def policy(name: str, obs, xp=jnp):
+    """Discrete action [N] from observations [N, 4] (jnp or numpy): a few multiply-adds."""
+    if name == "lqr":
+        u = sum(-LQR_K[i] * obs[:, i] for i in range(4))
+    elif name == "lean_rate":
+        u = obs[:, 2] + 0.3 * obs[:, 3]
+    elif name == "naive":
+        u = obs[:, 2]
+    elif name == "two_obs":
+        u = obs[:, 1] + obs[:, 2]
+    elif name == "right":
+        return xp.ones(obs.shape[0], xp.int32)
+    else:
+        raise ValueError(f"policy={name!r}; expected lqr, lean_rate, naive, two_obs or right")
+    return (u > 0).astype(xp.int32)
+
+
+def _timed(fn, *args, repeats):
+    times, out = [], None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        out = jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), out
+
+
+def _compile(fn, *args):
+    start = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    return compiled, time.perf_counter() - start
+
+
+def vmapped_rollout(env, params, num_envs, steps, pol):
+    """A gymnax-style rollout: `jax.vmap(env.step)` with one key per env per step."""
+    step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+    def run(key):
+        key, key_reset = jax.random.split(key)
+        obs, state = jax.vmap(env.reset, in_axes=(0, None))(
+            jax.random.split(key_reset, num_envs), params
+        )
+
+        def one_step(carry, _):
+            key, obs, state, total, episodes = carry
+            key, key_step = jax.random.split(key)
+            keys = jax.random.split(key_step, num_envs)
+            out = step(keys, state, policy(pol, obs), params)
+            obs, state, reward = out[:3]
+            # rlcart returns (terminated, truncated, info); gymnax 1.0 (done, info).
+            done = out[3] | out[4] if len(out) == 6 else out[3]
+            return (key, obs, state, total + reward, episodes + done), None
+
+        zeros = jnp.zeros(num_envs)
+        carry = (key, obs, state, zeros, zeros)
+        (_, _, state, total, episodes), _ = jax.lax.scan(one_step, carry, None, length=steps)
+        return state, total.sum(), episodes.sum()
+
+    return run
+
+
+def kernels_per_step(compiled) -> int:
+    """Kernels (fusions, copies, conditionals) in the largest while-loop body of the
+    optimised HLO: what one step of the rollout runs (a conditional's taken branch adds
+    its own)."""
+    text = compiled.as_text()
+    counts = []
+    for body in set(re.findall(r"body=(%[\w.\-]+)", text)):
+        start = text.find("\n" + body + " ")
+        block = text[start : text.find("\n}", start)]
+        counts.append(sum(block.count(f" {op}(") for op in ("fusion", "copy", "conditional")))
+    return max(counts, default=0)
+
+
+def bench_jax(make_run, num_envs, steps, pol, repeats):
+    key = jax.random.key(0)
+    compiled, compile_s = _compile(make_run(num_envs, steps, pol), key)
+    compiled(key)  # warm-up run, not timed
+    seconds, (_, _, episodes) = _timed(compiled, key, repeats=repeats)
+    return {
+        "compile_s": compile_s,
+        "run_s": seconds,
+        "episodes": float(episodes),
+        "kernels_per_step": kernels_per_step(compiled),
+    }
