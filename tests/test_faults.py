@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import _run_script
 
 from agents.training import checkpoint, rundir
 from agents.training.cli import compose_config
@@ -56,14 +57,14 @@ def _train_py(run_dir: Path, cache: Path, *extra: str) -> subprocess.Popen:
     )
 
 
-def _script(script: str, *args: str, timeout: int = 300) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / script), *args],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=timeout,
-    )
+def _script(script: str, *args: str) -> subprocess.CompletedProcess:
+    return _run_script(script, *args, cwd=ROOT, timeout=300)
+
+
+def _struck(point: str, run_dir: Path, cache: Path) -> subprocess.CompletedProcess:
+    """The STRUCK run with a fault at `point` of its fifth checkpoint write."""
+    where = (f"run_dir={run_dir}", f"cache_dir={cache}")
+    return _script("tests/fault_inject.py", point, "5", *STRUCK, *where)
 
 
 def _summary(run_dir: Path) -> dict:
@@ -100,9 +101,7 @@ def test_a_kill_at_any_point_of_a_checkpoint_write_loses_nothing(tmp_path, struc
     uninterrupted run's policy."""
     checksum, cache = struck_reference
     run_dir = tmp_path / "run"
-    killed = _script(
-        "tests/fault_inject.py", point, "5", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}"
-    )
+    killed = _struck(point, run_dir, cache)
     assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
     newest = checkpoint.latest(run_dir / "checkpoints")
     assert newest is not None and newest in checkpoint.files(run_dir / "checkpoints")
@@ -120,9 +119,7 @@ def test_a_kill_at_any_point_of_a_checkpoint_write_loses_nothing(tmp_path, struc
 def test_a_full_disk_stops_in_one_line_and_the_run_resumes(tmp_path, struck_reference):
     checksum, cache = struck_reference
     run_dir = tmp_path / "run"
-    full = _script(
-        "tests/fault_inject.py", "enospc", "5", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}"
-    )
+    full = _struck("enospc", run_dir, cache)
     assert full.returncode == 2 and "Traceback" not in full.stderr, full.stderr[-2000:]
     assert "No space left on device; the older checkpoints are intact" in full.stderr
     assert not list((run_dir / "checkpoints").glob("*.tmp"))
@@ -135,9 +132,7 @@ def test_a_corrupt_newest_checkpoint_is_named_and_the_run_resumes(
 ):
     checksum, cache = struck_reference
     run_dir = tmp_path / "run"
-    killed = _script(
-        "tests/fault_inject.py", "renamed", "5", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}"
-    )
+    killed = _struck("renamed", run_dir, cache)
     assert killed.returncode == -signal.SIGKILL
     newest = checkpoint.files(run_dir / "checkpoints")[-1]
     data = bytearray(newest.read_bytes())
@@ -156,9 +151,7 @@ def test_a_corrupt_newest_checkpoint_is_named_and_the_run_resumes(
 def test_a_fresh_run_into_a_used_directory_stops_and_keeps_it(tmp_path, struck_reference):
     checksum, cache = struck_reference
     run_dir = tmp_path / "run"
-    killed = _script(
-        "tests/fault_inject.py", "renamed", "5", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}"
-    )
+    killed = _struck("renamed", run_dir, cache)
     assert killed.returncode == -signal.SIGKILL
     before = {p.name: p.read_bytes() for p in checkpoint.files(run_dir / "checkpoints")}
     again = _script("train.py", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}")
@@ -220,26 +213,14 @@ def test_sigterm_then_sigint_then_resume_reaches_the_uninterrupted_run(tmp_path)
     final = json.loads((stopped / "summary.json").read_text())
     assert final["policy_checksum"] == reference["policy_checksum"]
     assert final["interrupted"] is None and final["env_steps"] == reference["env_steps"]
-    evaluated = subprocess.run(
-        [sys.executable, str(ROOT / "evaluate.py"), f"run_dir={stopped}", f"cache_dir={cache}"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300,
-    )
+    evaluated = _script("evaluate.py", f"run_dir={stopped}", f"cache_dir={cache}")
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]
 
 
 def test_a_second_writer_stops_and_a_stale_lock_is_taken_over(tmp_path, capsys):
     run_dir = tmp_path / "run"
     with rundir.Lock(run_dir):
-        holder = subprocess.run(
-            [sys.executable, str(ROOT / "train.py"), *TINY, f"run_dir={run_dir}"],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-            timeout=300,
-        )
+        holder = _script("train.py", *TINY, f"run_dir={run_dir}")
     assert holder.returncode == 2 and f"is in use by process {os.getpid()}" in holder.stderr
     assert not (run_dir / "config.json").exists()  # it wrote nothing
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
@@ -255,9 +236,7 @@ def test_a_second_writer_stops_and_a_stale_lock_is_taken_over(tmp_path, capsys):
 def test_resume_refuses_a_changed_config_and_allows_watching_keys(tmp_path, struck_reference):
     checksum, cache = struck_reference
     run_dir = tmp_path / "run"
-    killed = _script(
-        "tests/fault_inject.py", "renamed", "5", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}"
-    )
+    killed = _struck("renamed", run_dir, cache)
     assert killed.returncode == -signal.SIGKILL
     before = (run_dir / "config.json").read_bytes()
     for change, names in (

@@ -583,17 +583,17 @@ def _hparam_value(value):
 def _hparams(train_config: TrainConfig, agent_config, agent: str) -> dict:
     """The run's hyperparameters for TensorBoard: the agent's name and every field of its
     config (`agent.<field>`), and the run-level keys that change what is trained (the
-    RESUMABLE ones only change how a run is watched and are left out)."""
+    RESUMABLE ones only change how a run is watched and are left out; `seed` is per seed:
+    Tracker.close adds the one each run used)."""
     hparams = {"agent": agent}
     hparams.update({f"agent.{k}": _hparam_value(v) for k, v in vars(agent_config).items()})
     hparams.update(
         {
             k: v
             for k, v in vars(train_config).items()
-            if isinstance(v, int | float | str | bool) and k not in rundir.RESUMABLE
+            if isinstance(v, int | float | str | bool) and k not in rundir.RESUMABLE and k != "seed"
         }
     )
-    hparams.pop("seed", None)  # per seed: Tracker.close adds the one each run used
     return hparams
 
 

@@ -578,18 +578,18 @@ class GymVectorEnv(VectorEnv):
         if self.state is None:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
         actions = as_action(self.action_space, actions)
-        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        if same_step:
             self.state, out = self._fns.step(self.state, actions, self._values)
         else:  # NEXT_STEP restarts the envs that ended last step; DISABLED none
-            restart = self._ended if self.autoreset_mode == AutoresetMode.NEXT_STEP else None
-            restart = np.zeros(self.num_envs, bool) if restart is None else restart
+            next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
+            restart = self._ended if next_step else np.zeros(self.num_envs, bool)
             self.state, out = self._fns.step_next(self.state, actions, self._values, restart)
         out, n = np.asarray(out), self.env.obs_size
         term, trunc = out[:, 2 * n + 1] > 0, out[:, 2 * n + 2] > 0
         self._force = out[:, 2 * n + 3].copy()
         self._ended = term | trunc
-        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
-        infos = _final_infos(term | trunc, out[:, n : 2 * n]) if same_step else {}
+        infos = _final_infos(self._ended, out[:, n : 2 * n]) if same_step else {}
         return out[:, :n].astype(np.float32), out[:, 2 * n].astype(np.float32), term, trunc, infos
 
     def render(self) -> tuple[np.ndarray, ...] | None:
