@@ -235,13 +235,17 @@ class VecEnv:
         or truncated) at each step: each device sums its envs, and the per-device sums are
         added once at the end. A scan around `step` that sums over envs every step gives
         the same numbers (to float rounding) but costs a cross-device reduction per step."""
+        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
+            raise ValueError(f"steps={steps!r} is invalid; expected an integer >= 1")
         self.env.check_params(params, (self.num_envs,))
         many = self.device_count > 1
 
         def local(obs, state, params):
             def body(carry, _):
                 obs, state = carry
-                obs, state, reward, term, trunc, _ = self._local_step(state, policy(obs), params)
+                action = policy(obs)
+                self.env.check_action(action, (obs.shape[0],))  # one device's slice
+                obs, state, reward, term, trunc, _ = self._local_step(state, action, params)
                 return (obs, state), (reward.sum(), (term | trunc).sum())
 
             (obs, state), (reward, episodes) = jax.lax.scan(body, (obs, state), None, steps)

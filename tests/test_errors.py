@@ -131,3 +131,13 @@ def test_a_diverged_state_ends_its_episode():
         assert bool(terminated) and int(next_state.time) == 0, name
         assert bool(jnp.all(jnp.isfinite(obs))), name
         assert not bool(jnp.all(jnp.isfinite(info["final_obs"]))), name
+
+
+def test_rollout_checks_its_policy_and_steps():
+    venv, params = rlcart.make_vec("balance", 8)
+    obs, state = venv.reset(jax.random.key(0), params)
+    wide = lambda o: jnp.zeros((o.shape[0], 2))
+    with pytest.raises(ValueError, match=r"balance: action has shape \(8, 2\); expected \(8,\)"):
+        venv.rollout(wide, obs, state, params, 4)
+    with pytest.raises(ValueError, match=r"steps=0 is invalid; expected an integer >= 1"):
+        venv.rollout(lambda o: jnp.zeros(o.shape[0]), obs, state, params, 0)
