@@ -13,6 +13,7 @@ by a signal with 128 + its number and the line saying how to resume it.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import sys
 from collections.abc import Callable
@@ -44,6 +45,15 @@ def store_train_schemas() -> None:
     keys), one `agent` group entry per registered agent, one `env` entry per task."""
     store = ConfigStore.instance()
     train = {k: v for k, v in defaults(TrainConfig).items() if k not in ENV_FIELDS}
+    # sweep.agent.<field>=[...] needs no "+": every agent's fields are in the schema (null:
+    # not swept); parse_sweep refuses, by name, a field that is not this agent's or not a
+    # float.
+    fields = {
+        f.name: None
+        for n in registered_agents()
+        for f in dataclasses.fields(get_agent(n).config_cls)
+    }
+    train["sweep"] = {"agent": dict(sorted(fields.items()))}
     store.store(name="train_schema", node=train)
     for name in registered_agents():
         node = {"name": name, **defaults(get_agent(name).config_cls)}

@@ -9,7 +9,9 @@ ones), `env` ({name, overrides, randomize}) and `agent` ({name, **the agent's co
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import os
+import typing
 from typing import Any
 
 import jax
@@ -21,7 +23,7 @@ from agents.hparams import from_dict, hp, require
 from rlcart.vec import device_count
 
 ENV_FIELDS = ("env", "env_overrides", "randomize")  # TrainConfig fields from the env group
-_NOT_TRAIN_KEYS = ("agent", "env", "run_dir", "distributed", "hydra")
+_NOT_TRAIN_KEYS = ("agent", "env", "sweep", "run_dir", "distributed", "hydra")
 _DISTRIBUTED_KEYS = ("enabled", "coordinator_address", "num_processes", "process_id")
 
 
@@ -74,6 +76,16 @@ class TrainConfig:
     video_every: int = hp(0, ge=0)  # evaluations between rollout videos (TensorBoard + videos/)
     devices: Any = None  # None: one device; "all": every device (all processes); or a count
     cache_dir: str | None = default_cache_dir()  # JAX's persistent compilation cache; None: off
+    # Swept agent fields, (name, values) sorted by name: every combination of the values
+    # trains in the same program as the seeds (sweep.agent.<name>=[...]; parse_sweep).
+    sweep: tuple[tuple[str, tuple[float, ...]], ...] = ()
+
+    def combinations(self) -> list[dict[str, float]]:
+        """Every combination of the swept values ({name: value}), the last name varying
+        fastest; [{}] without a sweep."""
+        names = [name for name, _ in self.sweep]
+        products = itertools.product(*(values for _, values in self.sweep))
+        return [dict(zip(names, combo, strict=True)) for combo in products]
 
 
 def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
@@ -109,11 +121,52 @@ def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
         env_overrides=tuple(sorted(overrides.items())),
         randomize=tuple(sorted((k, tuple(v)) for k, v in ranges.items())),
     )
-    train_config = from_dict(TrainConfig, top, where="config")
     agent = dict(cfg.get("agent") or {})
     spec = get_agent(agent.pop("name", None))
     agent_config = from_dict(spec.config_cls, agent, where="agent")
+    top["sweep"] = parse_sweep(cfg.get("sweep"), spec, agent)
+    train_config = from_dict(TrainConfig, top, where="config")
     return train_config, spec, agent_config
+
+
+def parse_sweep(sweep, spec: AgentSpec, agent: dict) -> tuple[tuple[str, tuple[float, ...]], ...]:
+    """`sweep` ({agent: {field: [values] or null}}) -> TrainConfig.sweep. Only the agent's
+    float fields can be swept (an integer or tuple field decides array shapes, which one
+    program cannot vary), each with a non-empty list of distinct values that the field
+    accepts; every combination is checked as a whole config (the agent's `validate`)."""
+    sweep = dict(sweep or {})
+    fields = dict(sweep.pop("agent", None) or {})
+    if sweep:
+        raise ValueError(f"unknown key sweep.{sorted(sweep)[0]}; valid keys are: agent")
+    hints = typing.get_type_hints(spec.config_cls)
+    floats = [f.name for f in dataclasses.fields(spec.config_cls) if hints[f.name] is float]
+    out = []
+    for name, values in sorted(fields.items()):
+        if values is None:  # the schema's placeholder of every agent's float fields
+            continue
+        key = f"sweep.agent.{name}"
+        require(
+            name in floats,
+            key,
+            values,
+            f"a list of values of one of agent {spec.name!r}'s float fields ({', '.join(floats)})",
+        )
+        require(
+            isinstance(values, list | tuple) and len(values) >= 1,
+            key,
+            values,
+            "a non-empty list of numbers, e.g. [1e-3,3e-3,1e-2]",
+        )
+        checked = tuple(
+            getattr(from_dict(spec.config_cls, {**agent, name: v}, where="sweep.agent"), name)
+            for v in values
+        )
+        require(len(set(checked)) == len(checked), key, list(values), "distinct values")
+        out.append((name, checked))
+    sweep_config = TrainConfig(sweep=tuple(out))
+    for combination in sweep_config.combinations():
+        from_dict(spec.config_cls, {**agent, **combination}, where="sweep.agent")
+    return tuple(out)
 
 
 def start_runtime(cfg: dict[str, Any]) -> None:

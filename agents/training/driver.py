@@ -46,7 +46,12 @@ def _first_seed(tree):
 
 
 class Trainer:
-    """Builds the agent and its compiled functions for one configuration."""
+    """Builds the agent and its compiled functions for one configuration.
+
+    Every compiled function works on a leading axis of `num_members` training members: each
+    combination of the swept values (config.sweep) times each of the `num_seeds` seeds, the
+    seed varying fastest. Member m trains combination m // num_seeds with seed
+    `seed + m % num_seeds`; without a sweep the members are the seeds."""
 
     def __init__(self, config: TrainConfig, spec: AgentSpec, agent_config):
         self.config = config
@@ -74,33 +79,87 @@ class Trainer:
             self.train_params = rlcart.randomize(
                 key, self.env_params, dict(config.randomize), config.num_envs
             )
-        # The factory (and its config checks) runs before anything is compiled.
-        self.agent = spec.factory(agent_config, self.venv, self.train_params, config.total_steps)
+        self.spec = spec
+        self.combinations = config.combinations()
+        self.num_members = len(self.combinations) * config.num_seeds
+        # A sweep's members read their swept values as traced arrays [num_members]; the
+        # agent is built again inside the program from a config holding them.
+        self.sweep_values = {
+            name: jnp.asarray([c[name] for c in self.combinations for _ in range(config.num_seeds)])
+            for name, _ in config.sweep
+        }
+        self.agent_config = dataclasses.replace(agent_config, **self.combinations[0])
+        # The factory (and its config checks) runs before anything is compiled. With a
+        # sweep, this is member 0's agent: its steps_per_update, act and policy_params
+        # (which no float field changes) serve every member.
+        self.agent = self._build(self.agent_config)
         self.steps_per_update = self.agent.steps_per_update
         self.num_updates = max(1, math.ceil(config.total_steps / self.steps_per_update))
         self.num_chunks = math.ceil(self.num_updates / config.log_every)
 
+    def member_dirs(self, run_dir: Path) -> list[Path]:
+        """Each member's TensorBoard folder: tensorboard/ (one seed) or tensorboard/seed_k/;
+        with a sweep, the same under sweep/<combination>/ (a run directory of its own for
+        plot.py, beside its summary.json)."""
+        seeds = self.config.num_seeds
+
+        def seed_dirs(base: Path) -> list[Path]:
+            return [base] if seeds == 1 else [base / f"seed_{k}" for k in range(seeds)]
+
+        if not self.config.sweep:
+            return seed_dirs(Path(run_dir) / "tensorboard")
+        return [
+            folder
+            for combination in self.combinations
+            for folder in seed_dirs(self.combination_dir(run_dir, combination) / "tensorboard")
+        ]
+
+    def combination_dir(self, run_dir: Path, combination: dict[str, float]) -> Path:
+        return Path(run_dir) / "sweep" / self.combination_name(combination)
+
+    def _build(self, agent_config):
+        return self.spec.factory(
+            agent_config, self.venv, self.train_params, self.config.total_steps
+        )
+
+    @property
+    def member_seeds(self) -> list[int]:
+        """The seed each member trains with."""
+        return [self.config.seed + m % self.config.num_seeds for m in range(self.num_members)]
+
     def seed_keys(self):
-        seeds = self.config.seed + jnp.arange(self.config.num_seeds)
-        return jax.vmap(jax.random.key)(seeds)
+        return jax.vmap(jax.random.key)(jnp.asarray(self.member_seeds))
+
+    @staticmethod
+    def combination_name(combination: dict[str, float]) -> str:
+        """'learning_rate=0.003,lr_decay=0.99': a combination's folder and run name."""
+        return ",".join(f"{name}={value:g}" for name, value in combination.items())
 
     def _per_seed(self, fn):
-        """fn over one seed -> the same over a leading [num_seeds] axis (vmap if > 1)."""
-        if self.config.num_seeds == 1:
-            return lambda *args: jax.tree.map(lambda x: x[None], fn(*_first_seed(args)))
-        return jax.vmap(fn)
+        """fn(agent, *args) over one member -> the same over a leading [num_members] axis of
+        args (vmap if > 1), each member with its own agent when sweeping."""
+        if self.sweep_values:
+
+            def member(values, *args):
+                return fn(self._build(dataclasses.replace(self.agent_config, **values)), *args)
+
+            batched = jax.vmap(member)
+            return lambda *args: batched(self.sweep_values, *args)
+        if self.num_members == 1:
+            return lambda *args: jax.tree.map(lambda x: x[None], fn(self.agent, *_first_seed(args)))
+        return jax.vmap(lambda *args: fn(self.agent, *args))
 
     def init_fn(self):
-        return jax.jit(self._per_seed(self.agent.init))
+        return jax.jit(self._per_seed(lambda agent, key: agent.init(key)))
 
     def chunk_fn(self, shardings=None):
         """jitted state -> (state, metrics) over `log_every` updates; with `shardings` (the
         initial state's), the state keeps them from chunk to chunk (the env batch split
         across devices, the rest replicated)."""
 
-        def chunk(state):
+        def chunk(agent, state):
             return jax.lax.scan(
-                lambda s, _: self.agent.update(s), state, None, length=self.config.log_every
+                lambda s, _: agent.update(s), state, None, length=self.config.log_every
             )
 
         if shardings is None:
@@ -109,22 +168,22 @@ class Trainer:
             self._per_seed(chunk), in_shardings=(shardings,), out_shardings=(shardings, None)
         )
 
-    def _evaluate(self, state, key):
-        params = self.agent.policy_params(state)
-        return evaluation.evaluate(self.eval_venv, self.env_params, self.agent.act, params, key)
+    def _evaluate(self, agent, state, key):
+        params = agent.policy_params(state)
+        return evaluation.evaluate(self.eval_venv, self.env_params, agent.act, params, key)
 
     def eval_fn(self):
-        """jitted (state, keys [num_seeds]) -> {metric: [num_seeds]} (evaluation.evaluate)."""
+        """jitted (state, keys [num_members]) -> {metric: [num_members]} (evaluation.evaluate)."""
         return jax.jit(self._per_seed(self._evaluate))
 
     def chunk_eval_fn(self):
-        """jitted (state, seed_keys [num_seeds], chunk) -> {metric: [num_seeds]}: the
-        evaluation after `chunk`, each seed's key derived from its own seed inside the
+        """jitted (state, seed_keys [num_members], chunk) -> {metric: [num_members]}: the
+        evaluation after `chunk`, each member's key derived from its own seed inside the
         program (so a seed evaluates the same alone or among others)."""
 
-        def run(state, seed_key, chunk):
+        def run(agent, state, seed_key, chunk):
             key = jax.random.fold_in(jax.random.fold_in(seed_key, 0xE7A1), chunk)
-            return self._evaluate(state, key)
+            return self._evaluate(agent, state, key)
 
         per_seed = self._per_seed(run)
         return jax.jit(
@@ -155,13 +214,23 @@ class Trainer:
         """(initial state, chunk, evaluate), compiled ahead of time for the state's shapes and
         shardings (the env batch split across devices); they cannot recompile. Each
         program's lowering and compile times and cache outcome go into `timings`."""
-        state = compile_program(self.init_fn(), timings, "init", seed_keys)(seed_keys)
-        shardings = jax.tree.map(lambda leaf: leaf.sharding, state)
-        chunk = compile_program(self.chunk_fn(shardings), timings, "chunk", state)
-        chunk_index = jnp.int32(0)
-        evaluate = compile_program(
-            self.chunk_eval_fn(), timings, "evaluate", state, seed_keys, chunk_index
-        )
+        try:
+            state = compile_program(self.init_fn(), timings, "init", seed_keys)(seed_keys)
+            shardings = jax.tree.map(lambda leaf: leaf.sharding, state)
+            chunk = compile_program(self.chunk_fn(shardings), timings, "chunk", state)
+            chunk_index = jnp.int32(0)
+            evaluate = compile_program(
+                self.chunk_eval_fn(), timings, "evaluate", state, seed_keys, chunk_index
+            )
+        except jax.errors.ConcretizationTypeError:
+            if not self.sweep_values:
+                raise
+            keys = ", ".join(f"sweep.agent.{name}={list(v)}" for name, v in self.config.sweep)
+            raise ValueError(
+                f"{keys}: cannot be swept in one "
+                f"program: agent {self.spec.name!r} decides with it in Python which program to "
+                "build. Train one run per value instead (train.py -m agent.<field>=a,b)"
+            ) from None
         return state, chunk, evaluate
 
 
@@ -226,7 +295,8 @@ class Progress:
     train_s: float = 0.0  # seconds inside the chunks, in this process
     eval_s: float = 0.0  # seconds in evaluations (with diagnostics and videos), in this process
     evaluations: int = 0
-    solved_at: dict | None = None
+    solved_at: dict | None = None  # when every member first met the task's bar
+    solved_combinations: list | None = None  # a sweep's: when each combination's seeds did
     final_eval: dict | None = None
     run_id: str = dataclasses.field(default_factory=lambda: uuid.uuid4().hex)
     skipped_updates: int | None = None  # updates skipped for non-finite gradients (if counted)
@@ -250,6 +320,7 @@ class Progress:
             "env_steps": self.env_steps,
             "elapsed_s": self.elapsed(),
             "solved": self.solved_at,
+            "solved_combinations": self.solved_combinations,
         }
 
 
@@ -266,6 +337,7 @@ def _restore(config: TrainConfig, ckpt_dir: Path, state, progress: Progress):
     progress.last_chunk = meta["chunk"]
     progress.elapsed_before = meta.get("elapsed_s", 0.0)
     progress.solved_at = meta.get("solved")
+    progress.solved_combinations = meta.get("solved_combinations")
     progress.run_id = meta.get("run_id") or progress.run_id
     return state
 
@@ -311,14 +383,27 @@ class _Evaluations:
             for name, value in jax.device_get(found).items():
                 self.tracker.scalar_once(f"diagnostics/{name}", value, step)
         solved = self.trainer.task.solved
-        met = all(np.all(result[metric] >= threshold) for metric, threshold in solved)
-        if solved and progress.solved_at is None and met:
-            progress.solved_at = {
-                "wall_s": progress.elapsed(),
-                "process_s": progress.since_process_start(),
-                "env_steps": step,
-                "chunk": chunk,
-            }
+        if not solved:
+            return
+        # [combinations, seeds]: a combination is solved when all its seeds meet the bar.
+        seeds = config.num_seeds
+        met = np.ones((len(self.trainer.combinations), seeds), bool)
+        for metric, threshold in solved:
+            met &= np.asarray(result[metric]).reshape(-1, seeds) >= threshold
+        when = {
+            "wall_s": progress.elapsed(),
+            "process_s": progress.since_process_start(),
+            "env_steps": step,
+            "chunk": chunk,
+        }
+        if config.sweep:
+            found = progress.solved_combinations or [None] * len(met)
+            progress.solved_combinations = [
+                old if old is not None or not row.all() else when
+                for old, row in zip(found, met, strict=True)
+            ]
+        if progress.solved_at is None and met.all():
+            progress.solved_at = when
 
     def final(self, state, chunk: int) -> dict:
         """The evaluation of a run resumed after its last chunk (nothing left to train): the
@@ -369,6 +454,7 @@ def _summary(trainer: Trainer, spec: AgentSpec, progress: Progress, compile_s, s
         "env": config.env,
         "agent": spec.name,
         "num_seeds": config.num_seeds,
+        "num_members": trainer.num_members,
         "env_steps": progress.env_steps,
         "chunks_run": chunks_run,
         "compile_s": compile_s,
@@ -486,7 +572,7 @@ def _train(
     # A resumed run's events after its checkpoint (written by the process that was stopped)
     # are purged, so that no step appears twice.
     purge = progress.env_steps + 1 if progress.first_chunk > 0 else None
-    tracker = Tracker(run_dir, config.num_seeds, enabled=lead, purge_step=purge)
+    tracker = Tracker(trainer.member_dirs(run_dir), enabled=lead, purge_step=purge)
     tracker.scalar_once("perf/compile_s", compile_s, progress.env_steps)
     evaluations.tracker = tracker
     bar = tqdm(
@@ -518,13 +604,69 @@ def _train(
     summary["checkpoint"] = progress.checkpoint
     summary["skipped_updates"] = progress.skipped_updates
     summary["updates"] = (progress.last_chunk + 1) * config.log_every
-    seeds = [config.seed + k for k in range(config.num_seeds)]
-    tracker.close(hparams or {}, progress.final_eval, progress.env_steps, seeds, hparams_schema())
+    sessions = [
+        {
+            **(hparams or {}),
+            **{f"agent.{k}": v for k, v in trainer.combinations[m // config.num_seeds].items()},
+            "seed": seed,
+        }
+        for m, seed in enumerate(trainer.member_seeds)
+    ]
+    tracker.close(sessions, progress.final_eval, progress.env_steps, hparams_schema())
+    if config.sweep:
+        combinations = _sweep_summaries(trainer, summary, progress)
+        summary["sweep"] = {
+            "fields": [name for name, _ in config.sweep],
+            "combinations": [
+                {k: c[k] for k in ("name", "values", "return_mean", "success", "solved")}
+                for c in combinations
+            ],
+            "best": max(combinations, key=lambda c: _nan_low(c["return_mean"]))["name"],
+        }
+        if lead:
+            for combination in combinations:
+                folder = trainer.combination_dir(run_dir, combination["values"])
+                _write_json(folder / "summary.json", combination)
     if lead:
-        strict, count = rundir.strict_json(summary)
-        strict["non_finite_values"] = count  # written as null
-        (run_dir / "summary.json").write_text(json.dumps(strict, indent=2, allow_nan=False))
+        _write_json(run_dir / "summary.json", summary)
     return summary
+
+
+def _nan_low(value: float) -> float:
+    return -math.inf if not math.isfinite(value) else value
+
+
+def _write_json(path: Path, data: dict) -> None:
+    """Strict JSON (a non-finite value written as null, `non_finite_values` counting them)."""
+    strict, count = rundir.strict_json(data)
+    strict["non_finite_values"] = count
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(strict, indent=2, allow_nan=False))
+
+
+def _sweep_summaries(trainer: Trainer, summary: dict, progress: Progress) -> list[dict]:
+    """One summary per combination of a sweep: its values, seeds, final evaluation (lists
+    over its seeds) and their means, and when it was solved."""
+    seeds = trainer.config.num_seeds
+    out = []
+    for c, values in enumerate(trainer.combinations):
+        final = {k: v[c * seeds : (c + 1) * seeds] for k, v in summary["final_eval"].items()}
+        out.append(
+            {
+                "name": trainer.combination_name(values),
+                "agent": summary["agent"],
+                "env": summary["env"],
+                "values": values,
+                "seeds": trainer.member_seeds[c * seeds : (c + 1) * seeds],
+                "env_steps": summary["env_steps"],
+                "process_start": summary["process_start"],
+                "return_mean": float(np.mean(final["return_mean"])),
+                "success": float(np.mean(final["success"])),
+                "final_eval": final,
+                "solved": (progress.solved_combinations or [None] * len(trainer.combinations))[c],
+            }
+        )
+    return out
 
 
 def summary_line(summary: dict) -> str:
@@ -536,11 +678,25 @@ def summary_line(summary: dict) -> str:
         if solved
         else "not solved"
     )
+    timing = (
+        f"{summary['env_steps']:,} env steps in {summary['wall_s']:.1f} s (compile "
+        f"{summary['compile_s']:.1f} s, {summary['env_steps_per_s'] / 1e6:.2f} M steps/s)"
+    )
+    sweep = summary.get("sweep")
+    if sweep:
+        best = next(c for c in sweep["combinations"] if c["name"] == sweep["best"])
+        count = len(sweep["combinations"])
+        when = best["solved"]
+        best_solved = f"solved at {when['env_steps']:,} steps" if when else "not solved"
+        return (
+            f"{summary['agent']} on {summary['env']}: {count} combinations x "
+            f"{summary['num_seeds']} seeds, {timing} per member; best {best['name']}: eval "
+            f"return {best['return_mean']:.1f}, success {best['success']:.3f}, "
+            f"{best_solved}"
+        )
     return (
         f"{summary['agent']} on {summary['env']}: eval return {mean(ev['return_mean']):.1f}, "
-        f"success {mean(ev['success']):.3f}, {summary['env_steps']:,} env steps in "
-        f"{summary['wall_s']:.1f} s (compile {summary['compile_s']:.1f} s, "
-        f"{summary['env_steps_per_s'] / 1e6:.2f} M steps/s), {solved_text}"
+        f"success {mean(ev['success']):.3f}, {timing}, {solved_text}"
     )
 
 

@@ -1,8 +1,8 @@
 """Learning curves of train.py runs: read their TensorBoard event files, draw one PNG.
 
 A run directory holds one event stream per seed, written by the driver's tensorboardX
-writers: `tensorboard/` when num_seeds == 1, `tensorboard/seed_k/` otherwise (the
-`hparams/` subfolders hold only the final hyperparameter summary and are not read). Every
+writers: `tensorboard/` when num_seeds == 1, `tensorboard/seed_k/` otherwise (a sweep's
+`sweep/<combination>/` folders are run directories of this kind, one per combination). Every
 scalar is indexed by env steps per seed. Wall-clock seconds are each event's `wall_time`
 minus the training process's start (`process_start` in summary.json: imports and compiles
 are on the axis; time to result counts from there), or with `clock=first_event` minus the
@@ -149,12 +149,17 @@ def event_dirs(run_dir: Path) -> list[Path]:
 
 
 def run_label(run_dir: Path) -> str:
-    """The run's agent name (config.json, else summary.json), else the folder's name."""
+    """The run's agent name (config.json, else summary.json; a sweep's combination folder:
+    the agent and the combination), else the folder's name."""
+
+    def from_summary(saved: dict) -> str:
+        return " ".join(str(saved[k]) for k in ("agent", "name") if k in saved)
+
     for name, read in (("config.json", lambda c: c["agent"]["name"]), ("summary.json", None)):
         path = Path(run_dir) / name
         try:
             saved = json.loads(path.read_text())
-            return str(read(saved) if read else saved["agent"])
+            return str(read(saved) if read else from_summary(saved))
         except (OSError, ValueError, KeyError, TypeError):
             continue
     return Path(run_dir).resolve().name

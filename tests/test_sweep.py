@@ -1,0 +1,121 @@
+"""Hyperparameter sweeps in one program (`sweep.agent.<field>=[...]`): every combination of
+the swept values times every seed trains in one jitted program; each member equals the run
+it stands for, logs its own TensorBoard run with its own hparams, and each combination has
+its summary.json, the best one named."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_training import _cfg, _final_params, _hparams_plugin
+
+from agents.training.driver import run
+
+COMMON = (
+    "agent=apg",
+    "num_envs=32",
+    "agent.horizon=20",
+    "total_steps=1_280",
+    "log_every=2",
+    "eval_envs=16",
+    "stop_when_solved=false",
+)
+RATES = (3e-3, 3e-2)
+
+
+@pytest.fixture(scope="module")
+def sweep_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("sweep")
+    rates = ",".join(str(r) for r in RATES)
+    overrides = (*COMMON, f"sweep.agent.learning_rate=[{rates}]", "num_seeds=2", "seed=5")
+    return run_dir, run(_cfg(*overrides), run_dir)
+
+
+@pytest.mark.parametrize("member", [0, 3])
+def test_each_member_equals_its_own_run(sweep_run, member, tmp_path):
+    """Member m trains learning rate RATES[m // 2] with seed 5 + m % 2, exactly as a run of
+    that learning rate and seed alone does."""
+    run_dir, summary = sweep_run
+    rate, seed = RATES[member // 2], 5 + member % 2
+    alone = run(_cfg(*COMMON, f"agent.learning_rate={rate}", f"seed={seed}"), tmp_path)
+    for a, b in zip(_final_params(run_dir), _final_params(tmp_path), strict=True):
+        np.testing.assert_allclose(a[member], b[0], rtol=2e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        summary["final_eval"]["return_mean"][member],
+        alone["final_eval"]["return_mean"][0],
+        rtol=1e-4,
+    )
+    # The learning rates really differ: the two combinations' policies are not the same.
+    first, other = _final_params(run_dir)[0][0], _final_params(run_dir)[0][2]
+    assert np.abs(first - other).max() > 1e-3
+
+
+def test_each_member_logs_its_own_run_and_summary(sweep_run):
+    run_dir, summary = sweep_run
+    assert summary["num_members"] == 4 and summary["num_seeds"] == 2
+    assert not (run_dir / "tensorboard").exists()
+    names = [f"learning_rate={r:g}" for r in RATES]
+    combos = summary["sweep"]["combinations"]
+    assert [c["name"] for c in combos] == names
+    for c, (name, rate) in enumerate(zip(names, RATES, strict=True)):
+        folder = run_dir / "sweep" / name
+        own = json.loads((folder / "summary.json").read_text())
+        assert own["values"] == {"learning_rate": rate} and own["seeds"] == [5, 6]
+        returns = summary["final_eval"]["return_mean"][2 * c : 2 * c + 2]
+        assert own["final_eval"]["return_mean"] == returns
+        assert own["return_mean"] == pytest.approx(np.mean(returns))
+        for k, seed in enumerate((5, 6)):
+            session, experiment = _hparams_plugin(folder / "tensorboard" / f"seed_{k}")
+            assert session["agent"].string_value == "apg"
+            assert session["seed"].number_value == seed
+            assert session["agent.learning_rate"].number_value == pytest.approx(rate)
+            assert session["agent.horizon"].number_value == 20
+            columns = {h.name for h in experiment.hparam_infos}
+            assert {"agent.learning_rate", "agent.clip_eps", "seed"} <= columns
+    best = max(combos, key=lambda c: c["return_mean"])
+    assert summary["sweep"]["best"] == best["name"]
+
+
+def test_plot_reads_a_combination_as_a_run(sweep_run, tmp_path):
+    from agents.training.plotting import load_curve, run_label
+
+    run_dir, _ = sweep_run
+    folder = run_dir / "sweep" / f"learning_rate={RATES[1]:g}"
+    assert run_label(folder) == f"apg learning_rate={RATES[1]:g}"
+    curve = load_curve(folder, "eval/return_mean")
+    assert curve.num_seeds == 2
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (("sweep.agent.horizon=[10,20]",), r"sweep.agent.horizon=\[10, 20\] is invalid; .*float"),
+        (("sweep.agent.clip_eps=[0.1]",), r"sweep.agent.clip_eps=\[0.1\] is invalid; .*'apg'"),
+        (("sweep.agent.learning_rate=[]",), r"sweep.agent.learning_rate=\[\] is invalid"),
+        (("sweep.agent.learning_rate=0.1",), r"expected a non-empty list of numbers"),
+        (("sweep.agent.learning_rate=[1e-3,-1]",), r"sweep.agent.learning_rate=-1.0 is invalid"),
+        (("sweep.agent.learning_rate=[1e-3,1e-3]",), r"expected distinct values"),
+        (("sweep.agent.lr_decay=[0.5,2]",), r"sweep.agent.lr_decay=2.0 is invalid; .*\(0, 1\]"),
+    ],
+)
+def test_bad_sweep_stops_before_compiling(overrides, message, tmp_path):
+    with pytest.raises(ValueError, match=message):
+        run(_cfg(*overrides), tmp_path)
+    assert not (tmp_path / "checkpoints").exists()
+
+
+def test_unknown_sweep_group_is_named(tmp_path):
+    cfg = _cfg(*COMMON)
+    cfg["sweep"]["env"] = {"dt": [0.01]}
+    with pytest.raises(ValueError, match=r"unknown key sweep.env; valid keys are: agent"):
+        run(cfg, tmp_path)
+
+
+def test_a_field_the_program_branches_on_is_refused_by_name(tmp_path):
+    """APG decides in Python whether to add exploration noise: action_noise cannot be a
+    traced value, and the error says so before training."""
+    overrides = (*COMMON, "sweep.agent.action_noise=[0.0,0.1]")
+    with pytest.raises(ValueError, match=r"sweep.agent.action_noise=\[0.0, 0.1\]: cannot be"):
+        run(_cfg(*overrides), tmp_path)
+    assert not list(Path(tmp_path).glob("checkpoints/*"))
