@@ -3,7 +3,9 @@
 Rebuilds the run from its config.json, restores its last checkpoint and runs a jitted,
 deterministic evaluation over `eval_envs` episodes per seed; prints and writes eval.json.
 With `render=true` it also writes a video of one episode per seed to run_dir/videos/
-(`video_format=gif` or `mp4`), at the env's real time. Thin Hydra glue over
+(`video_format=gif` or `mp4`), at the env's real time. With
+`transfer=InvertedPendulum-v5 episodes=100` it runs the policy of an `inverted_pendulum_v5`
+run in MuJoCo instead and writes transfer.json. Thin Hydra glue over
 agents.training.saved_run.
 """
 
@@ -26,7 +28,8 @@ cli.store("evaluate_schema", EvaluateConfig)
 def main(cfg: DictConfig) -> None:
     plain = cli.plain(cfg)
     result = cli.exit_on_error(lambda: evaluate_run(**plain), "jax")
-    (Path(plain["run_dir"]) / "eval.json").write_text(json.dumps(result, indent=2))
+    name = "eval.json" if plain.get("transfer") is None else "transfer.json"
+    (Path(plain["run_dir"]) / name).write_text(json.dumps(result, indent=2))
     print(json.dumps(result))
     if result["non_finite_values"]:  # a diverged policy or physics: said, and status 2
         print(

@@ -24,6 +24,7 @@ _NON_NEGATIVE = (
     "gravity",
     "pole_inertia",
     "cart_friction",
+    "cart_damping",
     "pole_friction",
     "force_max",
     "track_stiffness",
@@ -40,9 +41,10 @@ class EnvParams:
     inertia about the centre of mass; `None` means a uniform rod (m l^2 / 3), which follows
     `pole_mass` and `pole_half_length` when either changes.
 
-    Optional physics terms (`pole_inertia`, `cart_friction`, `pole_friction`,
-    `track_stiffness`, `track_damping`) are `None` by default: the term is absent (for the
-    friction and wall terms exactly as if the coefficient were 0) and costs nothing. A number
+    Optional physics terms (`pole_inertia`, `pole_tilt`, `cart_friction`, `cart_damping`,
+    `pole_friction`, `track_stiffness`, `track_damping`) are `None` by default: the term is
+    absent (for the tilt, friction, damping and wall terms exactly as if the coefficient
+    were 0) and costs nothing. A number
     switches the term on and makes it a differentiable leaf; 0.0 gives the same trajectory as
     `None`, so system identification can start from 0.0.
     """
@@ -52,7 +54,11 @@ class EnvParams:
     pole_mass: Any = 0.1
     pole_half_length: Any = 0.5
     pole_inertia: Any = None
+    # Angle (rad) of the pole's centre of mass off its axis, in the direction of theta: the
+    # pole balances at theta = -pole_tilt (MuJoCo's InvertedPendulum-v5: 0.5 mm in 0.3 m).
+    pole_tilt: Any = None
     cart_friction: Any = None  # Coulomb coefficient of the cart on the track (Florian 2007)
+    cart_damping: Any = None  # viscous damping of the cart on the track, N s/m
     pole_friction: Any = None  # viscous coefficient at the pivot, N m s
     # Velocity scale (m/s) of the smooth sign tanh(v / eps) in the Coulomb term. Stick phases
     # are stiff at rate ~ mu g / eps: keep eps above about mu * g * dt / 2 for stability.

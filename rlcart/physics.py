@@ -6,7 +6,10 @@ towards +x; a positive force pushes the cart towards +x.
 The accelerations are Gymnasium's (Barto, Sutton & Anderson 1983), generalised as in
 Florian (2007): Coulomb cart friction with the sign of the normal force, viscous pivot
 friction, and a pole whose inertia about its centre of mass is `I` (the factor 4/3 becomes
-1 + I / (m_p l^2)). With no friction and a uniform rod they are exactly Gymnasium's.
+1 + I / (m_p l^2)); and further viscous cart damping (a force -b x_dot on the cart) and a
+centre of mass `pole_tilt` radians off the pole's axis (the trigonometric terms take theta +
+tilt), the two terms MuJoCo's InvertedPendulum-v5 adds. With no friction, no damping, no
+tilt and a uniform rod they are exactly Gymnasium's.
 """
 
 from __future__ import annotations
@@ -53,6 +56,11 @@ def _wall_force(params: EnvParams, x, x_dot):
     return force
 
 
+def _com_angle(params: EnvParams, theta):
+    """The angle of the pole's centre of mass from upright: theta + pole_tilt."""
+    return theta if params.pole_tilt is None else theta + params.pole_tilt
+
+
 def accelerations(params: EnvParams, state, force):
     """(x_ddot, theta_ddot) for `state` (any object with x, x_dot, theta, theta_dot fields)
     under `force` newtons on the cart; all arrays broadcast together.
@@ -61,9 +69,11 @@ def accelerations(params: EnvParams, state, force):
     total_mass = params.cart_mass + m_p
     pole_ml = m_p * l
     k = inertia_factor(params)
-    sin, cos = sincos(state.theta)
+    sin, cos = sincos(_com_angle(params, state.theta))
     theta_dot_sq = state.theta_dot * state.theta_dot
     force = force + _wall_force(params, state.x, state.x_dot)
+    if params.cart_damping is not None:
+        force = force - params.cart_damping * state.x_dot
     pivot = (
         0.0 if params.pole_friction is None else params.pole_friction * state.theta_dot / pole_ml
     )
@@ -151,12 +161,12 @@ def physics_step(params: EnvParams, state, force):
 
 def energy(params: EnvParams, state):
     """Total mechanical energy (J): cart and pole kinetic energy plus the pole's potential
-    energy above the pivot. Conserved with no force, no friction and no wall.
+    energy above the pivot. Conserved with no force, no friction, no damping and no wall.
     """
     m_p, l = params.pole_mass, params.pole_half_length
     total_mass = params.cart_mass + m_p
     pivot_inertia = m_p * l**2 * inertia_factor(params)
-    cos = jnp.cos(state.theta)
+    cos = jnp.cos(_com_angle(params, state.theta))
     kinetic = (
         0.5 * total_mass * state.x_dot**2
         + m_p * l * state.x_dot * state.theta_dot * cos

@@ -1,7 +1,8 @@
 """The registered tasks and the task registry.
 
 `balance` is the world and task of the article "Building a Differentiable Cart-Pole World
-in JAX"; `swingup` is DiffRL's cart-pole swing-up; `cartpole_v1` is Gymnasium's CartPole-v1.
+in JAX"; `swingup` is DiffRL's cart-pole swing-up; `cartpole_v1` is Gymnasium's CartPole-v1;
+`inverted_pendulum_v5` models MuJoCo's cart-pole, Gymnasium's InvertedPendulum-v5.
 """
 
 from __future__ import annotations
@@ -244,5 +245,87 @@ CARTPOLE_V1 = register(
         obs_high=_limit_high,
         host_start=_gymnasium_host_start,
         solved=(("return_mean", 475.0),),  # Gymnasium's reward threshold for CartPole-v1
+    )
+)
+
+
+# --- inverted_pendulum_v5: MuJoCo's cart-pole (Gymnasium's InvertedPendulum-v5) ---------
+
+# The constants of Gymnasium's inverted_pendulum.xml as MuJoCo compiles it (density 1000):
+# a 0.2 m capsule cart of radius 0.1 and a 0.6 m capsule pole of radius 0.049 whose far end
+# is 1 mm off the hinge's vertical, damping 1 on both joints, a slider limited to +-1 m,
+# gear 100 with ctrl in [-3, 3], RK4 at 0.02 s with 2 frames per step. Read from
+# `mujoco.MjModel` (body_mass, body_inertia, body_ipos, dof_damping); REFERENCES.md has the
+# derivation and tests/test_mujoco.py checks them against the model when MuJoCo is installed.
+MUJOCO_CTRL_MAX = 3.0  # InvertedPendulum-v5's action space is [-3, 3]; rlcart's is [-1, 1]
+MUJOCO_GEAR = 100.0  # newtons per unit of MuJoCo's action
+
+
+def _pendulum_obs(state):
+    # MuJoCo's order: positions, then velocities.
+    return jnp.stack([state.x, state.theta, state.x_dot, state.theta_dot], axis=-1)
+
+
+def _pendulum_reward(params, state, force, next_state):
+    # MuJoCo scores 1 per step alive; for gradients the reward is its smooth relative: the
+    # pole's height, less a cost on the cart's distance from the centre (the slider ends at
+    # +-1 m) and on the force.
+    del params, state
+    s = next_state
+    ctrl = force / (MUJOCO_GEAR * MUJOCO_CTRL_MAX)
+    return sincos(s.theta)[1] - 0.1 * s.x**2 - 0.01 * ctrl**2
+
+
+def _pendulum_start(key, params):
+    # MuJoCo's reset: each of qpos, qvel is U(-0.01, 0.01) around 0.
+    return uniform_start(key, [-0.01] * 4, [0.01] * 4, params)
+
+
+def _pole_fallen(params, next_state):
+    # MuJoCo's InvertedPendulum-v5 ends an episode at |theta| > 0.2 only; the slider's limit
+    # is a wall (track_stiffness), not a termination.
+    return jnp.abs(next_state.theta) > params.theta_limit
+
+
+def _pendulum_high(params: EnvParams) -> list[float]:
+    del params
+    return [np.inf] * 4  # as MuJoCo's observation space
+
+
+INVERTED_PENDULUM_V5 = register(
+    Task(
+        name="inverted_pendulum_v5",
+        default_params=EnvParams(
+            gravity=9.81,
+            cart_mass=10.47197551196598,
+            pole_mass=5.018591641363306,
+            pole_half_length=0.3000004166663773,  # hinge to the pole's centre of mass
+            pole_inertia=0.1887497668730885,  # about the centre of mass
+            pole_tilt=0.0016666651234593622,  # atan2(0.0005, 0.3)
+            cart_damping=1.0,
+            pole_friction=1.0,  # viscous, N m s
+            force_max=MUJOCO_GEAR * MUJOCO_CTRL_MAX,  # rlcart's action 1 is MuJoCo's 3
+            dt=0.04,
+            substeps=2,
+            integrator="rk4",
+            x_limit=1.0,
+            # MuJoCo's soft joint limit, approximated by the Hunt-Crossley wall: 7.5e3 N/m is
+            # its stiffness against the cart's own mass at theta = 0, and 2.8e4 N s/m^2 its
+            # damping (about 570 N s/m) at 2 cm in. Parity near the wall is measured and
+            # reported, not exact.
+            track_stiffness=7.5e3,
+            track_damping=2.8e4,
+            theta_limit=0.2,
+            max_steps=1000,
+        ),
+        num_actions=0,
+        obs_size=4,
+        force=_continuous_force,
+        observation=_pendulum_obs,
+        reward=_pendulum_reward,
+        terminated=_pole_fallen,
+        sample_start=_pendulum_start,
+        obs_high=_pendulum_high,
+        solved=(("success", 0.99),),
     )
 )

@@ -10,12 +10,13 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from agents.hparams import from_dict, hp
+from agents.hparams import from_dict, hp, require
 from agents.training import checkpoint, rundir
 from agents.training.config import default_cache_dir, parse_config, use_compilation_cache
 from agents.training.driver import Trainer
 from agents.training.evaluation import balance_cost, lqr_act
 from agents.training.video import VIDEO_FORMATS, episode_frames, episode_recorder, write_video
+from rlcart.adapters.mujoco import TARGETS, TASK
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,6 +29,10 @@ class EvaluateConfig:
     render: bool = False  # also write a video of one episode per seed to run_dir/videos/
     video_format: str = hp("gif", choices=VIDEO_FORMATS)  # gif or mp4 (H.264)
     cache_dir: str | None = default_cache_dir()  # JAX's persistent compilation cache; None: off
+    # Run the policy in another simulator instead (transfer.json): "InvertedPendulum-v5"
+    # (MuJoCo, for runs of inverted_pendulum_v5), `episodes` episodes per seed.
+    transfer: str | None = hp(None, choices=(None, *TARGETS))
+    episodes: int = hp(100, ge=1)
 
 
 def load_run(run_dir: Path, **changes):
@@ -61,6 +66,8 @@ def evaluate_run(run_dir: Path | str, **keys) -> dict:
     config = from_dict(EvaluateConfig, {"run_dir": str(run_dir), **keys}, "evaluate")
     run_dir = Path(config.run_dir)
     trainer, state, meta = load_run(run_dir, eval_envs=config.eval_envs, cache_dir=config.cache_dir)
+    if config.transfer is not None:
+        return transfer_run(trainer, state, meta, config)
     keys = jax.vmap(lambda k: jax.random.fold_in(k, config.seed))(trainer.seed_keys())
     metrics = jax.device_get(trainer.eval_fn()(state, keys))
     result = {
@@ -79,15 +86,18 @@ def evaluate_run(run_dir: Path | str, **keys) -> dict:
 
 
 def render_videos(trainer: Trainer, state, keys, out_dir: Path, video_format: str) -> list[str]:
-    """One episode per seed from its evaluation key, written to out_dir; the paths."""
+    """One episode per member (seed, or a sweep's combination and seed) from its evaluation
+    key, written to out_dir; the paths."""
     record = episode_recorder(trainer.venv.env, trainer.env_params, trainer.agent.act)
     policies = trainer.agent.policy_params(state)
     paths = []
-    for k in range(trainer.config.num_seeds):
+    for k, seed in enumerate(trainer.member_seeds):
         policy = jax.tree.map(lambda x, k=k: x[k], policies)
         states, forces, length = record(policy, jax.random.fold_in(keys[k], 2))
         frames = episode_frames(trainer.env_params, states, forces, length)
-        path = out_dir / f"{trainer.config.env}_seed{trainer.config.seed + k}.{video_format}"
+        combination = trainer.combinations[k // trainer.config.num_seeds]
+        name = trainer.combination_name(combination) + "_" if combination else ""
+        path = out_dir / f"{trainer.config.env}_{name}seed{seed}.{video_format}"
         paths.append(str(write_video(frames, path, trainer.env_params)))
         print(f"wrote {path} ({int(length)} steps)")
     return paths
@@ -101,3 +111,44 @@ def lqr_comparison(trainer: Trainer, state, key) -> dict:
     cost = float(balance_cost(venv, params, trainer.agent.act, policy, key))
     lqr_cost = float(balance_cost(venv, params, *lqr_act(params), key))
     return {"cost": cost, "lqr_cost": lqr_cost, "cost_ratio_to_lqr": cost / lqr_cost}
+
+
+def transfer_run(trainer: Trainer, state, meta: dict, config: EvaluateConfig) -> dict:
+    """Each member's deterministic policy run in `config.transfer`'s simulator (MuJoCo's
+    InvertedPendulum-v5 through Gymnasium: rlcart.adapters.mujoco.run_policy), `episodes`
+    episodes from its reset distribution (Gymnasium seeds config.seed, config.seed + 1, ...):
+    success (the fraction lasting its 1,000 steps) and return_mean (its own rewards) as
+    lists over members, strict JSON."""
+    from rlcart.adapters.mujoco import run_policy
+
+    require(
+        trainer.config.env == TASK,
+        "evaluate.transfer",
+        config.transfer,
+        f"a target of the run's task; {config.transfer} is modelled by env={TASK}, and this "
+        f"run trained env={trainer.config.env}",
+    )
+    policies = trainer.agent.policy_params(state)
+    act = jax.jit(trainer.agent.act, static_argnums=3)
+    key = jax.random.key(config.seed)
+    results = []
+    for k in range(trainer.num_members):
+        policy = jax.tree.map(lambda x, k=k: x[k], policies)
+        found = run_policy(
+            lambda obs, policy=policy: act(policy, obs, key, True), config.episodes, config.seed
+        )
+        results.append(found)
+        print(f"member {k}: success {found['success']:.3f}, return {found['return_mean']:.1f}")
+    out = {
+        "target": config.transfer,
+        "checkpoint": meta["checkpoint"],
+        "env_steps": meta["env_steps"],
+        "episodes": config.episodes,
+        "seed": config.seed,
+        **{
+            k: [r[k] for r in results]
+            for k in ("success", "return_mean", "return_std", "length_mean")
+        },
+    }
+    strict, count = rundir.strict_json(out)
+    return {**strict, "non_finite_values": count}

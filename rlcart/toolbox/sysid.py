@@ -48,14 +48,19 @@ def fit(
     segment: int = 25,
     iterations: int = 2000,
     learning_rate: float = 0.02,
+    method: str = "adam",
 ):
     """(fitted EnvParams, loss per iteration) for trajectories observed [B, T+1, 4] under
     forces [B, T] (newtons), starting the fields from their values in `params`.
 
     Every field in `fields` must be a positive number in `params` (a friction starts from a
     small positive guess, not None). Everything else (dt, integrator, gravity) is taken as
-    known.
+    known. `method`: "adam" (optax.adam at `learning_rate`), or "lbfgs" (optax.lbfgs with
+    its zoom line search; `learning_rate` unused), far faster where the loss is a narrow
+    valley, as with closed-loop data whose parameters trade off against each other.
     """
+    if method not in ("adam", "lbfgs"):
+        raise ValueError(f"fit: method={method!r} is unknown; expected 'adam' or 'lbfgs'")
     check_field_names(fields, "field to fit")
     observed, forces = jnp.asarray(observed), jnp.asarray(forces)
     if (
@@ -85,14 +90,26 @@ def fit(
         start_err = (seg_starts - starts) / scale
         return jnp.mean(((sim - targets) / scale) ** 2) + jnp.mean(start_err**2) / segment
 
-    optimizer = optax.adam(learning_rate)
     init = (jnp.log(jnp.array([float(getattr(params, f)) for f in fields])), starts)
+    if method == "adam":
+        optimizer = optax.adam(learning_rate)
 
-    def one_iteration(carry, _):
-        variables, opt_state = carry
-        value, grad = jax.value_and_grad(loss)(variables)
-        updates, opt_state = optimizer.update(grad, opt_state, variables)
-        return (optax.apply_updates(variables, updates), opt_state), value
+        def one_iteration(carry, _):
+            variables, opt_state = carry
+            value, grad = jax.value_and_grad(loss)(variables)
+            updates, opt_state = optimizer.update(grad, opt_state, variables)
+            return (optax.apply_updates(variables, updates), opt_state), value
+    else:
+        optimizer = optax.lbfgs()
+        value_and_grad = optax.value_and_grad_from_state(loss)
+
+        def one_iteration(carry, _):
+            variables, opt_state = carry
+            value, grad = value_and_grad(variables, state=opt_state)
+            updates, opt_state = optimizer.update(
+                grad, opt_state, variables, value=value, grad=grad, value_fn=loss
+            )
+            return (optax.apply_updates(variables, updates), opt_state), value
 
     (variables, _), history = jax.lax.scan(
         one_iteration, (init, optimizer.init(init)), None, length=iterations

@@ -1,0 +1,159 @@
+"""MuJoCo's cart-pole, Gymnasium's `InvertedPendulum-v5`, beside rlcart's model of it (the
+`inverted_pendulum_v5` task): read its constants from the compiled model, step both from the
+same states, record trajectories for system identification, and run an rlcart policy in it.
+
+Needs the `mujoco` extra (`pip install "rlcart[mujoco]"`: Gymnasium's MuJoCo envs).
+Conventions: rlcart's states are [x, x_dot, theta, theta_dot], MuJoCo's observations
+[x, theta, x_dot, theta_dot]; rlcart's action a in [-1, 1] is MuJoCo's action 3a (its
+space is [-3, 3], gear 100 N), so `force_max` is 300 N.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from rlcart.tasks import MUJOCO_CTRL_MAX, MUJOCO_GEAR
+
+__all__ = ["ENV_ID", "MUJOCO_CTRL_MAX", "MUJOCO_GEAR", "TARGETS", "TASK"]  # and the functions
+ENV_ID = "InvertedPendulum-v5"
+TASK = "inverted_pendulum_v5"  # the rlcart task that models it
+TARGETS = (ENV_ID,)  # what evaluate.py's transfer= accepts
+
+
+def _gymnasium():
+    try:
+        import gymnasium as gym
+        import mujoco  # noqa: F401
+    except ImportError as err:
+        raise ImportError(
+            f"{ENV_ID} needs MuJoCo: pip install 'rlcart[mujoco]' (make test installs it)"
+        ) from err
+    return gym
+
+
+def make_env(**kwargs):
+    """gymnasium.make("InvertedPendulum-v5", **kwargs)."""
+    return _gymnasium().make(ENV_ID, **kwargs)
+
+
+def ctrl_max(env) -> float:
+    """MuJoCo's largest action (3.0): rlcart's action 1."""
+    return float(env.unwrapped.model.actuator_ctrlrange[0, 1])
+
+
+def model_params(env=None) -> dict[str, float]:
+    """rlcart EnvParams values of the compiled MuJoCo model: the masses (body_mass), the
+    distance from the hinge to the pole's centre of mass and its tilt off the pole's axis
+    (body_ipos), the pole's inertia about the hinge's axis through its centre of mass
+    (body_inertia in the body_iquat frame), the joints' damping, gravity, gear x ctrl range
+    (force_max), timestep x frame_skip (dt) and the slider's range (x_limit)."""
+    import mujoco
+
+    env = env or make_env()
+    model, frame_skip = env.unwrapped.model, env.unwrapped.frame_skip
+    cart = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "cart")
+    pole = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "pole")
+    slider = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "slider")
+    hinge = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "hinge")
+    rotation = np.zeros(9)
+    mujoco.mju_quat2Mat(rotation, model.body_iquat[pole])
+    rotation = rotation.reshape(3, 3)
+    inertia = rotation @ np.diag(model.body_inertia[pole]) @ rotation.T
+    axis = model.jnt_axis[hinge]
+    com = model.body_ipos[pole]
+    return {
+        "gravity": float(-model.opt.gravity[2]),
+        "cart_mass": float(model.body_mass[cart]),
+        "pole_mass": float(model.body_mass[pole]),
+        "pole_half_length": float(math.hypot(com[0], com[2])),
+        "pole_inertia": float(axis @ inertia @ axis),
+        "pole_tilt": float(math.atan2(com[0], com[2])),
+        "cart_damping": float(model.dof_damping[model.jnt_dofadr[slider]]),
+        "pole_friction": float(model.dof_damping[model.jnt_dofadr[hinge]]),
+        "force_max": float(model.actuator_gear[0, 0] * model.actuator_ctrlrange[0, 1]),
+        "dt": float(model.opt.timestep * frame_skip),
+        "x_limit": float(model.jnt_range[slider, 1]),
+    }
+
+
+def to_rlcart(obs: np.ndarray) -> np.ndarray:
+    """MuJoCo observations [..., x, theta, x_dot, theta_dot] -> rlcart states [..., x,
+    x_dot, theta, theta_dot]."""
+    obs = np.asarray(obs)
+    return obs[..., [0, 2, 1, 3]]
+
+
+def step_from(env, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """MuJoCo's next states (rlcart order, [N, 4]) from rlcart states [N, 4] under rlcart
+    actions [N] in [-1, 1] (MuJoCo's action is 3a, as float32: its action space's dtype)."""
+    base, scale = env.unwrapped, ctrl_max(env)
+    out = []
+    for state, action in zip(np.asarray(states), np.asarray(actions), strict=True):
+        base.set_state(state[[0, 2]], state[[1, 3]])
+        obs, *_ = base.step(np.array([scale * action], np.float32))
+        out.append(to_rlcart(obs))
+    return np.stack(out)
+
+
+def record(
+    controller: Callable[[np.ndarray, int], np.ndarray],
+    episodes: int,
+    steps: int,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """(states [B, steps + 1, 4] in rlcart's order, forces [B, steps] in newtons, episodes
+    dropped): MuJoCo trajectories from its own reset distribution (seeds seed, seed + 1,
+    ...), driven by `controller(obs [episodes, 4] (MuJoCo's order), t)` -> actions [episodes]
+    in MuJoCo's units (clipped to [-3, 3], as MuJoCo does). An episode that MuJoCo ends
+    (|theta| > 0.2) before `steps` is dropped, so every trajectory kept has the same length."""
+    if not 1 <= steps <= 1000:
+        raise ValueError(f"steps={steps} is invalid; expected 1 to 1,000 (MuJoCo's episode)")
+    gym = _gymnasium()
+    envs = gym.make_vec(ENV_ID, num_envs=episodes, vectorization_mode="sync")
+    model = envs.envs[0].unwrapped.model
+    gear, top = float(model.actuator_gear[0, 0]), ctrl_max(envs.envs[0])
+    obs, _ = envs.reset(seed=seed)
+    states, forces = [to_rlcart(obs)], []
+    kept = np.ones(episodes, bool)
+    for t in range(steps):
+        ctrl = np.clip(np.asarray(controller(obs, t), np.float32).reshape(episodes), -top, top)
+        obs, _, term, trunc, _ = envs.step(ctrl[:, None])
+        kept &= ~term  # after a termination, the env's steps belong to its next episode
+        forces.append(gear * ctrl.astype(np.float64))
+        states.append(to_rlcart(obs))
+    envs.close()
+    states, forces = np.stack(states, 1)[kept], np.stack(forces, 1)[kept]
+    return states, forces, int((~kept).sum())
+
+
+def run_policy(act: Callable[[np.ndarray], np.ndarray], episodes: int = 100, seed: int = 0):
+    """Run `act(obs [episodes, 4] float32, MuJoCo's order) -> rlcart actions [episodes, 1] in
+    [-1, 1]` in MuJoCo through Gymnasium's vector API, one episode per env (seeds seed,
+    seed + 1, ...); {success (fraction lasting the time limit, 1,000 steps), return_mean,
+    return_std, length_mean, lengths, returns}, MuJoCo's own rewards."""
+    gym = _gymnasium()
+    envs = gym.make_vec(ENV_ID, num_envs=episodes, vectorization_mode="sync")
+    scale = ctrl_max(envs.envs[0])
+    obs, _ = envs.reset(seed=seed)
+    alive = np.ones(episodes, bool)
+    success = np.zeros(episodes, bool)
+    returns, lengths = np.zeros(episodes), np.zeros(episodes, int)
+    while alive.any():
+        action = np.asarray(act(obs.astype(np.float32)), np.float32).reshape(episodes, 1)
+        obs, reward, term, trunc, _ = envs.step(scale * np.clip(action, -1.0, 1.0))
+        returns += np.where(alive, reward, 0.0)
+        lengths += alive
+        success |= alive & trunc & ~term
+        alive &= ~(term | trunc)
+    envs.close()
+    return {
+        "success": float(success.mean()),
+        "return_mean": float(returns.mean()),
+        "return_std": float(returns.std()),
+        "length_mean": float(lengths.mean()),
+        "lengths": lengths.tolist(),
+        "returns": returns.tolist(),
+    }
