@@ -9,15 +9,15 @@ rlcart, and balance it in MuJoCo.
    and I apart: docs/sim2sim.md). Report fitted against true constants and the open-loop
    prediction error on held-out trajectories.
 3. Train APG with `python train.py` (a cold process each, stop_when_solved) on the nominal,
-   the identified, a domain-randomised and a wrong model (pole mass halved, alone and
-   randomised), and SHAC on the identified one.
+   the identified, a domain-randomised and wrong models (pole mass halved, alone and
+   randomised; pole 4x lighter; force 3x weaker), and SHAC on the identified one.
 4. Run each policy in MuJoCo: `python evaluate.py run_dir=RUN transfer=InvertedPendulum-v5
    episodes=100` (transfer.json); time 1 M steps of MuJoCo's env through Gymnasium's vector
    API beside the training runs.
 
-    python examples/sim2sim.py [--quick] [--out docs/media/sim2sim]
+    python examples/sim2sim.py [--small] [--out docs/media/sim2sim]
 
-`--quick` (the test's run) records less, fits fewer iterations, trains only the identified
+`--small` (the test's run) records less, fits fewer iterations, trains only the identified
 model with fewer envs and transfers 20 episodes.
 """
 
@@ -87,11 +87,11 @@ def prediction_error(params, states, forces, horizon: int) -> float:
     """RMS error of theta (rad) over `horizon`-step open-loop predictions of the model from
     each observed state (every `horizon` steps) under the recorded forces."""
     starts = np.arange(0, forces.shape[1] - horizon + 1, horizon)
-    errors = []
-    for s, f in zip(states, forces, strict=True):
-        for i in starts:
-            sim = np.asarray(simulate(params, s[i], f[i : i + horizon]))
-            errors.append(sim[:, 2] - s[i + 1 : i + 1 + horizon, 2])
+    begin = states[:, starts].reshape(-1, 4)
+    pushes = np.stack([forces[:, i : i + horizon] for i in starts], 1).reshape(-1, horizon)
+    truth = np.stack([states[:, i + 1 : i + 1 + horizon, 2] for i in starts], 1)
+    sim = jax.jit(jax.vmap(lambda s, f: simulate(params, s, f)))(begin, pushes)
+    errors = np.asarray(sim[..., 2]) - truth.reshape(-1, horizon)
     return float(np.sqrt(np.mean(np.square(errors))))
 
 
@@ -110,7 +110,7 @@ def run_py(script: str, *args: str) -> float:
 
 
 def overrides(params, randomize: dict | None = None) -> list[str]:
-    out = [f"env.overrides.{f}={float(getattr(params, f))!r}" for f in FIELDS]
+    out = [f"env.overrides.{f}={float(getattr(params, f))!r}" for f in (*FIELDS, "force_max")]
     for name, (low, high) in (randomize or {}).items():
         out.append(f"env.randomize.{name}=[{low!r},{high!r}]")
     return out
@@ -135,7 +135,7 @@ def mujoco_steps_per_s(steps: int, num_envs: int = 8) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--small", action="store_true")
     parser.add_argument("--out", default="docs/media/sim2sim")
     args = parser.parse_args()
     out = Path(args.out)
@@ -144,13 +144,13 @@ def main() -> None:
     guess = nominal.replace(**ROUGH)
     wrong = nominal.replace(pole_mass=float(nominal.pole_mass) / 2)
     report: dict = {
-        "quick": args.quick,
+        "small": args.small,
         "true": combinations(nominal),
         "rough": combinations(guess),
     }
 
     # 1. Record.
-    episodes, steps, held_out = (8, 300, 2) if args.quick else (12, 500, 2)
+    episodes, steps, held_out = (8, 300, 2) if args.small else (12, 500, 2)
     states, forces, dropped = mj.record(excitation(guess, episodes, 0), episodes, steps, seed=0)
     train_s, train_f = states[:-held_out], forces[:-held_out]
     test_s, test_f = states[-held_out:], forces[-held_out:]
@@ -201,12 +201,18 @@ def main() -> None:
         "randomised (APG)": ("apg", nominal, randomized(nominal)),
         "wrong: pole mass halved (APG)": ("apg", wrong, None),
         "wrong, randomised (APG)": ("apg", wrong, randomized(wrong)),
+        "wrong: pole 4x lighter (APG)": (
+            "apg",
+            nominal.replace(pole_mass=float(nominal.pole_mass) / 4),
+            None,
+        ),
+        "wrong: force 3x weaker (APG)": ("apg", nominal.replace(force_max=100.0), None),
         "identified (SHAC)": ("shac", identified, None),
     }
-    if args.quick:
+    if args.small:
         runs = {"identified (APG)": runs["identified (APG)"]}
-    size = ["num_envs=256", "eval_envs=256"] if args.quick else []
-    transfer_episodes = 20 if args.quick else 100
+    size = ["num_envs=256", "eval_envs=256"] if args.small else []
+    transfer_episodes = 20 if args.small else 100
     report["runs"] = {}
     with tempfile.TemporaryDirectory() as work:
         for k, (label, (agent, params, ranges)) in enumerate(runs.items()):
@@ -246,19 +252,20 @@ def main() -> None:
                 f"success {row['mujoco_success']:.2f}, return {row['mujoco_return_mean']:.1f}"
             )
             if label == "identified (APG)":
-                _figure(run_dir, out / "mujoco_trajectories.png", 4 if args.quick else 8)
+                _figure(run_dir, out / "mujoco_trajectories.png", 4 if args.small else 8)
 
-    # MuJoCo's own env, side by side: 1 M steps (quick: 50k, scaled).
-    steps = 50_000 if args.quick else 1_000_000
+    # MuJoCo's own env, side by side: 1 M steps (small: 50k, scaled).
+    steps = 50_000 if args.small else 1_000_000
     rate = mujoco_steps_per_s(steps)
     report["mujoco_1M_steps_s"] = {"seconds": 1e6 / rate, "measured_steps": steps, "num_envs": 8}
     print(
         f"MuJoCo's vector env (sync, 8 envs): {rate:,.0f} steps/s, 1 M steps in {1e6 / rate:.1f} s"
     )
-    (out / ("sim2sim_quick.json" if args.quick else "sim2sim.json")).write_text(
+    (out / ("sim2sim_small.json" if args.small else "sim2sim.json")).write_text(
         json.dumps(report, indent=2)
     )
     print(f"wrote {out}")
+    print(json.dumps(report))
 
 
 def _figure(run_dir: Path, path: Path, episodes: int) -> None:

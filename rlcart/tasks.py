@@ -255,8 +255,9 @@ CARTPOLE_V1 = register(
 # a 0.2 m capsule cart of radius 0.1 and a 0.6 m capsule pole of radius 0.049 whose far end
 # is 1 mm off the hinge's vertical, damping 1 on both joints, a slider limited to +-1 m,
 # gear 100 with ctrl in [-3, 3], RK4 at 0.02 s with 2 frames per step. Read from
-# `mujoco.MjModel` (body_mass, body_inertia, body_ipos, dof_damping); REFERENCES.md has the
-# derivation and tests/test_mujoco.py checks them against the model when MuJoCo is installed.
+# `mujoco.MjModel` (body_mass, body_inertia, body_ipos, dof_damping) by
+# rlcart.adapters.mujoco.model_params; tests/test_mujoco.py checks them against the model,
+# and docs/sim2sim.md compares the two simulators.
 MUJOCO_CTRL_MAX = 3.0  # InvertedPendulum-v5's action space is [-3, 3]; rlcart's is [-1, 1]
 MUJOCO_GEAR = 100.0  # newtons per unit of MuJoCo's action
 

@@ -70,13 +70,15 @@ def test_energy(x64):
 
 
 def test_zero_coefficients_reduce_to_gymnasium(x64):
-    """Friction and wall terms with coefficients 0, and the uniform rod's inertia given
-    explicitly, give the same steps as the default (Gymnasium's) model."""
+    """Friction, damping, tilt and wall terms with coefficients 0, and the uniform rod's
+    inertia given explicitly, give the same steps as the default (Gymnasium's) model."""
     _, base = rlcart.make("cartpole_v1")
     rod = base.pole_mass * base.pole_half_length**2 / 3.0
     explicit = base.replace(
         cart_friction=0.0,
+        cart_damping=0.0,
         pole_friction=0.0,
+        pole_tilt=0.0,
         pole_inertia=rod,
         track_stiffness=0.0,
         track_damping=0.0,
@@ -104,7 +106,9 @@ def test_cart_friction_decelerates_at_mu_g(x64):
     np.testing.assert_allclose(x_ddot, 0.2 * params.gravity, rtol=1e-6)
 
 
-@pytest.mark.parametrize("term", [{"pole_friction": 0.01}, {"cart_friction": 0.1}])
+@pytest.mark.parametrize(
+    "term", [{"pole_friction": 0.01}, {"cart_friction": 0.1}, {"cart_damping": 0.5}]
+)
 def test_friction_dissipates_energy(term, x64):
     _, params = rlcart.make(
         "cartpole_v1", integrator="rk4", dt=0.005, friction_smoothing=0.02, **term
@@ -135,3 +139,21 @@ def test_fast_sincos_accuracy():
     assert np.abs(np.asarray(cos) - np.cos(exact)).max() < 2e-7
     d_sin = jax.vmap(jax.grad(lambda t: rlcart.sincos(t)[0]))(theta[:1000])
     np.testing.assert_allclose(d_sin, np.cos(exact[:1000]), atol=2e-7)
+
+
+def test_a_tilted_pole_balances_at_minus_its_tilt(x64):
+    """pole_tilt turns the centre of mass off the pole's axis: at rest the pole is balanced
+    at theta = -tilt, and at theta = 0 gravity tips it towards +theta."""
+    _, params = rlcart.make("inverted_pendulum_v5")
+    tilt = float(params.pole_tilt)
+    x_ddot, theta_ddot = rlcart.accelerations(params, _state(0.0, 0.0, -tilt, 0.0), 0.0)
+    np.testing.assert_allclose([x_ddot, theta_ddot], [0.0, 0.0], atol=1e-15)
+    _, theta_ddot = rlcart.accelerations(params, _state(0.0, 0.0, 0.0, 0.0), 0.0)
+    assert theta_ddot > 0.04  # MuJoCo's: 0.0498 rad/s^2
+
+
+def test_cart_damping_is_a_viscous_force(x64):
+    """With a negligible pole, the cart decelerates at b v / M."""
+    _, params = rlcart.make("cartpole_v1", pole_mass=1e-9, cart_damping=2.0)
+    x_ddot, _ = rlcart.accelerations(params, _state(0.0, 1.5, 0.0, 0.0), 0.0)
+    np.testing.assert_allclose(x_ddot, -2.0 * 1.5 / params.cart_mass, rtol=1e-6)

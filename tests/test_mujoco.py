@@ -1,0 +1,130 @@
+"""rlcart's model of MuJoCo's cart-pole (`inverted_pendulum_v5`) against MuJoCo itself
+(Gymnasium's InvertedPendulum-v5, the `mujoco` extra): the constants, one step and
+open-loop trajectories from the same states under the same actions, the transfer command
+and the whole sim-to-sim workflow at reduced size."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import rlcart
+from rlcart.adapters import mujoco as mj
+
+pytest.importorskip("mujoco")  # make test installs the extra: CI runs everything below
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def mujoco_env():
+    env = mj.make_env()
+    env.reset(seed=0)
+    return env
+
+
+def test_task_constants_are_mujocos(mujoco_env):
+    _, params = rlcart.make(mj.TASK)
+    for name, value in mj.model_params(mujoco_env).items():
+        assert float(getattr(params, name)) == pytest.approx(value, rel=1e-12, abs=1e-15), name
+
+
+def _states(rng, n, x_range):
+    return np.stack(
+        [
+            rng.uniform(*x_range, n),
+            rng.uniform(-1, 1, n),
+            rng.uniform(-0.2, 0.2, n),
+            rng.uniform(-1, 1, n),
+        ],
+        1,
+    )
+
+
+def _rlcart_step(env, params):
+    def step(state, action):
+        s = rlcart.EnvState(*state, jnp.asarray(0, jnp.int32))
+        n = env.transition(s, action, params)[0]
+        return jnp.stack([n.x, n.x_dot, n.theta, n.theta_dot])
+
+    return jax.jit(jax.vmap(step))
+
+
+def test_one_step_matches_mujoco_away_from_the_slider_limit(mujoco_env, x64):
+    """From 100 random states with |x| < 0.8 (the limit is not touched in one step), MuJoCo's
+    step and rlcart's RK4 step agree to float64 rounding (measured 9e-16)."""
+    env, params = rlcart.make(mj.TASK)
+    rng = np.random.default_rng(0)
+    states = _states(rng, 100, (-0.8, 0.8))
+    # MuJoCo's action space is float32: the same rounded action goes to both.
+    actions = rng.uniform(-1, 1, 100).astype(np.float32).astype(np.float64)
+    expected = mj.step_from(mujoco_env, states, actions)
+    mine = np.asarray(_rlcart_step(env, params)(jnp.asarray(states), jnp.asarray(actions)))
+    np.testing.assert_allclose(mine, expected, rtol=0, atol=1e-12)
+
+
+def test_open_loop_trajectories_match_mujoco(mujoco_env, x64):
+    """50 steps (2 s) open loop under the same random actions from MuJoCo's reset: the
+    unstable pole amplifies rounding, and the trajectories still agree to 1e-9."""
+    env, params = rlcart.make(mj.TASK)
+    step = _rlcart_step(env, params)
+    rng = np.random.default_rng(1)
+    state = _states(rng, 1, (-0.01, 0.01)) * 0.01
+    mujoco_state, mine = state, jnp.asarray(state)
+    for _ in range(50):
+        action = np.asarray([rng.uniform(-0.1, 0.1)], np.float32).astype(np.float64)
+        mujoco_state = mj.step_from(mujoco_env, mujoco_state, action)
+        mine = step(mine, jnp.asarray(action))
+    np.testing.assert_allclose(np.asarray(mine), mujoco_state, rtol=0, atol=1e-9)
+    assert np.abs(mujoco_state).max() > 1e-3  # it moved
+
+
+def test_transfer_refuses_a_run_of_another_task(tmp_path):
+    from agents.training.cli import compose_config
+    from agents.training.driver import run
+    from agents.training.saved_run import evaluate_run
+
+    cfg = compose_config(
+        ROOT / "configs",
+        "progress=false",
+        "num_envs=16",
+        "agent.horizon=10",
+        "total_steps=160",
+        "log_every=1",
+        "eval_envs=16",
+    )
+    run(cfg, tmp_path)
+    with pytest.raises(ValueError, match=r"evaluate.transfer='InvertedPendulum-v5' is invalid"):
+        evaluate_run(tmp_path, transfer="InvertedPendulum-v5")
+    with pytest.raises(ValueError, match=r"evaluate.transfer='Hopper-v5' is invalid; expected"):
+        evaluate_run(tmp_path, transfer="Hopper-v5")
+
+
+def test_sim2sim_example_identifies_trains_and_transfers(tmp_path):
+    """examples/sim2sim.py at reduced size: MuJoCo's constants identified from its own
+    trajectories (each within 10%; measured within 0.5%), a better held-out prediction than
+    the wrong model's, and the APG policy trained in rlcart on the identified constants
+    balancing MuJoCo for 1,000 steps in every one of 20 episodes through evaluate.py's
+    transfer= (transfer.json)."""
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "sim2sim.py"), "--small", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    report = json.loads(result.stdout.strip().splitlines()[-1])
+    assert report == json.loads((tmp_path / "sim2sim_small.json").read_text())
+    for name, error in report["identify"]["relative_error"].items():
+        assert abs(error) < 0.10, (name, error)
+    prediction = report["prediction_rms_theta"]
+    assert prediction["identified"] < 0.1 * prediction["wrong"]
+    run = report["runs"]["identified (APG)"]
+    assert run["mujoco_success"] == 1.0 and run["mujoco_return_mean"] == 1000.0
+    assert (tmp_path / "mujoco_trajectories.png").stat().st_size > 10_000
