@@ -292,8 +292,10 @@ def _figure(run_dir: Path, path: Path, episodes: int) -> None:
         ax.set_xlabel("time in MuJoCo (s)")
         ax.set_ylabel(name)
     fig.suptitle(
-        f"APG policy trained in rlcart on the identified model, run in MuJoCo's "
-        f"InvertedPendulum-v5: {len(states)} episodes of 1,000 steps ({ended} ended early)"
+        "APG policy trained in rlcart on the identified constants, run in MuJoCo's "
+        f"InvertedPendulum-v5\n{len(states)} episodes of 1,000 steps from MuJoCo's resets "
+        f"({ended} ended early)",
+        fontsize=10,
     )
     fig.tight_layout()
     fig.savefig(path, dpi=100)

@@ -13,7 +13,10 @@ import rlcart
 @pytest.mark.parametrize(
     "call, message",
     [
-        (lambda: rlcart.make("cartpol"), r"unknown task 'cartpol'.*balance, cartpole_v1, swingup"),
+        (
+            lambda: rlcart.make("cartpol"),
+            r"unknown task 'cartpol'.*balance, cartpole_v1, inverted_pendulum_v5, swingup",
+        ),
         (
             lambda: rlcart.make("balance", integrator="rk45"),
             r"integrator='rk45' is unknown.*euler, semi_implicit, rk4",

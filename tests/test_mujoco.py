@@ -61,27 +61,29 @@ def test_one_step_matches_mujoco_away_from_the_slider_limit(mujoco_env, x64):
     env, params = rlcart.make(mj.TASK)
     rng = np.random.default_rng(0)
     states = _states(rng, 100, (-0.8, 0.8))
-    # MuJoCo's action space is float32: the same rounded action goes to both.
-    actions = rng.uniform(-1, 1, 100).astype(np.float32).astype(np.float64)
+    # MuJoCo's action space is float32: draw its actions, and give rlcart the same force.
+    actions = rng.uniform(-3, 3, 100).astype(np.float32).astype(np.float64) / 3.0
     expected = mj.step_from(mujoco_env, states, actions)
     mine = np.asarray(_rlcart_step(env, params)(jnp.asarray(states), jnp.asarray(actions)))
     np.testing.assert_allclose(mine, expected, rtol=0, atol=1e-12)
 
 
 def test_open_loop_trajectories_match_mujoco(mujoco_env, x64):
-    """50 steps (2 s) open loop under the same random actions from MuJoCo's reset: the
-    unstable pole amplifies rounding, and the trajectories still agree to 1e-9."""
+    """20 steps (0.8 s) open loop under the same small random actions from MuJoCo's reset,
+    while the pole falls to about 0.1 rad: the unstable pole amplifies rounding, and the
+    trajectories still agree to 1e-10."""
     env, params = rlcart.make(mj.TASK)
     step = _rlcart_step(env, params)
     rng = np.random.default_rng(1)
-    state = _states(rng, 1, (-0.01, 0.01)) * 0.01
-    mujoco_state, mine = state, jnp.asarray(state)
-    for _ in range(50):
-        action = np.asarray([rng.uniform(-0.1, 0.1)], np.float32).astype(np.float64)
+    obs, _ = mujoco_env.reset(seed=3)
+    mujoco_state = mj.to_rlcart(obs)[None]
+    mine = jnp.asarray(mujoco_state)
+    for _ in range(20):
+        action = np.asarray([rng.uniform(-0.06, 0.06)], np.float32).astype(np.float64) / 3.0
         mujoco_state = mj.step_from(mujoco_env, mujoco_state, action)
         mine = step(mine, jnp.asarray(action))
-    np.testing.assert_allclose(np.asarray(mine), mujoco_state, rtol=0, atol=1e-9)
-    assert np.abs(mujoco_state).max() > 1e-3  # it moved
+    np.testing.assert_allclose(np.asarray(mine), mujoco_state, rtol=0, atol=1e-10)
+    assert np.abs(mujoco_state[0, 2]) > 0.02  # the pole fell some way
 
 
 def test_transfer_refuses_a_run_of_another_task(tmp_path):
