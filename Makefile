@@ -29,7 +29,8 @@ $(ANCHORS_STAMP): $(STAMP)
 		"jax==$$($(BIN)/python -c 'import jax; print(jax.__version__)')"
 	touch $(ANCHORS_STAMP)
 
-test: setup
+# The tests run gymnax's own wrappers on rlcart's envs in the anchors' environment.
+test: setup $(ANCHORS_STAMP)
 	$(BIN)/python -m pytest
 
 bench: $(ANCHORS_STAMP)

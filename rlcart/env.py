@@ -5,7 +5,8 @@
     obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
 
 `step` auto-resets a finished env (terminated or truncated) with a fresh random start, with
-no Python branch; `info["final_obs"]` is the observation the episode ended on. Nothing here
+no Python branch; `info["final_obs"]` is the observation the episode ended on (also under
+gymnax's name, `info["final_observation"]`). Nothing here
 applies `stop_gradient`: observation, reward and next state are differentiable in the
 action, the state and every physics parameter. A reset is a `jnp.where`, so no gradient
 flows from the new episode into the old one. A step whose next state is not finite, or
@@ -194,14 +195,17 @@ class Env:
         """The force in newtons of one env's `action` (shape () or (1,))."""
         return self.task.force(params, jnp.reshape(action, ()))
 
-    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
-        """A fresh episode from the task's reset distribution: (obs, state)."""
+    def reset(self, key: jax.Array, params: EnvParams | None = None) -> tuple[jax.Array, EnvState]:
+        """A fresh episode from the task's reset distribution: (obs, state). `params`
+        None: the task's defaults (as gymnax's envs and wrappers pass it)."""
+        params = self.default_params if params is None else params
         self.check_params(params)
         state = EnvState.from_physics(self.task.sample_start(key, params))
         return self.observation(state), state
 
-    def transition(self, state: EnvState, action, params: EnvParams):
+    def transition(self, state: EnvState, action, params: EnvParams | None = None):
         """One step with no reset: (next_state, reward, terminated, truncated)."""
+        params = self.default_params if params is None else params
         self.check_action(action)
         self.check_params(params)
         force = self.force(action, params)
@@ -223,12 +227,16 @@ class Env:
         truncated = next_state.time >= params.max_steps
         return next_state, reward, terminated, truncated
 
-    def step(self, key: jax.Array, state: EnvState, action, params: EnvParams):
-        """(obs, state, reward, terminated, truncated, info) with auto-reset from `key`."""
+    def step(self, key: jax.Array, state: EnvState, action, params: EnvParams | None = None):
+        """(obs, state, reward, terminated, truncated, info) with auto-reset from `key`;
+        `params` None: the task's defaults."""
+        params = self.default_params if params is None else params
         next_state, reward, terminated, truncated = self.transition(state, action, params)
         final_obs = self.observation(next_state)
         obs_reset, state_reset = self.reset(key, params)
         done = terminated | truncated
         state = _select(done, state_reset, next_state)
         obs = _select(done, obs_reset, final_obs)
-        return obs, state, reward, terminated, truncated, {"final_obs": final_obs}
+        # gymnax 1.x's wrappers read the same array as info["final_observation"].
+        info = {"final_obs": final_obs, "final_observation": final_obs}
+        return obs, state, reward, terminated, truncated, info

@@ -1,6 +1,11 @@
 """gymnax's interface on rlcart's envs: `default_params`, `action_space(params)`,
 `observation_space(params)` (gymnax-style spaces) and a PureJaxRL-style loop written
-against gymnax's documented calls, with no gymnax installed."""
+against gymnax's documented calls, with no gymnax installed; and gymnax's own wrappers in
+the anchors' environment, where gymnax is."""
+
+import json
+import subprocess
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -71,3 +76,28 @@ def test_a_purejaxrl_style_loop_runs_unchanged():
     finished = np.asarray(ret)[np.asarray(done)]
     assert len(finished) > 20  # random actions: episodes of about 20 steps
     assert 8 <= finished.mean() <= 40
+
+
+ANCHORS_PYTHON = Path(__file__).resolve().parents[1] / ".venv-anchors" / "bin" / "python"
+
+
+def test_gymnax_own_wrappers_run_rlcart_envs_unchanged():
+    """In the anchors' environment (gymnax 1.1.0; `make test` builds it): PureJaxRL's
+    wrapping LogWrapper(FlattenObservationWrapper(env)) vmapped in a jitted scan, with
+    params left to the env's defaults, and gymnax's Gymnasium bridge GymnaxToGymWrapper,
+    on rlcart's cartpole_v1 (discrete) and balance (continuous)."""
+    assert ANCHORS_PYTHON.exists(), (
+        f"{ANCHORS_PYTHON} is missing: `make test` builds it (the anchors' environment)"
+    )
+    script = Path(__file__).with_name("gymnax_wrappers_check.py")
+    result = subprocess.run(
+        [str(ANCHORS_PYTHON), str(script)], capture_output=True, text=True, timeout=600
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    out = json.loads(result.stdout.strip().splitlines()[-1])
+    assert out["cartpole_v1_space"] == "gymnax.environments.spaces.Discrete"
+    assert out["balance_space"] == "gymnax.environments.spaces.Box"
+    # Random actions on CartPole-v1: episodes of about 22 steps, logged by LogWrapper.
+    assert out["cartpole_v1_episodes"] > 50 and 10 < out["cartpole_v1_mean_return"] < 40
+    assert out["balance_episodes"] > 5
+    assert out["cartpole_v1_gym_obs_shape"] == [4] and out["cartpole_v1_gym_return"] >= 8
