@@ -38,6 +38,9 @@ bench: $(ANCHORS_STAMP)
 		--out bench/results/sim_throughput.json
 	$(BIN)/python bench/train_bench.py --anchor-python $(ANCHORS)/bin/python \
 		--out bench/results/train_bench.json
+	$(BIN)/python bench/sweep_cost.py --jobs ppo_cartpole_v1 --repeats 1 \
+		--out bench/results/sweep_cost.json
+	$(BIN)/python bench/mujoco_parity.py --out bench/results/mujoco_parity.json
 
 # The main job: APG on the article's balance task with 4096 envs (see README).
 train: setup
