@@ -119,3 +119,14 @@ def test_a_field_the_program_branches_on_is_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match=r"sweep.agent.action_noise=\[0.0, 0.1\]: cannot be"):
         run(_cfg(*overrides), tmp_path)
     assert not list(Path(tmp_path).glob("checkpoints/*"))
+
+
+def test_evaluate_names_each_member_and_matches_the_run(sweep_run):
+    """evaluate.py on a sweep restores every member: its lists follow the members, named."""
+    from agents.training.saved_run import evaluate_run
+
+    run_dir, summary = sweep_run
+    result = evaluate_run(run_dir, eval_envs=16)
+    assert result["members"] == [f"learning_rate={r:g} seed {s}" for r in RATES for s in (5, 6)]
+    assert len(result["return_mean"]) == 4
+    assert result["env_steps"] == summary["env_steps"]

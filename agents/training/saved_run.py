@@ -58,7 +58,8 @@ def load_run(run_dir: Path, **changes):
 
 
 def evaluate_run(run_dir: Path | str, **keys) -> dict:
-    """Metrics (lists over seeds) of the run's last checkpoint, strict JSON (a non-finite
+    """Metrics (lists over seeds, or a sweep's members, named in `members`) of the run's
+    last checkpoint, strict JSON (a non-finite
     value is None, and `non_finite_values` counts them); for a task that compares
     with LQR, seed 0's balance cost against LQR's; with `render`, a video of one
     deterministic episode per seed in run_dir/videos/. `keys` are EvaluateConfig's others,
@@ -74,6 +75,7 @@ def evaluate_run(run_dir: Path | str, **keys) -> dict:
         "checkpoint": meta["checkpoint"],
         "env_steps": meta["env_steps"],
         "eval_envs": config.eval_envs,
+        **member_names(trainer),
         **{k: np.asarray(v).tolist() for k, v in metrics.items()},
     }
     if trainer.task.compare_lqr:
@@ -83,6 +85,20 @@ def evaluate_run(run_dir: Path | str, **keys) -> dict:
         result["videos"] = videos
     strict, count = rundir.strict_json(result)
     return {**strict, "non_finite_values": count}
+
+
+def member_names(trainer: Trainer) -> dict:
+    """{"members": ["learning_rate=0.001 seed 0", ...]} naming what each entry of a
+    sweep's metric lists trained; {} without a sweep (the lists are over seeds)."""
+    if not trainer.config.sweep:
+        return {}
+    seeds = trainer.config.num_seeds
+    return {
+        "members": [
+            f"{trainer.combination_name(trainer.combinations[m // seeds])} seed {seed}"
+            for m, seed in enumerate(trainer.member_seeds)
+        ]
+    }
 
 
 def render_videos(trainer: Trainer, state, keys, out_dir: Path, video_format: str) -> list[str]:
@@ -145,6 +161,7 @@ def transfer_run(trainer: Trainer, state, meta: dict, config: EvaluateConfig) ->
         "env_steps": meta["env_steps"],
         "episodes": config.episodes,
         "seed": config.seed,
+        **member_names(trainer),
         **{
             k: [r[k] for r in results]
             for k in ("success", "return_mean", "return_std", "length_mean")
