@@ -34,22 +34,13 @@ ROOT = Path(__file__).resolve().parents[1]
 HORIZONS = (1, 5, 10, 20, 30)
 
 
-def _stepper(env, params):
-    def step(state, action):
-        s = rlcart.EnvState(*state, jnp.asarray(0, jnp.int32))
-        n = env.transition(s, action, params)[0]
-        return jnp.stack([n.x, n.x_dot, n.theta, n.theta_dot])
-
-    return jax.jit(jax.vmap(step))
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--states", type=int, default=200)
     parser.add_argument("--trajectories", type=int, default=20)
     parser.add_argument("--out", default="bench/results/mujoco_parity.json")
     args = parser.parse_args()
-    env, nominal = rlcart.make(mj.TASK)
+    _, nominal = rlcart.make(mj.TASK)
     variants = {
         "inverted_pendulum_v5": nominal,
         "without pole_tilt": nominal.replace(pole_tilt=None),
@@ -91,7 +82,7 @@ def main() -> None:
     )
     results = {}
     for label, params in variants.items():
-        step = _stepper(env, params)
+        step = mj.model_step(params)
         one = {}
         for name, s in cases.items():
             err = np.abs(np.asarray(step(jnp.asarray(s), jnp.asarray(actions))) - truth[name])

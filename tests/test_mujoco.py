@@ -8,7 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -46,25 +45,15 @@ def _states(rng, n, x_range):
     )
 
 
-def _rlcart_step(env, params):
-    def step(state, action):
-        s = rlcart.EnvState(*state, jnp.asarray(0, jnp.int32))
-        n = env.transition(s, action, params)[0]
-        return jnp.stack([n.x, n.x_dot, n.theta, n.theta_dot])
-
-    return jax.jit(jax.vmap(step))
-
-
 def test_one_step_matches_mujoco_away_from_the_slider_limit(mujoco_env, x64):
     """From 100 random states with |x| < 0.8 (the limit is not touched in one step), MuJoCo's
     step and rlcart's RK4 step agree to float64 rounding (measured 9e-16)."""
-    env, params = rlcart.make(mj.TASK)
     rng = np.random.default_rng(0)
     states = _states(rng, 100, (-0.8, 0.8))
     # MuJoCo's action space is float32: draw its actions, and give rlcart the same force.
     actions = rng.uniform(-3, 3, 100).astype(np.float32).astype(np.float64) / 3.0
     expected = mj.step_from(mujoco_env, states, actions)
-    mine = np.asarray(_rlcart_step(env, params)(jnp.asarray(states), jnp.asarray(actions)))
+    mine = np.asarray(mj.model_step()(jnp.asarray(states), jnp.asarray(actions)))
     np.testing.assert_allclose(mine, expected, rtol=0, atol=1e-12)
 
 
@@ -72,8 +61,7 @@ def test_open_loop_trajectories_match_mujoco(mujoco_env, x64):
     """20 steps (0.8 s) open loop under the same small random actions from MuJoCo's reset,
     while the pole falls to about 0.1 rad: the unstable pole amplifies rounding, and the
     trajectories still agree to 1e-10."""
-    env, params = rlcart.make(mj.TASK)
-    step = _rlcart_step(env, params)
+    step = mj.model_step()
     rng = np.random.default_rng(1)
     obs, _ = mujoco_env.reset(seed=3)
     mujoco_state = mj.to_rlcart(obs)[None]

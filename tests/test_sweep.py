@@ -87,24 +87,6 @@ def test_plot_reads_a_combination_as_a_run(sweep_run, tmp_path):
     assert curve.num_seeds == 2
 
 
-@pytest.mark.parametrize(
-    ("overrides", "message"),
-    [
-        (("sweep.agent.horizon=[10,20]",), r"sweep.agent.horizon=\[10, 20\] is invalid; .*float"),
-        (("sweep.agent.clip_eps=[0.1]",), r"sweep.agent.clip_eps=\[0.1\] is invalid; .*'apg'"),
-        (("sweep.agent.learning_rate=[]",), r"sweep.agent.learning_rate=\[\] is invalid"),
-        (("sweep.agent.learning_rate=0.1",), r"expected a non-empty list of numbers"),
-        (("sweep.agent.learning_rate=[1e-3,-1]",), r"sweep.agent.learning_rate=-1.0 is invalid"),
-        (("sweep.agent.learning_rate=[1e-3,1e-3]",), r"expected distinct values"),
-        (("sweep.agent.lr_decay=[0.5,2]",), r"sweep.agent.lr_decay=2.0 is invalid; .*\(0, 1\]"),
-    ],
-)
-def test_bad_sweep_stops_before_compiling(overrides, message, tmp_path):
-    with pytest.raises(ValueError, match=message):
-        run(_cfg(*overrides), tmp_path)
-    assert not (tmp_path / "checkpoints").exists()
-
-
 def test_unknown_sweep_group_is_named(tmp_path):
     cfg = _cfg(*COMMON)
     cfg["sweep"]["env"] = {"dt": [0.01]}

@@ -298,6 +298,14 @@ def test_no_recompile_after_first_chunk():
         (("cache_dir=3",), r"config.cache_dir=3 is invalid; expected a str or null"),
         (("devices=0",), r"config.devices=0 is invalid; expected None, 'all' or an integer"),
         (("devices=most",), r"config.devices='most' is invalid"),
+        # Sweeps (tests/test_sweep.py has the rest).
+        (("sweep.agent.horizon=[10,20]",), r"sweep.agent.horizon=\[10, 20\] is invalid; .*float"),
+        (("sweep.agent.clip_eps=[0.1]",), r"sweep.agent.clip_eps=\[0.1\] is invalid; .*'apg'"),
+        (("sweep.agent.learning_rate=[]",), r"sweep.agent.learning_rate=\[\] is invalid"),
+        (("sweep.agent.learning_rate=0.1",), r"expected a non-empty list of numbers"),
+        (("sweep.agent.learning_rate=[1e-3,-1]",), r"sweep.agent.learning_rate=-1.0 is invalid"),
+        (("sweep.agent.learning_rate=[1e-3,1e-3]",), r"expected distinct values"),
+        (("sweep.agent.lr_decay=[0.5,2]",), r"sweep.agent.lr_decay=2.0 is invalid; .*\(0, 1\]"),
     ],
 )
 def test_bad_config_stops_before_compiling(overrides, message, tmp_path):

@@ -83,9 +83,14 @@ class TrainConfig:
     def combinations(self) -> list[dict[str, float]]:
         """Every combination of the swept values ({name: value}), the last name varying
         fastest; [{}] without a sweep."""
-        names = [name for name, _ in self.sweep]
-        products = itertools.product(*(values for _, values in self.sweep))
-        return [dict(zip(names, combo, strict=True)) for combo in products]
+        return combinations(self.sweep)
+
+
+def combinations(sweep: tuple[tuple[str, tuple[float, ...]], ...]) -> list[dict[str, float]]:
+    """TrainConfig.combinations of a `sweep` value."""
+    names = [name for name, _ in sweep]
+    products = itertools.product(*(values for _, values in sweep))
+    return [dict(zip(names, combo, strict=True)) for combo in products]
 
 
 def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
@@ -163,8 +168,7 @@ def parse_sweep(sweep, spec: AgentSpec, agent: dict) -> tuple[tuple[str, tuple[f
         )
         require(len(set(checked)) == len(checked), key, list(values), "distinct values")
         out.append((name, checked))
-    sweep_config = TrainConfig(sweep=tuple(out))
-    for combination in sweep_config.combinations():
+    for combination in combinations(tuple(out)):
         from_dict(spec.config_cls, {**agent, **combination}, where="sweep.agent")
     return tuple(out)
 

@@ -81,11 +81,17 @@ class Trainer:
             )
         self.spec = spec
         self.combinations = config.combinations()
-        self.num_members = len(self.combinations) * config.num_seeds
+        # (combination, seed) of each member, the seed varying fastest.
+        self.members = [
+            (combination, config.seed + k)
+            for combination in self.combinations
+            for k in range(config.num_seeds)
+        ]
+        self.num_members = len(self.members)
         # A sweep's members read their swept values as traced arrays [num_members]; the
         # agent is built again inside the program from a config holding them.
         self.sweep_values = {
-            name: jnp.asarray([c[name] for c in self.combinations for _ in range(config.num_seeds)])
+            name: jnp.asarray([combination[name] for combination, _ in self.members])
             for name, _ in config.sweep
         }
         self.agent_config = dataclasses.replace(agent_config, **self.combinations[0])
@@ -122,13 +128,8 @@ class Trainer:
             agent_config, self.venv, self.train_params, self.config.total_steps
         )
 
-    @property
-    def member_seeds(self) -> list[int]:
-        """The seed each member trains with."""
-        return [self.config.seed + m % self.config.num_seeds for m in range(self.num_members)]
-
     def seed_keys(self):
-        return jax.vmap(jax.random.key)(jnp.asarray(self.member_seeds))
+        return jax.vmap(jax.random.key)(jnp.asarray([seed for _, seed in self.members]))
 
     @staticmethod
     def combination_name(combination: dict[str, float]) -> str:
@@ -605,12 +606,8 @@ def _train(
     summary["skipped_updates"] = progress.skipped_updates
     summary["updates"] = (progress.last_chunk + 1) * config.log_every
     sessions = [
-        {
-            **(hparams or {}),
-            **{f"agent.{k}": v for k, v in trainer.combinations[m // config.num_seeds].items()},
-            "seed": seed,
-        }
-        for m, seed in enumerate(trainer.member_seeds)
+        {**(hparams or {}), **{f"agent.{k}": v for k, v in combination.items()}, "seed": seed}
+        for combination, seed in trainer.members
     ]
     tracker.close(sessions, progress.final_eval, progress.env_steps, hparams_schema())
     if config.sweep:
@@ -637,11 +634,9 @@ def _nan_low(value: float) -> float:
 
 
 def _write_json(path: Path, data: dict) -> None:
-    """Strict JSON (a non-finite value written as null, `non_finite_values` counting them)."""
-    strict, count = rundir.strict_json(data)
-    strict["non_finite_values"] = count
+    """rundir.strict_report(data) written to `path`."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(strict, indent=2, allow_nan=False))
+    path.write_text(json.dumps(rundir.strict_report(data), indent=2, allow_nan=False))
 
 
 def _sweep_summaries(trainer: Trainer, summary: dict, progress: Progress) -> list[dict]:
@@ -657,7 +652,7 @@ def _sweep_summaries(trainer: Trainer, summary: dict, progress: Progress) -> lis
                 "agent": summary["agent"],
                 "env": summary["env"],
                 "values": values,
-                "seeds": trainer.member_seeds[c * seeds : (c + 1) * seeds],
+                "seeds": [seed for _, seed in trainer.members[c * seeds : (c + 1) * seeds]],
                 "env_steps": summary["env_steps"],
                 "process_start": summary["process_start"],
                 "return_mean": float(np.mean(final["return_mean"])),

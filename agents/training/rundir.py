@@ -132,6 +132,13 @@ def strict_json(value) -> tuple[Any, int]:
     return value, 0
 
 
+def strict_report(data: dict) -> dict:
+    """`data` as strict JSON (each non-finite float written as None) with
+    `non_finite_values` counting them: what summary.json, eval.json and transfer.json hold."""
+    strict, count = strict_json(data)
+    return {**strict, "non_finite_values": count}
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)

@@ -83,8 +83,7 @@ def evaluate_run(run_dir: Path | str, **keys) -> dict:
     if config.render:
         videos = render_videos(trainer, state, keys, run_dir / "videos", config.video_format)
         result["videos"] = videos
-    strict, count = rundir.strict_json(result)
-    return {**strict, "non_finite_values": count}
+    return rundir.strict_report(result)
 
 
 def member_names(trainer: Trainer) -> dict:
@@ -92,11 +91,10 @@ def member_names(trainer: Trainer) -> dict:
     sweep's metric lists trained; {} without a sweep (the lists are over seeds)."""
     if not trainer.config.sweep:
         return {}
-    seeds = trainer.config.num_seeds
     return {
         "members": [
-            f"{trainer.combination_name(trainer.combinations[m // seeds])} seed {seed}"
-            for m, seed in enumerate(trainer.member_seeds)
+            f"{trainer.combination_name(combination)} seed {seed}"
+            for combination, seed in trainer.members
         ]
     }
 
@@ -107,11 +105,10 @@ def render_videos(trainer: Trainer, state, keys, out_dir: Path, video_format: st
     record = episode_recorder(trainer.venv.env, trainer.env_params, trainer.agent.act)
     policies = trainer.agent.policy_params(state)
     paths = []
-    for k, seed in enumerate(trainer.member_seeds):
+    for k, (combination, seed) in enumerate(trainer.members):
         policy = jax.tree.map(lambda x, k=k: x[k], policies)
         states, forces, length = record(policy, jax.random.fold_in(keys[k], 2))
         frames = episode_frames(trainer.env_params, states, forces, length)
-        combination = trainer.combinations[k // trainer.config.num_seeds]
         name = trainer.combination_name(combination) + "_" if combination else ""
         path = out_dir / f"{trainer.config.env}_{name}seed{seed}.{video_format}"
         paths.append(str(write_video(frames, path, trainer.env_params)))
@@ -167,5 +164,4 @@ def transfer_run(trainer: Trainer, state, meta: dict, config: EvaluateConfig) ->
             for k in ("success", "return_mean", "return_std", "length_mean")
         },
     }
-    strict, count = rundir.strict_json(out)
-    return {**strict, "non_finite_values": count}
+    return rundir.strict_report(out)

@@ -98,6 +98,26 @@ def step_from(env, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
     return np.stack(out)
 
 
+def model_step(params=None):
+    """rlcart's counterpart of `step_from`: jitted (states [N, 4], actions [N] in [-1, 1]) ->
+    next states [N, 4], rlcart's order, one step of the `inverted_pendulum_v5` task (its
+    transition, no reset) with `params` (default: the task's)."""
+    import jax
+    import jax.numpy as jnp
+
+    from rlcart.env import EnvState
+    from rlcart.tasks import make
+
+    env, params = make(TASK, params)
+
+    def step(state, action):
+        s = EnvState(*state, jnp.asarray(0, jnp.int32))
+        n = env.transition(s, action, params)[0]
+        return jnp.stack([n.x, n.x_dot, n.theta, n.theta_dot])
+
+    return jax.jit(jax.vmap(step))
+
+
 def record(
     controller: Callable[[np.ndarray, int], np.ndarray],
     episodes: int,
