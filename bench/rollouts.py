@@ -76,15 +76,17 @@ def vmapped_rollout(env, params, num_envs, steps, pol):
 
 
 def kernels_per_step(compiled) -> int:
-    """Kernels (fusions, copies, conditionals) in the largest while-loop body of the
-    optimised HLO: what one step of the rollout runs (a conditional's taken branch adds
-    its own)."""
+    """Kernels (fusions, copies, conditionals, custom calls such as rlcart.native's step)
+    in the largest while-loop body of the optimised HLO: what one step of the rollout runs
+    (a conditional's taken branch adds its own)."""
     text = compiled.as_text()
     counts = []
     for body in set(re.findall(r"body=(%[\w.\-]+)", text)):
         start = text.find("\n" + body + " ")
         block = text[start : text.find("\n}", start)]
-        counts.append(sum(block.count(f" {op}(") for op in ("fusion", "copy", "conditional")))
+        counts.append(
+            sum(block.count(f" {op}(") for op in ("fusion", "copy", "conditional", "custom-call"))
+        )
     return max(counts, default=0)
 
 

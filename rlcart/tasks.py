@@ -71,14 +71,17 @@ def _continuous_force(params: EnvParams, action):
     return params.force_max * jnp.clip(action, -1.0, 1.0)
 
 
+GYMNASIUM_START = 0.05  # CartPole-v1 starts every coordinate from U(-0.05, 0.05)
+
+
 def _gymnasium_start(key, params):
-    return uniform_start(key, [-0.05] * 4, [0.05] * 4, params)
+    return uniform_start(key, [-GYMNASIUM_START] * 4, [GYMNASIUM_START] * 4, params)
 
 
 def _gymnasium_host_start(np_random: np.random.Generator, params: EnvParams) -> np.ndarray:
     # Exactly as Gymnasium's `CartPoleEnv.reset` draws it, so seeds give Gymnasium's starts.
     del params
-    return np_random.uniform(low=-0.05, high=0.05, size=(4,))
+    return np_random.uniform(low=-GYMNASIUM_START, high=GYMNASIUM_START, size=(4,))
 
 
 def _limit_high(params: EnvParams) -> list[float]:

@@ -28,6 +28,13 @@ every process once `jax.distributed.initialize` has run. On a CPU, call
 `rlcart.use_cpu_cores()` before JAX starts to get one device per core and XLA's
 multi-output fusion, which keeps each device's step on its own core (about 2x).
 
+On a CPU, the step of Gymnasium's CartPole-v1 (integer actions, Euler or semi-implicit
+Euler, no optional physics term, float32) is one C++ kernel per device (`rlcart.native`,
+built on first use; `native=False` or RLCART_NATIVE=0 turns it off) instead of XLA's
+~27; it computes the same float32 operations, draws a reset's start from the same stream
+only for an env whose buffered start is taken (a cost per reset), and differentiates as
+the JAX step does (a `custom_jvp` whose rule is the JAX step).
+
 Parameters may be shared (scalar leaves) or per env (leaves with a leading [N] axis, e.g.
 from `rlcart.randomize`).
 """
@@ -43,6 +50,7 @@ import numpy as np
 from flax import struct
 from jax.sharding import Mesh, PartitionSpec
 
+from rlcart import native
 from rlcart.env import Env, EnvState, _select
 from rlcart.params import EnvParams
 from rlcart.physics import CartPoleState
@@ -141,11 +149,14 @@ def use_cpu_cores(count: int | None = None, *, multi_output_fusion: bool = True)
 @dataclasses.dataclass(frozen=True)
 class VecEnv:
     """`num_envs` copies of `env` with auto-reset, optionally split across `devices`
-    (None: the default device; "all": every local device; or a count)."""
+    (None: the default device; "all": every local device; or a count). `native`: on a
+    CPU, step the cases `rlcart.native` covers (CartPole-v1 with integer actions) with its
+    one-kernel step; False: always XLA's compilation of the JAX step."""
 
     env: Env
     num_envs: int
     devices: int | str | None = None
+    native: bool = True
 
     def __post_init__(self):
         if not isinstance(self.num_envs, int) or self.num_envs < 1:
@@ -195,6 +206,45 @@ class VecEnv:
         )
 
     def _local_step(self, state: VecState, action, params):
+        if (
+            self.native
+            and native.supports(self.env.task, params, state.env.x.dtype, jnp.result_type(action))
+            and native.available()
+        ):
+            return self._native_step(state, action, params)
+        return self._jax_step(state, action, params)
+
+    def _native_step(self, state: VecState, action, params):
+        """`rlcart.native`'s kernel on a CPU (XLA's compilation of `_jax_step` elsewhere),
+        with `_jax_step`'s derivatives: the kernel computes the same function."""
+        jax_step = self._jax_step
+
+        def on_cpu(state, action, params):
+            out = native.cartpole_step(
+                state.env,
+                state.start,
+                state.start_used,
+                state.starts_drawn,
+                jax.random.key_data(state.env_keys),
+                action,
+                params,
+            )
+            obs, env, start = out[0], EnvState(*out[1:6]), CartPoleState(*out[6:10])
+            used, drawn, reward, terminated, truncated, final_obs = out[10:]
+            state = VecState(env, start, used, drawn, state.env_keys)
+            return obs, state, reward, terminated, truncated, {"final_obs": final_obs}
+
+        @jax.custom_jvp
+        def step(state, action, params):
+            return jax.lax.platform_dependent(state, action, params, cpu=on_cpu, default=jax_step)
+
+        @step.defjvp
+        def _step_jvp(primals, tangents):
+            return jax.jvp(jax_step, primals, tangents)
+
+        return step(state, action, params)
+
+    def _jax_step(self, state: VecState, action, params):
         next_state, reward, terminated, truncated = self._vmap(
             self.env.transition, params, state.env, action
         )

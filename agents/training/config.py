@@ -20,6 +20,7 @@ from jax.experimental.compilation_cache import compilation_cache
 import rlcart
 from agents.base import AgentSpec, get_agent
 from agents.hparams import from_dict, hp, require
+from rlcart.native import user_cache_dir
 from rlcart.vec import device_count
 
 ENV_FIELDS = ("env", "env_overrides", "randomize")  # TrainConfig fields from the env group
@@ -29,8 +30,7 @@ _DISTRIBUTED_KEYS = ("enabled", "coordinator_address", "num_processes", "process
 
 def default_cache_dir() -> str:
     """$XDG_CACHE_HOME/rlcart/jax, or ~/.cache/rlcart/jax when XDG_CACHE_HOME is unset."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "rlcart", "jax")
+    return user_cache_dir("jax")
 
 
 def use_compilation_cache(cache_dir: str | None) -> None:

@@ -1,0 +1,227 @@
+"""The native CPU step: `csrc/cartpole_step.cc`, built on first use and called through XLA's FFI.
+
+XLA compiles `VecEnv`'s step into about 27 kernels per step on a CPU (its fusion heuristics
+split the shared sin/cos and accelerations across kernels), and at 4,096 envs each step
+costs more in kernel launches and memory traffic than in arithmetic. For the common case,
+Gymnasium's CartPole-v1 (`rlcart.tasks.CARTPOLE_V1`'s functions, Euler or semi-implicit
+Euler, no optional physics term, float32, integer actions), `VecEnv` on a CPU instead calls
+one C++ kernel per device per step that computes the same float32 operations in the same
+order, env by env (`tests/test_native.py` checks it against the JAX step). Everything else,
+and every derivative (a `custom_jvp` whose rule is JAX's own step), runs the JAX step.
+
+The kernel is compiled once per machine with the system's C++ compiler against jaxlib's
+FFI headers (`jax.ffi.include_dir()`) into `user_cache_dir("native")`, keyed by the source,
+the jaxlib version and the compiler; loading it registers the FFI target. Without a
+compiler, or with `RLCART_NATIVE=0` in the environment, `available()` is False (the reason
+is in `unavailable_reason()`) and `VecEnv` runs the JAX step everywhere.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import jaxlib
+import numpy as np
+
+from rlcart.env import Task
+from rlcart.params import EnvParams
+from rlcart.physics import inertia_factor
+from rlcart.tasks import CARTPOLE_V1, GYMNASIUM_START
+
+TARGET = "rlcart_cartpole_step"
+SOURCE = Path(__file__).with_name("csrc") / "cartpole_step.cc"
+_FLAGS = (
+    "-O3",
+    "-march=native",
+    "-mprefer-vector-width=512",
+    "-std=c++17",
+    "-shared",
+    "-fPIC",
+    "-w",
+)
+
+
+def user_cache_dir(name: str) -> str:
+    """$XDG_CACHE_HOME/rlcart/`name`, or ~/.cache/rlcart/`name` when XDG_CACHE_HOME is unset."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "rlcart", name)
+
+
+def _compiler() -> str | None:
+    return os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++")
+
+
+def _cpu_tag() -> str:
+    """The CPU model (-march=native builds are per CPU): /proc/cpuinfo's model name."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("model name", "flags")):
+                return line
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _build(compiler: str) -> Path:
+    """The shared library for this source, jaxlib and CPU: from the cache, or compiled into
+    it (written under a temporary name and renamed, so concurrent builds are safe)."""
+    source = SOURCE.read_bytes()
+    key = hashlib.sha256(
+        b"\0".join(
+            [source, jaxlib.__version__.encode(), compiler.encode(), _cpu_tag().encode()]
+            + [f.encode() for f in _FLAGS]
+        )
+    ).hexdigest()[:16]
+    folder = Path(user_cache_dir("native"))
+    library = folder / f"cartpole_step-{key}.so"
+    if library.exists():
+        return library
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        partial = Path(tmp) / library.name
+        command = [compiler, *_FLAGS, f"-I{jax.ffi.include_dir()}", str(SOURCE), "-o", str(partial)]
+        done = subprocess.run(command, capture_output=True, text=True, check=False)
+        if done.returncode != 0:
+            raise RuntimeError(f"{' '.join(command)} failed:\n{done.stderr[-2000:]}")
+        os.replace(partial, library)
+    return library
+
+
+@functools.cache
+def _load() -> tuple[bool, str]:
+    if os.environ.get("RLCART_NATIVE", "1") == "0":
+        return False, "RLCART_NATIVE=0 is set"
+    compiler = _compiler()
+    if compiler is None:
+        return False, "no C++ compiler found (set CXX, or install g++)"
+    try:
+        library = ctypes.cdll.LoadLibrary(str(_build(compiler)))
+    except (OSError, RuntimeError) as err:
+        return False, f"building {SOURCE.name} failed: {err}"
+    jax.ffi.register_ffi_target(
+        TARGET, jax.ffi.pycapsule(library.RlcartCartpoleStep), platform="cpu"
+    )
+    return True, ""
+
+
+def available() -> bool:
+    """Whether the native step is built and registered (building it on the first call)."""
+    return _load()[0]
+
+
+def unavailable_reason() -> str:
+    """Why `available()` is False ("" when it is True)."""
+    return _load()[1]
+
+
+# --- the step -----------------------------------------------------------------------------
+
+# Optional physics terms the kernel leaves out: it runs only when each is None.
+_OPTIONAL = (
+    "pole_inertia",
+    "pole_tilt",
+    "cart_friction",
+    "cart_damping",
+    "pole_friction",
+    "track_stiffness",
+)
+_FLOAT_FIELDS = (
+    "gravity",
+    "cart_mass",
+    "pole_mass",
+    "pole_half_length",
+    "force_max",
+    "dt",
+    "x_limit",
+    "theta_limit",
+)
+
+
+def supports(task: Task, params: EnvParams, state_dtype, action_dtype) -> bool:
+    """Whether the kernel computes this step: CartPole-v1's task functions, Euler or
+    semi-implicit Euler, no optional physics term, float32 state and parameters, an
+    integer action. (Whether it is built is `available()`.)"""
+    v1 = CARTPOLE_V1
+    same_task = all(
+        getattr(task, f) is getattr(v1, f)
+        for f in ("force", "observation", "reward", "terminated", "sample_start")
+    )
+    return (
+        same_task
+        and params.integrator in ("euler", "semi_implicit")
+        and all(getattr(params, name) is None for name in _OPTIONAL)
+        and jnp.dtype(state_dtype) == jnp.float32
+        and jnp.issubdtype(action_dtype, jnp.integer)
+        and all(jnp.result_type(getattr(params, f)) == jnp.float32 for f in _FLOAT_FIELDS)
+    )
+
+
+def _param_rows(params: EnvParams) -> jax.Array:
+    """[10] (shared) or [n, 10] (per env): the constants in the kernel's order, combined
+    exactly as `rlcart.physics.accelerations` and `_euler` combine them."""
+    values = [
+        params.gravity,
+        params.cart_mass + params.pole_mass,
+        params.pole_mass * params.pole_half_length,
+        params.pole_half_length,
+        params.pole_mass,
+        inertia_factor(params),
+        params.force_max,
+        params.dt / params.substeps,
+        params.x_limit,
+        params.theta_limit,
+    ]
+    values = [jnp.asarray(v, jnp.float32) for v in values]
+    shape = jnp.broadcast_shapes(*(v.shape for v in values))
+    return jnp.stack([jnp.broadcast_to(v, shape) for v in values], axis=-1)
+
+
+def cartpole_step(env, start, start_used, starts_drawn, key_words, action, params: EnvParams):
+    """The kernel's auto-resetting step of n envs (arguments as `VecState`'s fields, the
+    start-stream keys as their [n, 2] words, `action` [n] integers). Returns (obs [n, 4],
+    env fields (x, x_dot, theta, theta_dot, time), start fields (x, x_dot, theta,
+    theta_dot), start_used, starts_drawn, reward, terminated, truncated, final_obs [n, 4])."""
+    n = env.x.shape[0]
+    f32 = lambda shape=(n,): jax.ShapeDtypeStruct(shape, jnp.float32)
+    i32 = jax.ShapeDtypeStruct((n,), jnp.int32)
+    pred = jax.ShapeDtypeStruct((n,), jnp.bool_)
+    call = jax.ffi.ffi_call(
+        TARGET,
+        (f32((n, 4)), f32(), f32(), f32(), f32(), i32, f32(), f32(), f32(), f32(), pred, i32)
+        + (f32(), pred, pred, f32((n, 4))),
+        vmap_method="broadcast_all",
+        # The env and buffer fields are updated in place (inputs 0-10 are outputs 1-11).
+        input_output_aliases={i: i + 1 for i in range(11)},
+    )
+    action = jnp.clip(action, 0, 1).astype(jnp.int32)  # as cartpole_v1's force clips it
+    return call(
+        env.x,
+        env.x_dot,
+        env.theta,
+        env.theta_dot,
+        env.time,
+        start.x,
+        start.x_dot,
+        start.theta,
+        start.theta_dot,
+        start_used,
+        starts_drawn,
+        key_words,
+        action,
+        _param_rows(params),
+        substeps=params.substeps,
+        semi_implicit=params.integrator == "semi_implicit",
+        max_steps=params.max_steps,
+        start_low=np.float32(-GYMNASIUM_START),
+        start_high=np.float32(GYMNASIUM_START),
+    )
