@@ -77,17 +77,17 @@ def vmapped_rollout(env, params, num_envs, steps, pol):
 
 def kernels_per_step(compiled) -> int:
     """Kernels (fusions, copies, conditionals, custom calls such as rlcart.native's step)
-    in the largest while-loop body of the optimised HLO: what one step of the rollout runs
-    (a conditional's taken branch adds its own)."""
+    in the body of the rollout's loop (the while loop with the most iterations) in the
+    optimised HLO: what one step runs (a conditional's taken branch adds its own)."""
     text = compiled.as_text()
-    counts = []
-    for body in set(re.findall(r"body=(%[\w.\-]+)", text)):
-        start = text.find("\n" + body + " ")
-        block = text[start : text.find("\n}", start)]
-        counts.append(
-            sum(block.count(f" {op}(") for op in ("fusion", "copy", "conditional", "custom-call"))
-        )
-    return max(counts, default=0)
+    loops = re.findall(r"body=(%[\w.\-]+).*?\"known_trip_count\":\{\"n\":\"(\d+)\"", text)
+    if not loops:
+        return 0
+    body = max(loops, key=lambda loop: int(loop[1]))[0]
+    start = text.find("\n" + body + " ")
+    block = text[start : text.find("\n}", start)]
+    ops = ("fusion", "copy", "conditional", "custom-call")
+    return sum(block.count(f" {op}(") for op in ops)
 
 
 def bench_jax(make_run, num_envs, steps, pol, repeats):

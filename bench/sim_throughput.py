@@ -4,8 +4,10 @@ Every row is an auto-resetting rollout of `--steps` steps of CartPole-v1 physics
 same cheap closed-loop policy, written the way each library's users write it:
 
   rlcart VecEnv      the documented fast path: `VecEnv.step` in `lax.scan`, one device
+                     (on a CPU, `rlcart.native`'s one-kernel step of CartPole-v1)
   rlcart VecEnv/all  the same with `devices="all"` after `rlcart.use_cpu_cores()`: one
                      slice of the batch per core (the README's fast path on a CPU)
+  rlcart VecEnv/jax  one device with `native=False`: XLA's compilation of the JAX step
   rlcart vmap(step)  `jax.vmap(env.step)` with one key per env per step (gymnax style)
   gymnax             `jax.vmap(env.step)` of gymnax's CartPole-v1, one key per env per step
   gymnasium          `gymnasium.make_vec("CartPole-v1", vectorization_mode="vector_entry_point")`
@@ -32,6 +34,7 @@ as a scan around `VecEnv.step` (each step's sum meets across devices) and with
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import subprocess
@@ -50,10 +53,11 @@ CORES = 1  # CPU devices, set by main() through rlcart.use_cpu_cores() before JA
 FUSION = True  # XLA's multi-output fusion (main(): off with --no-fusion)
 
 
-def rlcart_vec(num_envs, steps, pol, devices=None, reduce="acc"):
+def rlcart_vec(num_envs, steps, pol, devices=None, reduce="acc", native=True):
     if devices == "all" and num_envs % CORES:
         devices = None  # a batch smaller than the core count runs on one device
     venv, params = rlcart.make_vec("cartpole_v1", num_envs, devices=devices)
+    venv = dataclasses.replace(venv, native=native)
 
     def run(key):
         key, key_reset = jax.random.split(key)
@@ -128,14 +132,15 @@ def _all_devices(reduce):
     return lambda n, s, p: rlcart_vec(n, s, p, devices="all", reduce=reduce)
 
 
-def _one_device(reduce):
-    return lambda n, s, p: rlcart_vec(n, s, p, reduce=reduce)
+def _one_device(reduce, native=True):
+    return lambda n, s, p: rlcart_vec(n, s, p, reduce=reduce, native=native)
 
 
 IMPLS = {
     "rlcart VecEnv/all": lambda n, s, p, r, red: bench_jax(_all_devices(red), n, s, p, r),
     "rlcart rollout/all": lambda n, s, p, r, red: bench_jax(_all_devices("rollout"), n, s, p, r),
     "rlcart VecEnv": lambda n, s, p, r, red: bench_jax(_one_device(red), n, s, p, r),
+    "rlcart VecEnv/jax": lambda n, s, p, r, red: bench_jax(_one_device(red, False), n, s, p, r),
     "rlcart vmap(step)": lambda n, s, p, r, red: bench_jax(rlcart_vmap, n, s, p, r),
     "gymnax": lambda n, s, p, r, red: bench_gymnax(n, s, p, r),
     "gymnasium": lambda n, s, p, r, red: bench_gymnasium(n, s, p, r),
@@ -144,7 +149,14 @@ IMPLS = {
 # sums compare rlcart's two ways on all devices with one device (and Gymnasium, which sums
 # on the host either way).
 PER_REDUCE = {
-    "acc": ("rlcart VecEnv/all", "rlcart VecEnv", "rlcart vmap(step)", "gymnax", "gymnasium"),
+    "acc": (
+        "rlcart VecEnv/all",
+        "rlcart VecEnv",
+        "rlcart VecEnv/jax",
+        "rlcart vmap(step)",
+        "gymnax",
+        "gymnasium",
+    ),
     "sum": ("rlcart VecEnv/all", "rlcart rollout/all", "rlcart VecEnv", "gymnasium"),
 }
 
@@ -153,7 +165,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 4096, 16384])
     parser.add_argument("--steps", type=int, default=1000)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument(
         "--policies", nargs="+", default=["lqr", "lean_rate", "naive", "two_obs", "right"]
     )
@@ -223,23 +235,27 @@ def _print_table(rows) -> None:
     ratio = lambda a, b: f"{a['msteps_per_s'] / b['msteps_per_s']:.1f}x" if a and b else "-"
     print(
         f"{'reduce':6s} {'policy':9s} {'envs':>6s} {'rlcart':>9s} {'rollout':>9s} "
-        f"{'1 dev':>9s} {'vmap':>9s} {'gymnax':>9s} {'gymnasium':>9s} {'x gymnasium':>11s} "
+        f"{'1 dev':>9s} {'1 dev jax':>9s} {'vmap':>9s} {'gymnax':>9s} {'gymnasium':>9s} "
+        f"{'x gymnasium':>11s} "
         f"{'all/1dev':>8s} {'ep. len':>7s} {'kernels':>7s}"
     )
     for red, pol, n in sorted({(r["reduce"], r["policy"], r["num_envs"]) for r in rows}):
         get = lambda impl, red=red, pol=pol, n=n: keyed.get((red, pol, n, impl))
         ours, roll, one = get("rlcart VecEnv/all"), get("rlcart rollout/all"), get("rlcart VecEnv")
         vm, gx, gy = get("rlcart vmap(step)"), get("gymnax"), get("gymnasium")
+        jx = get("rlcart VecEnv/jax")
         best = roll if red == "sum" and roll else ours
         ep = f"{n * best['steps'] / max(best['episodes'], 1):.1f}" if best else "-"
         print(
-            f"{red:6s} {pol:9s} {n:6d} {fmt(ours)} {fmt(roll)} {fmt(one)} {fmt(vm)} {fmt(gx)} "
+            f"{red:6s} {pol:9s} {n:6d} {fmt(ours)} {fmt(roll)} {fmt(one)} {fmt(jx)} {fmt(vm)} "
+            f"{fmt(gx)} "
             f"{fmt(gy)} {ratio(best, gy):>11s} {ratio(best, one):>8s} {ep:>7s} "
             f"{one['kernels_per_step'] if one else '-':>7}"
         )
     print(
-        "kernels: per step of the one-device rollout (fusions, copies, conditionals in the "
-        "loop body). The issue's hand-vectorised C runs about 1,100 M steps/s on one core."
+        "kernels: per step of the one-device rollout (fusions, copies, conditionals and "
+        "custom calls in the loop body). The issue's hand-vectorised C runs about 1,100 M "
+        "steps/s on one core."
     )
 
 

@@ -1,6 +1,6 @@
 """The native CPU step: `csrc/cartpole_step.cc`, built on first use and called through XLA's FFI.
 
-XLA compiles `VecEnv`'s step into about 27 kernels per step on a CPU (its fusion heuristics
+XLA compiles `VecEnv`'s step into more than twenty kernels on a CPU (its fusion heuristics
 split the shared sin/cos and accelerations across kernels), and at 4,096 envs each step
 costs more in kernel launches and memory traffic than in arithmetic. For the common case,
 Gymnasium's CartPole-v1 (`rlcart.tasks.CARTPOLE_V1`'s functions, Euler or semi-implicit
@@ -62,14 +62,13 @@ def _compiler() -> str | None:
 
 
 def _cpu_tag() -> str:
-    """The CPU model (-march=native builds are per CPU): /proc/cpuinfo's model name."""
+    """The CPU (-march=native builds are per CPU): /proc/cpuinfo's model name and flags."""
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("model name", "flags")):
-                return line
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
-        pass
-    return platform.processor() or platform.machine()
+        lines = []
+    tag = [line for line in lines if line.startswith(("model name", "flags"))][:2]
+    return "\n".join(tag) or platform.processor() or platform.machine()
 
 
 def _build(compiler: str) -> Path:
@@ -83,10 +82,14 @@ def _build(compiler: str) -> Path:
         )
     ).hexdigest()[:16]
     folder = Path(user_cache_dir("native"))
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:  # no writable cache: a folder of this user's under the temporary one
+        folder = Path(tempfile.gettempdir()) / f"rlcart-native-{os.getuid()}"
+        folder.mkdir(parents=True, exist_ok=True)
     library = folder / f"cartpole_step-{key}.so"
     if library.exists():
         return library
-    folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
         partial = Path(tmp) / library.name
         command = [compiler, *_FLAGS, f"-I{jax.ffi.include_dir()}", str(SOURCE), "-o", str(partial)]

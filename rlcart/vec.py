@@ -31,9 +31,9 @@ multi-output fusion, which keeps each device's step on its own core (about 2x).
 On a CPU, the step of Gymnasium's CartPole-v1 (integer actions, Euler or semi-implicit
 Euler, no optional physics term, float32) is one C++ kernel per device (`rlcart.native`,
 built on first use; `native=False` or RLCART_NATIVE=0 turns it off) instead of XLA's
-~27; it computes the same float32 operations, draws a reset's start from the same stream
-only for an env whose buffered start is taken (a cost per reset), and differentiates as
-the JAX step does (a `custom_jvp` whose rule is the JAX step).
+twenty-odd. It computes the same float32 operations, draws a reset's start from the same
+stream only for an env whose buffered start is taken (a cost per reset, not per batch),
+and differentiates as the JAX step does (a `custom_jvp` whose rule is the JAX step).
 
 Parameters may be shared (scalar leaves) or per env (leaves with a leading [N] axis, e.g.
 from `rlcart.randomize`).

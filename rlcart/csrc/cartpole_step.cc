@@ -1,7 +1,7 @@
 // One auto-resetting VecEnv step of Gymnasium's CartPole-v1 for a batch of envs, as a
 // single XLA FFI CPU kernel (rlcart/native.py builds and registers it; rlcart/vec.py calls
 // it). It computes what VecEnv._local_step computes in JAX, in the same float32 operations
-// and order, in one pass over the envs instead of about 27 XLA kernels.
+// and order, in one pass over the envs instead of more than twenty XLA kernels.
 //
 // The physics is rlcart.physics.accelerations with no optional term (no friction,
 // damping, tilt, wall or extra inertia) and Euler or semi-implicit Euler substeps; the
