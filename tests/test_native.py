@@ -178,3 +178,14 @@ def test_build_failure_is_reported(monkeypatch, tmp_path):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     with pytest.raises(RuntimeError, match="failed"):
         native._build(native._compiler() or shutil.which("g++"))
+
+
+def test_gpu_programs_run_the_jax_step():
+    """Lowered for a GPU (no GPU needed), the step has no CPU kernel in it."""
+    venv, params = rlcart.make_vec("cartpole_v1", 8)
+    _, state = venv.reset(jax.random.key(0), params)
+    step = jax.jit(lambda s: venv.step(None, s, jnp.ones(8, jnp.int32), params))
+    allow = [jax.export.DisabledSafetyCheck.custom_call(native.TARGET)]
+    for platforms, has_kernel in ((["cpu"], True), (["cuda"], False), (["rocm"], False)):
+        module = jax.export.export(step, platforms=platforms, disabled_checks=allow)(state)
+        assert (native.TARGET in module.mlir_module()) == has_kernel, platforms
