@@ -11,9 +11,10 @@ and every derivative (a `custom_jvp` whose rule is JAX's own step), runs the JAX
 
 The kernel is compiled once per machine with the system's C++ compiler against jaxlib's
 FFI headers (`jax.ffi.include_dir()`) into `user_cache_dir("native")`, keyed by the source,
-the jaxlib version and the compiler; loading it registers the FFI target. Without a
-compiler, or with `RLCART_NATIVE=0` in the environment, `available()` is False (the reason
-is in `unavailable_reason()`) and `VecEnv` runs the JAX step everywhere.
+the jaxlib version, the compiler, its flags and the CPU; loading it registers the FFI
+target. Without a compiler, or with `RLCART_NATIVE=0` in the environment, `available()` is
+False (the reason is in `unavailable_reason()`; a failed build also warns) and `VecEnv`
+runs the JAX step everywhere.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import platform
 import shutil
 import subprocess
 import tempfile
+import warnings
 from pathlib import Path
 
 import jax
@@ -110,7 +112,9 @@ def _load() -> tuple[bool, str]:
     try:
         library = ctypes.cdll.LoadLibrary(str(_build(compiler)))
     except (OSError, RuntimeError) as err:
-        return False, f"building {SOURCE.name} failed: {err}"
+        reason = f"building {SOURCE.name} failed: {err}"
+        warnings.warn(f"rlcart.native: {reason}; VecEnv runs the JAX step", stacklevel=2)
+        return False, reason
     jax.ffi.register_ffi_target(
         TARGET, jax.ffi.pycapsule(library.RlcartCartpoleStep), platform="cpu"
     )

@@ -178,6 +178,16 @@ def test_build_failure_is_reported(monkeypatch, tmp_path):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     with pytest.raises(RuntimeError, match="failed"):
         native._build(native._compiler() or shutil.which("g++"))
+    native._load.cache_clear()
+    try:
+        with pytest.warns(UserWarning, match="building bad.cc failed") as caught:
+            assert not native.available()
+        assert str(caught[0].message).endswith("VecEnv runs the JAX step")
+        assert "bad.cc failed" in native.unavailable_reason()
+    finally:
+        monkeypatch.undo()
+        native._load.cache_clear()
+        assert native.available()
 
 
 def test_gpu_programs_run_the_jax_step():
