@@ -88,12 +88,12 @@ inline Params ReadParams(const float* rows, size_t row) {
 }
 
 // One substep of one env (rlcart.physics.accelerations with no optional term, then _euler
-// or _semi_implicit), in place.
+// or _semi_implicit), in place. `action` is 0 or 1: rlcart.native.cartpole_step clips it
+// as cartpole_v1's force does.
 template <bool kSemiImplicit>
 inline void Substep(const Params& p, int32_t action, float& x, float& x_dot, float& theta,
                     float& theta_dot) {
-  int32_t a = action < 0 ? 0 : (action > 1 ? 1 : action);  // jnp.clip(action, 0, 1)
-  float force = p.force_max * (2.0f * static_cast<float>(a) - 1.0f);
+  float force = p.force_max * (2.0f * static_cast<float>(action) - 1.0f);
   float sin, cos;
   SinCos(theta, &sin, &cos);
   float theta_dot_sq = theta_dot * theta_dot;
@@ -187,7 +187,8 @@ struct Scratch {
 };
 
 // Start number count[j] of the stream (k0[j], k1[j]) for each j < n, coordinate i into
-// out[i * n + j]: `Draw`, written as plain loops the compiler vectorises.
+// out[i * n + j]: rlcart.streams._fold_in, then jax.random.uniform's float32 mapping of the
+// new key's first four words, as plain loops the compiler vectorises.
 void DrawMany(size_t n, const uint32_t* __restrict k0, const uint32_t* __restrict k1,
               const uint32_t* __restrict count, float low, float high, float* __restrict out) {
   for (size_t j = 0; j < n; ++j) {
@@ -301,7 +302,7 @@ ffi::Error StepImpl(ffi::Buffer<ffi::F32> x, ffi::Buffer<ffi::F32> x_dot,
     substeps == 1 ? run(StepEnvs<false, true>) : run(StepEnvs<false, false>);
   }
 
-  // 3. The reset of every env whose episode ended, as the JAX step does it: it takes its
+  // 2. The reset of every env whose episode ended, as the JAX step does it: it takes its
   // buffered start, or, where that was taken already, its next start (drawn here, where
   // the JAX step refills the buffers of the whole batch), and marks the buffer taken. The
   // envs that reset are gathered first, so the draws run as one vectorised loop.
