@@ -104,7 +104,10 @@ def _build(compiler: str) -> Path:
 
 @functools.cache
 def _load() -> tuple[bool, str]:
-    if os.environ.get("RLCART_NATIVE", "1") == "0":
+    setting = os.environ.get("RLCART_NATIVE", "1")
+    if setting not in ("0", "1"):
+        raise ValueError(f"RLCART_NATIVE={setting!r} is invalid; expected 0 (off) or 1 (on)")
+    if setting == "0":
         return False, "RLCART_NATIVE=0 is set"
     compiler = _compiler()
     if compiler is None:

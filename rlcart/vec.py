@@ -159,6 +159,8 @@ class VecEnv:
     native: bool = True
 
     def __post_init__(self):
+        if not isinstance(self.native, bool):
+            raise ValueError(f"native={self.native!r} is invalid; expected True or False")
         if not isinstance(self.num_envs, int) or self.num_envs < 1:
             raise ValueError(f"num_envs={self.num_envs!r} is invalid; expected an integer >= 1")
         count = self.device_count

@@ -171,6 +171,20 @@ def test_other_cases_run_the_jax_step(monkeypatch):
         assert native.available()
 
 
+def test_bad_settings_are_refused(monkeypatch):
+    env = rlcart.make("cartpole_v1")[0]
+    with pytest.raises(ValueError, match=r"native='yes' is invalid; expected True or False"):
+        rlcart.VecEnv(env, 8, native="yes")
+    native._load.cache_clear()
+    monkeypatch.setenv("RLCART_NATIVE", "false")
+    try:
+        with pytest.raises(ValueError, match=r"RLCART_NATIVE='false' is invalid; expected 0"):
+            native.available()
+    finally:
+        monkeypatch.delenv("RLCART_NATIVE")
+        native._load.cache_clear()
+
+
 def test_build_failure_is_reported(monkeypatch, tmp_path):
     bad = tmp_path / "bad.cc"
     bad.write_text("this is not C++")
