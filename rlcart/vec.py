@@ -146,6 +146,11 @@ def use_cpu_cores(count: int | None = None, *, multi_output_fusion: bool = True)
     return count
 
 
+def _exact_count(dtype, n: int) -> bool:
+    """Whether a float `dtype` holds every count from 0 to `n` exactly."""
+    return n <= 2 ** (jnp.finfo(dtype).nmant + 1)
+
+
 @dataclasses.dataclass(frozen=True)
 class VecEnv:
     """`num_envs` copies of `env` with auto-reset, optionally split across `devices`
@@ -321,15 +326,24 @@ class VecEnv:
         many = self.device_count > 1
 
         def local(obs, state, params):
+            # Both sums in one reduction of [2, n] and one write per step where a float
+            # count is exact: on a CPU a loop body of at most 8 kernels runs in order on
+            # its device's thread, where a longer one is scheduled across the thread pool
+            # that all the devices share (measured in bench/sim_throughput.py).
             def body(carry, _):
                 obs, state = carry
                 action = policy(obs)
                 self.env.check_action(action, (obs.shape[0],))  # one device's slice
                 obs, state, reward, term, trunc, _ = self._local_step(state, action, params)
-                return (obs, state), (reward.sum(), (term | trunc).sum())
+                ended = term | trunc
+                if _exact_count(reward.dtype, reward.shape[0]):
+                    return (obs, state), jnp.stack([reward, ended.astype(reward.dtype)]).sum(1)
+                return (obs, state), (reward.sum(), ended.sum(dtype=jnp.int32))
 
-            (obs, state), (reward, episodes) = jax.lax.scan(body, (obs, state), None, steps)
-            if many:  # one reduction of [steps] sums, after the loop
+            (obs, state), sums = jax.lax.scan(body, (obs, state), None, steps)
+            reward, episodes = sums if isinstance(sums, tuple) else (sums[:, 0], sums[:, 1])
+            episodes = episodes.astype(jnp.int32)
+            if many:  # one reduction of the [steps] sums, after the loop
                 reward, episodes = jax.lax.psum((reward, episodes), _AXIS)
             return obs, state, {"reward": reward, "episodes": episodes}
 

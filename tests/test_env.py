@@ -123,6 +123,28 @@ def test_vec_env_resets_are_fresh_and_uniform():
     assert np.all(np.asarray(states.time)[np.asarray(done)] == 0)
 
 
+@pytest.mark.parametrize("stacked", [True, False])
+def test_rollout_sums_equal_a_scan_around_step(stacked, monkeypatch):
+    """`VecEnv.rollout`'s per-step sums, both as one [2, n] reduction (float counts, exact
+    below 2**24 envs) and as two (the fallback for larger batches), equal the sums of a
+    scan around `step`, and its last obs that scan's."""
+    exact = rlcart.vec._exact_count
+    assert exact(jnp.float32, 2**24) and not exact(jnp.float32, 2**24 + 1)
+    if not stacked:
+        monkeypatch.setattr(rlcart.vec, "_exact_count", lambda dtype, n: False)
+    venv, params = rlcart.make_vec("cartpole_v1", 64)
+    push_right = lambda env, obs: jnp.ones(obs.shape[0], jnp.int32)  # episodes of ~10 steps
+    obs, _, reward, done, _ = _vec_rollout(venv, params, 60, jax.random.key(5), push_right)
+    key_reset = jax.random.split(jax.random.key(5))[1]  # _vec_rollout's reset key
+    obs0, state0 = venv.reset(key_reset, params)
+    policy = lambda o: push_right(venv.env, o)
+    last, _, sums = jax.jit(lambda o, s: venv.rollout(policy, o, s, params, 60))(obs0, state0)
+    assert sums["episodes"].dtype == jnp.int32 and int(sums["episodes"].sum()) > 300
+    np.testing.assert_array_equal(sums["episodes"], np.asarray(done).sum(1))
+    np.testing.assert_allclose(sums["reward"], np.asarray(reward).sum(1))
+    np.testing.assert_array_equal(last, obs[-1])
+
+
 def test_vec_env_with_randomized_params():
     venv, params = rlcart.make_vec("balance", N)
     batch = rlcart.randomize(jax.random.key(0), params, {"pole_mass": (0.05, 0.3)}, N)
