@@ -8,6 +8,7 @@ same cheap closed-loop policy, written the way each library's users write it:
   rlcart VecEnv/all  the same with `devices="all"` after `rlcart.use_cpu_cores()`: one
                      slice of the batch per core (the README's fast path on a CPU)
   rlcart VecEnv/jax  one device with `native=False`: XLA's compilation of the JAX step
+  rlcart rollout     `VecEnv.rollout` (the per-step sums), one device and `/all`
   rlcart vmap(step)  `jax.vmap(env.step)` with one key per env per step (gymnax style)
   gymnax             `jax.vmap(env.step)` of gymnax's CartPole-v1, one key per env per step
   gymnasium          `gymnasium.make_vec("CartPole-v1", vectorization_mode="vector_entry_point")`
@@ -139,6 +140,7 @@ def _one_device(reduce, native=True):
 IMPLS = {
     "rlcart VecEnv/all": lambda n, s, p, r, red: bench_jax(_all_devices(red), n, s, p, r),
     "rlcart rollout/all": lambda n, s, p, r, red: bench_jax(_all_devices("rollout"), n, s, p, r),
+    "rlcart rollout": lambda n, s, p, r, red: bench_jax(_one_device("rollout"), n, s, p, r),
     "rlcart VecEnv": lambda n, s, p, r, red: bench_jax(_one_device(red), n, s, p, r),
     "rlcart VecEnv/jax": lambda n, s, p, r, red: bench_jax(_one_device(red, False), n, s, p, r),
     "rlcart vmap(step)": lambda n, s, p, r, red: bench_jax(rlcart_vmap, n, s, p, r),
@@ -146,8 +148,8 @@ IMPLS = {
     "gymnasium": lambda n, s, p, r, red: bench_gymnasium(n, s, p, r),
 }
 # Rows each reduction runs: the per-env-accumulator table has every library; the per-step
-# sums compare rlcart's two ways on all devices with one device (and Gymnasium, which sums
-# on the host either way).
+# sums compare rlcart's two ways on all devices with the same two on one device (and
+# Gymnasium, which sums on the host either way).
 PER_REDUCE = {
     "acc": (
         "rlcart VecEnv/all",
@@ -157,7 +159,13 @@ PER_REDUCE = {
         "gymnax",
         "gymnasium",
     ),
-    "sum": ("rlcart VecEnv/all", "rlcart rollout/all", "rlcart VecEnv", "gymnasium"),
+    "sum": (
+        "rlcart VecEnv/all",
+        "rlcart rollout/all",
+        "rlcart VecEnv",
+        "rlcart rollout",
+        "gymnasium",
+    ),
 }
 
 
@@ -235,27 +243,30 @@ def _print_table(rows) -> None:
     ratio = lambda a, b: f"{a['msteps_per_s'] / b['msteps_per_s']:.1f}x" if a and b else "-"
     print(
         f"{'reduce':6s} {'policy':9s} {'envs':>6s} {'rlcart':>9s} {'rollout':>9s} "
-        f"{'1 dev':>9s} {'1 dev jax':>9s} {'vmap':>9s} {'gymnax':>9s} {'gymnasium':>9s} "
-        f"{'x gymnasium':>11s} "
+        f"{'1 dev':>9s} {'roll 1dev':>9s} {'1 dev jax':>9s} {'vmap':>9s} {'gymnax':>9s} "
+        f"{'gymnasium':>9s} {'x gymnasium':>11s} "
         f"{'all/1dev':>8s} {'ep. len':>7s} {'kernels':>7s}"
     )
     for red, pol, n in sorted({(r["reduce"], r["policy"], r["num_envs"]) for r in rows}):
         get = lambda impl, red=red, pol=pol, n=n: keyed.get((red, pol, n, impl))
         ours, roll, one = get("rlcart VecEnv/all"), get("rlcart rollout/all"), get("rlcart VecEnv")
         vm, gx, gy = get("rlcart vmap(step)"), get("gymnax"), get("gymnasium")
-        jx = get("rlcart VecEnv/jax")
+        jx, roll1 = get("rlcart VecEnv/jax"), get("rlcart rollout")
         best = roll if red == "sum" and roll else ours
+        # against the faster of the one-device ways (scan around step, rollout)
+        base = max((r for r in (one, roll1) if r), key=lambda r: r["msteps_per_s"], default=None)
         ep = f"{n * best['steps'] / max(best['episodes'], 1):.1f}" if best else "-"
+        kernels = "/".join(str(r["kernels_per_step"]) for r in (one, roll1) if r) or "-"
         print(
-            f"{red:6s} {pol:9s} {n:6d} {fmt(ours)} {fmt(roll)} {fmt(one)} {fmt(jx)} {fmt(vm)} "
-            f"{fmt(gx)} "
-            f"{fmt(gy)} {ratio(best, gy):>11s} {ratio(best, one):>8s} {ep:>7s} "
-            f"{one['kernels_per_step'] if one else '-':>7}"
+            f"{red:6s} {pol:9s} {n:6d} {fmt(ours)} {fmt(roll)} {fmt(one)} {fmt(roll1)} "
+            f"{fmt(jx)} {fmt(vm)} {fmt(gx)} "
+            f"{fmt(gy)} {ratio(best, gy):>11s} {ratio(best, base):>8s} {ep:>7s} {kernels:>7}"
         )
     print(
-        "kernels: per step of the one-device rollout (fusions, copies, conditionals and "
-        "custom calls in the loop body). The issue's hand-vectorised C runs about 1,100 M "
-        "steps/s on one core."
+        "all/1dev: against the faster one-device row. kernels: per step of the one-device "
+        "loop (fusions, copies, conditionals and custom calls in its body; sum rows: scan "
+        "around step / rollout). The issue's hand-vectorised C runs about 1,100 M steps/s "
+        "on one core."
     )
 
 
