@@ -196,11 +196,18 @@ def _param_rows(params: EnvParams) -> jax.Array:
     return jnp.stack([jnp.broadcast_to(v, shape) for v in values], axis=-1)
 
 
-def cartpole_step(env, start, start_used, starts_drawn, key_words, action, params: EnvParams):
+def cartpole_step(
+    env, start, start_used, starts_drawn, key_words, action, params: EnvParams, instance: int = 0
+):
     """The kernel's auto-resetting step of n envs (arguments as `VecState`'s fields, the
     start-stream keys as their [n, 2] words, `action` [n] integers). Returns (obs [n, 4],
     env fields (x, x_dot, theta, theta_dot, time), start fields (x, x_dot, theta,
-    theta_dot), start_used, starts_drawn, reward, terminated, truncated, final_obs [n, 4])."""
+    theta_dot), start_used, starts_drawn, reward, terminated, truncated, final_obs [n, 4]).
+
+    `instance` tells apart copies of the call in one program; the kernel ignores it. XLA's
+    CPU runtime keeps one pool of call frames, under a lock, per call in the program,
+    shared by every device that runs it, so devices that step at once through the same
+    call wait on each other; `VecEnv.rollout` gives each device its own copy."""
     n = env.x.shape[0]
     f32 = lambda shape=(n,): jax.ShapeDtypeStruct(shape, jnp.float32)
     i32 = jax.ShapeDtypeStruct((n,), jnp.int32)
@@ -234,4 +241,5 @@ def cartpole_step(env, start, start_used, starts_drawn, key_words, action, param
         max_steps=params.max_steps,
         start_low=np.float32(-GYMNASIUM_START),
         start_high=np.float32(GYMNASIUM_START),
+        instance=np.int64(instance),
     )

@@ -42,6 +42,7 @@ from `rlcart.randomize`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 
 import jax
@@ -212,18 +213,22 @@ class VecEnv:
             starts_drawn=state.starts_drawn + used,
         )
 
-    def _local_step(self, state: VecState, action, params):
-        if (
-            self.native
-            and native.supports(self.env.task, params, state.env.x.dtype, jnp.result_type(action))
-            and native.available()
-        ):
-            return self._native_step(state, action, params)
+    def _local_step(self, state: VecState, action, params, instance: int = 0):
+        if self._native_applies(state, jnp.result_type(action), params):
+            return self._native_step(state, action, params, instance)
         return self._jax_step(state, action, params)
 
-    def _native_step(self, state: VecState, action, params):
+    def _native_applies(self, state: VecState, action_dtype, params) -> bool:
+        return (
+            self.native
+            and native.supports(self.env.task, params, state.env.x.dtype, action_dtype)
+            and native.available()
+        )
+
+    def _native_step(self, state: VecState, action, params, instance: int = 0):
         """`rlcart.native`'s kernel on a CPU (XLA's compilation of `_jax_step` elsewhere),
-        with `_jax_step`'s derivatives: the kernel computes the same function."""
+        with `_jax_step`'s derivatives: the kernel computes the same function. `instance`:
+        which copy of the kernel's call this is (`native.cartpole_step`)."""
         jax_step = self._jax_step
 
         def on_cpu(state, action, params):
@@ -235,6 +240,7 @@ class VecEnv:
                 jax.random.key_data(state.env_keys),
                 action,
                 params,
+                instance,
             )
             obs, env, start = out[0], EnvState(*out[1:6]), CartPoleState(*out[6:10])
             used, drawn, reward, terminated, truncated, final_obs = out[10:]
@@ -330,17 +336,36 @@ class VecEnv:
             # count is exact: on a CPU a loop body of at most 8 kernels runs in order on
             # its device's thread, where a longer one is scheduled across the thread pool
             # that all the devices share (measured in bench/sim_throughput.py).
-            def body(carry, _):
-                obs, state = carry
-                action = policy(obs)
-                self.env.check_action(action, (obs.shape[0],))  # one device's slice
-                obs, state, reward, term, trunc, _ = self._local_step(state, action, params)
-                ended = term | trunc
-                if _exact_count(reward.dtype, reward.shape[0]):
-                    return (obs, state), jnp.stack([reward, ended.astype(reward.dtype)]).sum(1)
-                return (obs, state), (reward.sum(), ended.sum(dtype=jnp.int32))
+            def loop(instance, obs, state, params):
+                def body(carry, _):
+                    obs, state = carry
+                    action = policy(obs)
+                    self.env.check_action(action, (obs.shape[0],))  # one device's slice
+                    out = self._local_step(state, action, params, instance)
+                    obs, state, reward, term, trunc, _ = out
+                    ended = term | trunc
+                    if _exact_count(reward.dtype, reward.shape[0]):
+                        both = jnp.stack([reward, ended.astype(reward.dtype)]).sum(1)
+                        return (obs, state), both
+                    return (obs, state), (reward.sum(), ended.sum(dtype=jnp.int32))
 
-            (obs, state), sums = jax.lax.scan(body, (obs, state), None, steps)
+                return jax.lax.scan(body, (obs, state), None, steps)
+
+            action_dtype = jax.eval_shape(policy, obs).dtype
+            if many and self._native_applies(state, action_dtype, params):
+                # On a CPU each device runs its own copy of the loop, with its own copy of
+                # the kernel's call: XLA keeps one pool of call frames per call, under a
+                # lock, and devices stepping through the same call wait on each other.
+                copies = [functools.partial(loop, i + 1) for i in range(self.device_count)]
+                (obs, state), sums = jax.lax.platform_dependent(
+                    obs,
+                    state,
+                    params,
+                    cpu=lambda *a: jax.lax.switch(jax.lax.axis_index(_AXIS), copies, *a),
+                    default=functools.partial(loop, 0),
+                )
+            else:
+                (obs, state), sums = loop(0, obs, state, params)
             reward, episodes = sums if isinstance(sums, tuple) else (sums[:, 0], sums[:, 1])
             episodes = episodes.astype(jnp.int32)
             if many:  # one reduction of the [steps] sums, after the loop

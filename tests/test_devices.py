@@ -34,7 +34,13 @@ SCRIPT = textwrap.dedent(
         # rollout: the same loop per device, its per-step sums over envs combined once.
         obs0, state0 = venv.reset(jax.random.key(0), batch)
         policy = lambda o: (o[:, 2] > 0).astype(jnp.int32)
-        last, _, sums = jax.jit(lambda o, s: venv.rollout(policy, o, s, batch, 300))(obs0, state0)
+        roll = jax.jit(lambda o, s: venv.rollout(policy, o, s, batch, 300))
+        last, _, sums = roll(obs0, state0)
+        if rlcart.native.available():  # each device its own copy of the kernel's call
+            calls = roll.lower(obs0, state0).compile().as_text().count(
+                'custom_call_target="' + rlcart.native.TARGET + '"'
+            )
+            assert calls == venv.device_count, (devices, calls)
         np.testing.assert_array_equal(np.asarray(last), np.asarray(obs[-1]), err_msg=str(devices))
         np.testing.assert_array_equal(np.asarray(sums["episodes"]), np.asarray(done.sum(1)))
         np.testing.assert_allclose(np.asarray(sums["reward"]), np.asarray(reward.sum(1)))

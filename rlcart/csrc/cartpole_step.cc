@@ -259,7 +259,7 @@ ffi::Error StepImpl(ffi::Buffer<ffi::F32> x, ffi::Buffer<ffi::F32> x_dot,
                     ffi::Buffer<ffi::S32> starts_drawn, ffi::Buffer<ffi::U32> keys,
                     ffi::Buffer<ffi::S32> action, ffi::Buffer<ffi::F32> params,
                     int64_t substeps, bool semi_implicit, int64_t max_steps, float start_low,
-                    float start_high, ffi::ResultBuffer<ffi::F32> obs,
+                    float start_high, int64_t /*instance*/, ffi::ResultBuffer<ffi::F32> obs,
                     ffi::ResultBuffer<ffi::F32> x_out, ffi::ResultBuffer<ffi::F32> x_dot_out,
                     ffi::ResultBuffer<ffi::F32> theta_out,
                     ffi::ResultBuffer<ffi::F32> theta_dot_out,
@@ -373,6 +373,9 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(RlcartCartpoleStep, StepImpl,
                                   .Attr<int64_t>("max_steps")
                                   .Attr<float>("start_low")
                                   .Attr<float>("start_high")
+                                  // which of the program's copies of this call this is
+                                  // (unused here; see rlcart/native.py)
+                                  .Attr<int64_t>("instance")
                                   .Ret<ffi::Buffer<ffi::F32>>()  // obs [envs, 4]
                                   .Ret<ffi::Buffer<ffi::F32>>()  // x
                                   .Ret<ffi::Buffer<ffi::F32>>()  // x_dot
