@@ -356,7 +356,7 @@ class VecEnv:
                 # On a CPU each device runs its own copy of the loop, with its own copy of
                 # the kernel's call: XLA keeps one pool of call frames per call, under a
                 # lock, and devices stepping through the same call wait on each other.
-                copies = [functools.partial(loop, i + 1) for i in range(self.device_count)]
+                copies = [functools.partial(loop, i) for i in range(self.device_count)]
                 (obs, state), sums = jax.lax.platform_dependent(
                     obs,
                     state,
