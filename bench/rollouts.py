@@ -32,15 +32,6 @@ def policy(name: str, obs, xp=jnp):
     return (u > 0).astype(xp.int32)
 
 
-def _timed(fn, *args, repeats):
-    times, out = [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        out = jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), out
-
-
 def _compile(fn, *args):
     start = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
@@ -90,14 +81,28 @@ def kernels_per_step(compiled) -> int:
     return sum(block.count(f" {op}(") for op in ops)
 
 
-def bench_jax(make_run, num_envs, steps, pol, repeats):
+def prepare_jax(make_run, num_envs, steps, pol):
+    """(once, info): `make_run`'s rollout compiled (`info["compile_s"]`, not timed as a
+    run) and run once untimed; `once()` times one more run -> (seconds, episodes)."""
     key = jax.random.key(0)
     compiled, compile_s = _compile(make_run(num_envs, steps, pol), key)
-    compiled(key)  # warm-up run, not timed
-    seconds, (_, _, episodes) = _timed(compiled, key, repeats=repeats)
-    return {
-        "compile_s": compile_s,
-        "run_s": seconds,
-        "episodes": float(episodes),
-        "kernels_per_step": kernels_per_step(compiled),
-    }
+    jax.block_until_ready(compiled(key))  # warm-up run, not timed
+
+    def once():
+        start = time.perf_counter()
+        _, _, episodes = jax.block_until_ready(compiled(key))
+        return time.perf_counter() - start, float(episodes)
+
+    return once, {"compile_s": compile_s, "kernels_per_step": kernels_per_step(compiled)}
+
+
+def summarise(runs) -> dict:
+    """A row's figures from its timed runs [(seconds, episodes)]: the median time, and every
+    run's time (`run_s_all`, in the order they ran) so that the spread is on record."""
+    times = [seconds for seconds, _ in runs]
+    return {"run_s": statistics.median(times), "run_s_all": times, "episodes": runs[-1][1]}
+
+
+def bench_jax(make_run, num_envs, steps, pol, repeats):
+    once, info = prepare_jax(make_run, num_envs, steps, pol)
+    return info | summarise([once() for _ in range(repeats)])

@@ -17,7 +17,10 @@ same cheap closed-loop policy, written the way each library's users write it:
 XLA_FLAGS) has XLA's CPU multi-output fusion; `--no-fusion` runs them all without it.
 Compile time is measured apart (`jit(...).lower(...).compile()`); each timed run calls the
 compiled function and `block_until_ready`s the final state and the summed rewards it
-returns, so nothing is optimised away. Figures are medians of `--repeats` runs.
+returns, so nothing is optimised away. Figures are medians of `--repeats` runs; the rows of
+one policy and size take turns, one run each per round (`interleaved`), so that the ratios
+between them compare runs made side by side (gymnax's row runs apart, in its own process),
+and the JSON keeps every run's time (`run_s_all`).
 Policies (deterministic, mean episode length in brackets): `lqr` (sign of an LQR feedback:
 500, resets at the time limit), `lean_rate` (theta + 0.3 theta_dot: 500), `naive` (push
 towards the lean: 43), `two_obs` (x_dot + theta: about 10, uneven) and `right` (always push
@@ -37,7 +40,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import statistics
 import subprocess
 import time
 from pathlib import Path
@@ -46,7 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from machine_info import machine, write_report
-from rollouts import bench_jax, policy, vmapped_rollout
+from rollouts import policy, prepare_jax, summarise, vmapped_rollout
 
 import rlcart
 
@@ -95,24 +97,27 @@ def rlcart_vmap(num_envs, steps, pol):
     return vmapped_rollout(*rlcart.make("cartpole_v1"), num_envs, steps, pol)
 
 
-def bench_gymnasium(num_envs, steps, pol, repeats, reduce="acc"):
+def prepare_gymnasium(num_envs, steps, pol):
+    """(once, info) for Gymnasium's vector env: `once()` resets it (a new seed each run) and
+    times `steps` steps of `pol` in NumPy -> (seconds, episodes)."""
     import gymnasium
 
     env = gymnasium.make_vec(
         "CartPole-v1", num_envs=num_envs, vectorization_mode="vector_entry_point"
     )
-    times, episodes = [], 0
-    for r in range(repeats):
-        obs, _ = env.reset(seed=r)
+    seeds = iter(range(1 << 30))
+
+    def once():
+        obs, _ = env.reset(seed=next(seeds))
         episodes, total = 0, 0.0
         start = time.perf_counter()
         for _ in range(steps):
             obs, reward, term, trunc, _ = env.step(policy(pol, obs, np))
             total += reward.sum()
             episodes += int((term | trunc).sum())
-        times.append(time.perf_counter() - start)
-    env.close()
-    return {"compile_s": 0.0, "run_s": statistics.median(times), "episodes": float(episodes)}
+        return time.perf_counter() - start, float(episodes)
+
+    return once, {"compile_s": 0.0}
 
 
 ANCHOR_PYTHON: str | None = None  # --anchor-python: the anchors' environment
@@ -137,16 +142,33 @@ def _one_device(reduce, native=True):
     return lambda n, s, p: rlcart_vec(n, s, p, reduce=reduce, native=native)
 
 
-IMPLS = {
-    "rlcart VecEnv/all": lambda n, s, p, r, red: bench_jax(_all_devices(red), n, s, p, r),
-    "rlcart rollout/all": lambda n, s, p, r, red: bench_jax(_all_devices("rollout"), n, s, p, r),
-    "rlcart rollout": lambda n, s, p, r, red: bench_jax(_one_device("rollout"), n, s, p, r),
-    "rlcart VecEnv": lambda n, s, p, r, red: bench_jax(_one_device(red), n, s, p, r),
-    "rlcart VecEnv/jax": lambda n, s, p, r, red: bench_jax(_one_device(red, False), n, s, p, r),
-    "rlcart vmap(step)": lambda n, s, p, r, red: bench_jax(rlcart_vmap, n, s, p, r),
-    "gymnax": lambda n, s, p, r, red: bench_gymnax(n, s, p, r),
-    "gymnasium": lambda n, s, p, r, red: bench_gymnasium(n, s, p, r),
+# Each row's (once, info) maker (`rollouts.prepare_jax`): compiled and warmed up, then its
+# timed runs interleaved with the other rows' of the same policy and size (`interleaved`).
+PREPARE = {
+    "rlcart VecEnv/all": lambda n, s, p, red: prepare_jax(_all_devices(red), n, s, p),
+    "rlcart rollout/all": lambda n, s, p, red: prepare_jax(_all_devices("rollout"), n, s, p),
+    "rlcart rollout": lambda n, s, p, red: prepare_jax(_one_device("rollout"), n, s, p),
+    "rlcart VecEnv": lambda n, s, p, red: prepare_jax(_one_device(red), n, s, p),
+    "rlcart VecEnv/jax": lambda n, s, p, red: prepare_jax(_one_device(red, False), n, s, p),
+    "rlcart vmap(step)": lambda n, s, p, red: prepare_jax(rlcart_vmap, n, s, p),
+    "gymnasium": lambda n, s, p, red: prepare_gymnasium(n, s, p),
 }
+IMPLS = [*PREPARE, "gymnax"]  # gymnax: all its runs in its own process (`bench_gymnax`)
+
+
+def interleaved(impls, num_envs, steps, pol, repeats, reduce) -> dict:
+    """{impl: row} for the in-process `impls` of one policy and size: each compiled and
+    warmed up first, then `repeats` rounds of one timed run of each, the order rotated by
+    one every round, so that a slow stretch of a shared machine falls on every row alike
+    and the ratios between rows compare runs made side by side."""
+    prepared = {impl: PREPARE[impl](num_envs, steps, pol, reduce) for impl in impls}
+    runs = {impl: [] for impl in impls}
+    for r in range(repeats):
+        for impl in impls[r % len(impls) :] + impls[: r % len(impls)]:
+            runs[impl].append(prepared[impl][0]())
+    return {impl: prepared[impl][1] | summarise(runs[impl]) for impl in impls}
+
+
 # Rows each reduction runs: the per-env-accumulator table has every library; the per-step
 # sums compare rlcart's two ways on all devices with the same two on one device (and
 # Gymnasium, which sums on the host either way).
@@ -178,7 +200,7 @@ def main() -> None:
         "--policies", nargs="+", default=["lqr", "lean_rate", "naive", "two_obs", "right"]
     )
     parser.add_argument("--reduce", nargs="+", default=["acc", "sum"], choices=list(PER_REDUCE))
-    parser.add_argument("--impls", nargs="+", default=list(IMPLS))
+    parser.add_argument("--impls", nargs="+", default=IMPLS, choices=IMPLS)
     parser.add_argument("--out", default="bench/results/sim_throughput.json")
     parser.add_argument(
         "--no-fusion",
@@ -202,10 +224,19 @@ def main() -> None:
     for red in args.reduce:
         for pol in args.policies:
             for n in args.sizes:
-                for impl in args.impls:
-                    if impl not in PER_REDUCE[red]:
-                        continue
-                    result = IMPLS[impl](n, args.steps, pol, args.repeats, red)
+                impls = [impl for impl in args.impls if impl in PER_REDUCE[red]]
+                results = interleaved(
+                    [impl for impl in impls if impl in PREPARE],
+                    n,
+                    args.steps,
+                    pol,
+                    args.repeats,
+                    red,
+                )
+                if "gymnax" in impls:
+                    results["gymnax"] = bench_gymnax(n, args.steps, pol, args.repeats)
+                for impl in impls:
+                    result = results[impl]
                     if result is None:  # no anchors' environment given: no gymnax row
                         continue
                     result.update(
