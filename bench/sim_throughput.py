@@ -18,9 +18,10 @@ XLA_FLAGS) has XLA's CPU multi-output fusion; `--no-fusion` runs them all withou
 Compile time is measured apart (`jit(...).lower(...).compile()`); each timed run calls the
 compiled function and `block_until_ready`s the final state and the summed rewards it
 returns, so nothing is optimised away. Figures are medians of `--repeats` runs; the rows of
-one policy and size take turns, one run each per round (`interleaved`), so that the ratios
-between them compare runs made side by side (gymnax's row runs apart, in its own process),
-and the JSON keeps every run's time (`run_s_all`).
+one policy and size take turns, one timed run each per round after an untimed one
+(`interleaved`), so that the ratios between them compare runs made side by side (gymnax's
+row runs apart, in its own process, its runs back to back), and the JSON keeps every timed
+run's time (`run_s_all`).
 Policies (deterministic, mean episode length in brackets): `lqr` (sign of an LQR feedback:
 500, resets at the time limit), `lean_rate` (theta + 0.3 theta_dot: 500), `naive` (push
 towards the lean: 43), `two_obs` (x_dot + theta: about 10, uneven) and `right` (always push
@@ -158,14 +159,18 @@ IMPLS = [*PREPARE, "gymnax"]  # gymnax: all its runs in its own process (`bench_
 
 def interleaved(impls, num_envs, steps, pol, repeats, reduce) -> dict:
     """{impl: row} for the in-process `impls` of one policy and size: each compiled and
-    warmed up first, then `repeats` rounds of one timed run of each, the order rotated by
-    one every round, so that a slow stretch of a shared machine falls on every row alike
-    and the ratios between rows compare runs made side by side."""
+    warmed up first, then `repeats` rounds in which each runs twice, back to back, and the
+    second run is timed (a run as in a loop that calls it again and again: on this 2-core
+    VM a 2-device call just after a core sat idle, through another row's run, is slower),
+    the order rotated by one every round, so that a slow stretch of a shared machine falls
+    on every row alike and the ratios between rows compare runs made side by side."""
     prepared = {impl: PREPARE[impl](num_envs, steps, pol, reduce) for impl in impls}
     runs = {impl: [] for impl in impls}
     for r in range(repeats):
         for impl in impls[r % len(impls) :] + impls[: r % len(impls)]:
-            runs[impl].append(prepared[impl][0]())
+            once = prepared[impl][0]
+            once()  # the lead-in run, not timed
+            runs[impl].append(once())
     return {impl: prepared[impl][1] | summarise(runs[impl]) for impl in impls}
 
 
