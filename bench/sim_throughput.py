@@ -160,10 +160,10 @@ IMPLS = [*PREPARE, "gymnax"]  # gymnax: all its runs in its own process (`bench_
 def interleaved(impls, num_envs, steps, pol, repeats, reduce) -> dict:
     """{impl: row} for the in-process `impls` of one policy and size: each compiled and
     warmed up first, then `repeats` rounds in which each runs twice, back to back, and the
-    second run is timed (a run as in a loop that calls it again and again: on this 2-core
-    VM a 2-device call just after a core sat idle, through another row's run, is slower),
-    the order rotated by one every round, so that a slow stretch of a shared machine falls
-    on every row alike and the ratios between rows compare runs made side by side."""
+    second run is timed (a run as in a loop that calls it again and again, not one after
+    another row's run left the cores to something else), the order rotated by one every
+    round, so that a slow stretch of a shared machine falls on every row alike and the
+    ratios between rows compare runs made side by side."""
     prepared = {impl: PREPARE[impl](num_envs, steps, pol, reduce) for impl in impls}
     runs = {impl: [] for impl in impls}
     for r in range(repeats):
