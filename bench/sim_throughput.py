@@ -166,7 +166,7 @@ def interleaved(impls, num_envs, steps, pol, repeats, reduce) -> dict:
     ratios between rows compare runs made side by side."""
     prepared = {impl: PREPARE[impl](num_envs, steps, pol, reduce) for impl in impls}
     runs = {impl: [] for impl in impls}
-    for r in range(repeats):
+    for r in range(repeats if impls else 0):  # none: only gymnax's row, run apart
         for impl in impls[r % len(impls) :] + impls[: r % len(impls)]:
             once = prepared[impl][0]
             once()  # the lead-in run, not timed
