@@ -236,18 +236,6 @@ void Gather(size_t n, const uint32_t* __restrict index, const uint32_t* __restri
   }
 }
 
-// Rows [4, n] of `values` into four arrays at `index`.
-void Scatter(size_t n, const uint32_t* __restrict index, const float* __restrict values,
-             float* __restrict a, float* __restrict b, float* __restrict c, float* __restrict d) {
-  for (size_t j = 0; j < n; ++j) {
-    const size_t e = index[j];
-    a[e] = values[j];
-    b[e] = values[n + j];
-    c[e] = values[2 * n + j];
-    d[e] = values[3 * n + j];
-  }
-}
-
 template <typename T>
 void Copy(T* out, const T* in, size_t n) {
   if (out != in) std::memcpy(out, in, n * sizeof(T));
@@ -338,20 +326,21 @@ ffi::Error StepImpl(ffi::Buffer<ffi::F32> x, ffi::Buffer<ffi::F32> x_dot,
   float* take = scratch.take.data();  // [4, resets]: the start each reset takes
   DrawMany(resets, scratch.k0.data(), scratch.k1.data(), scratch.count.data(), start_low,
            start_high, take);
-  for (size_t j = 0; j < resets; ++j) {  // a start still in its buffer is taken from there
-    const size_t e = reset[j];
-    if (usedo[e]) continue;
-    take[j] = sx[e];
-    take[resets + j] = sxd[e];
-    take[2 * resets + j] = sth[e];
-    take[3 * resets + j] = sthd[e];
-  }
-  Scatter(resets, reset, take, xo, xdo, tho, thdo);
+  // Each reset takes the start still in its buffer, or else the one just drawn (a select,
+  // not a branch: which buffers are taken varies), into the state and the observation.
   for (size_t j = 0; j < resets; ++j) {
     const size_t e = reset[j];
-    for (int i = 0; i < 4; ++i) o[4 * e + i] = take[i * resets + j];
+    const bool fresh = usedo[e];
+    const float s0 = fresh ? take[j] : sx[e];
+    const float s1 = fresh ? take[resets + j] : sxd[e];
+    const float s2 = fresh ? take[2 * resets + j] : sth[e];
+    const float s3 = fresh ? take[3 * resets + j] : sthd[e];
+    xo[e] = o[4 * e] = s0;
+    xdo[e] = o[4 * e + 1] = s1;
+    tho[e] = o[4 * e + 2] = s2;
+    thdo[e] = o[4 * e + 3] = s3;
     to[e] = 0;
-    drawno[e] += usedo[e] ? 1 : 0;
+    drawno[e] += fresh ? 1 : 0;
     usedo[e] = true;
   }
 
@@ -361,11 +350,14 @@ ffi::Error StepImpl(ffi::Buffer<ffi::F32> x, ffi::Buffer<ffi::F32> x_dot,
   // the count is taken from the resets gathered above. Both are exact below 2**24 envs.
   float* so = sums->typed_data();
   const size_t per = envs / groups;
-  for (size_t g = 0; g < groups; ++g) {
-    so[2 * g] = static_cast<float>(per);
-    so[2 * g + 1] = 0.0f;
+  for (size_t g = 0; g < groups; ++g) so[2 * g] = static_cast<float>(per);
+  // The resets are in env order, so each group's are one run of them, counted by its length
+  // (adding 1 per reset to the count in memory made a chain of dependent float adds).
+  for (size_t g = 0, j = 0; g < groups; ++g) {
+    const size_t first = j, end = (g + 1) * per;
+    while (j < resets && reset[j] < end) ++j;
+    so[2 * g + 1] = static_cast<float>(j - first);
   }
-  for (size_t j = 0; j < resets; ++j) so[2 * (reset[j] / per) + 1] += 1.0f;
   return ffi::Error::Success();
 }
 
