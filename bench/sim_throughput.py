@@ -18,10 +18,10 @@ XLA_FLAGS) has XLA's CPU multi-output fusion; `--no-fusion` runs them all withou
 Compile time is measured apart (`jit(...).lower(...).compile()`); each timed run calls the
 compiled function and `block_until_ready`s the final state and the summed rewards it
 returns, so nothing is optimised away. Figures are medians of `--repeats` runs; the rows of
-one policy and size take turns, one timed run each per round after an untimed one
-(`interleaved`), so that the ratios between them compare runs made side by side (gymnax's
-row runs apart, in its own process, its runs back to back), and the JSON keeps every timed
-run's time (`run_s_all`).
+one policy and size take turns, one timed run each per round after at least `--lead-s`
+(0.05 s, at least one run) of untimed runs of the same row (`interleaved`), so that the
+ratios between them compare runs made side by side (gymnax's row runs apart, in its own
+process, its runs back to back), and the JSON keeps every timed run's time (`run_s_all`).
 Policies (deterministic, mean episode length in brackets): `lqr` (sign of an LQR feedback:
 500, resets at the time limit), `lean_rate` (theta + 0.3 theta_dot: 500), `naive` (push
 towards the lean: 43), `two_obs` (x_dot + theta: about 10, uneven) and `right` (always push
@@ -157,19 +157,22 @@ PREPARE = {
 IMPLS = [*PREPARE, "gymnax"]  # gymnax: all its runs in its own process (`bench_gymnax`)
 
 
-def interleaved(impls, num_envs, steps, pol, repeats, reduce) -> dict:
+def interleaved(impls, num_envs, steps, pol, repeats, reduce, lead_s) -> dict:
     """{impl: row} for the in-process `impls` of one policy and size: each compiled and
-    warmed up first, then `repeats` rounds in which each runs twice, back to back, and the
-    second run is timed (a run as in a loop that calls it again and again, not one after
-    another row's run left the cores to something else), the order rotated by one every
-    round, so that a slow stretch of a shared machine falls on every row alike and the
-    ratios between rows compare runs made side by side."""
+    warmed up first, then `repeats` rounds in which each runs untimed, again and again for
+    at least `lead_s` seconds (at least once), and then once more, timed: a run as in a
+    loop that calls it again and again, not one after another row's run left a core idle.
+    The order rotates by one every round, so that a slow stretch of a shared machine falls
+    on every row alike and the ratios between rows compare runs made side by side."""
     prepared = {impl: PREPARE[impl](num_envs, steps, pol, reduce) for impl in impls}
     runs = {impl: [] for impl in impls}
     for r in range(repeats if impls else 0):  # none: only gymnax's row, run apart
         for impl in impls[r % len(impls) :] + impls[: r % len(impls)]:
             once = prepared[impl][0]
-            once()  # the lead-in run, not timed
+            start = time.perf_counter()
+            once()  # the lead-in, not timed
+            while time.perf_counter() - start < lead_s:
+                once()
             runs[impl].append(once())
     return {impl: prepared[impl][1] | summarise(runs[impl]) for impl in impls}
 
@@ -201,6 +204,12 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 4096, 16384])
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument(
+        "--lead-s",
+        type=float,
+        default=0.05,
+        help="seconds of untimed runs of a row before each of its timed runs (at least one)",
+    )
     parser.add_argument(
         "--policies", nargs="+", default=["lqr", "lean_rate", "naive", "two_obs", "right"]
     )
@@ -237,6 +246,7 @@ def main() -> None:
                     pol,
                     args.repeats,
                     red,
+                    args.lead_s,
                 )
                 if "gymnax" in impls:
                     results["gymnax"] = bench_gymnax(n, args.steps, pol, args.repeats)
