@@ -350,12 +350,12 @@ ffi::Error StepImpl(ffi::Buffer<ffi::F32> x, ffi::Buffer<ffi::F32> x_dot,
   // the count is taken from the resets gathered above. Both are exact below 2**24 envs.
   float* so = sums->typed_data();
   const size_t per = envs / groups;
-  for (size_t g = 0; g < groups; ++g) so[2 * g] = static_cast<float>(per);
   // The resets are in env order, so each group's are one run of them, counted by its length
   // (adding 1 per reset to the count in memory made a chain of dependent float adds).
   for (size_t g = 0, j = 0; g < groups; ++g) {
     const size_t first = j, end = (g + 1) * per;
     while (j < resets && reset[j] < end) ++j;
+    so[2 * g] = static_cast<float>(per);
     so[2 * g + 1] = static_cast<float>(j - first);
   }
   return ffi::Error::Success();
