@@ -227,6 +227,8 @@ def main() -> None:
         help="the anchors' environment's python (gymnax): `make bench` builds .venv-anchors",
     )
     args = parser.parse_args()
+    if not args.lead_s >= 0:
+        parser.error(f"--lead-s={args.lead_s!r} is invalid; expected seconds >= 0")
     global ANCHOR_PYTHON, CORES, FUSION
     ANCHOR_PYTHON = args.anchor_python
     # Before JAX starts: one CPU device per core, and XLA's multi-output fusion for every
