@@ -1,6 +1,6 @@
 """Control through the differentiable step: the article's open-loop problem, LQR, and MPC.
 
-python examples/control.py [--small]
+python examples/control.py [--small] [--swingup] [--seed 0]
 """
 
 import argparse
@@ -15,6 +15,9 @@ import rlcart
 parser = argparse.ArgumentParser()
 parser.add_argument("--small", action="store_true")
 parser.add_argument("--swingup", action="store_true", help="also MPC on swingup (slower)")
+parser.add_argument(
+    "--seed", type=int, default=0, help="the random seed (keys seed, seed + 1, ...)"
+)
 args = parser.parse_args()
 num_envs, steps = (8, 200) if args.small else (64, 500)
 
@@ -51,7 +54,7 @@ controller = rlcart.lqr(params)
 
 # 3. MPC and LQR from balance's reset distribution, in VecEnv rollouts.
 venv, params = rlcart.make_vec("balance", num_envs)
-_, vstate = venv.reset(jax.random.key(0), params)
+_, vstate = venv.reset(jax.random.key(args.seed), params)
 mpc = rlcart.MPC()
 
 
@@ -86,7 +89,7 @@ results = {
 if args.swingup:  # 4. MPC on swingup: 75-step (1.25 s) plans, 30 Adam steps per env step.
     swing_envs = 4 if args.small else 16
     venv, params = rlcart.make_vec("swingup", swing_envs)
-    _, vstate = venv.reset(jax.random.key(1), params)
+    _, vstate = venv.reset(jax.random.key(args.seed + 1), params)
 
     def swingup_cost(t, forces):
         # The task's cost with the wrapped theta^2 replaced by 4 (1 - cos theta): smooth

@@ -28,6 +28,9 @@ from rlcart.toolbox.diagnostics import gradient_diagnostics  # noqa: E402
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--small", action="store_true")
+parser.add_argument(
+    "--seed", type=int, default=0, help="the random seed (keys seed, seed + 1, ...)"
+)
 args = parser.parse_args()
 horizons = (32, 128) if args.small else (8, 16, 32, 64, 128, 256, 512)
 num_envs = 8 if args.small else 64
@@ -35,7 +38,7 @@ num_envs = 8 if args.small else 64
 # Wide limits: the diagnostics follow the dynamics, not the episode's termination rules.
 venv, params = rlcart.make_vec("balance", num_envs, theta_limit=100.0, x_limit=1e6)
 network, act = make_actor(APGConfig())
-actor_params = (network.init(jax.random.key(0), jnp.zeros((1, 4))), ObsNorm.identity(4))
+actor_params = (network.init(jax.random.key(args.seed), jnp.zeros((1, 4))), ObsNorm.identity(4))
 policies = {
     "random-init APG actor": (lambda p, obs: act(p, obs, None, True), actor_params),
     "too-weak linear": (lambda w, obs: jnp.tanh(obs @ w)[:, None], jnp.array([0, 0, 0.05, 0.0])),
@@ -59,7 +62,9 @@ open_loop = float(np.log(np.abs(np.linalg.eigvals(a)).max()) / params.dt)
 print(f"balance, open loop: unstable rate {open_loop:.2f} 1/s")
 results = {"open_loop_rate": open_loop}
 for name, (policy, policy_params) in policies.items():
-    found = gradient_diagnostics(venv, params, policy, policy_params, jax.random.key(1), horizons)
+    found = gradient_diagnostics(
+        venv, params, policy, policy_params, jax.random.key(args.seed + 1), horizons
+    )
     print(f"\n{name}\n     H  grad norm       SNR  |dx_H/dx_0|")
     for h in horizons:
         m = {k: float(v) for k, v in found[h].items()}

@@ -137,6 +137,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--small", action="store_true")
     parser.add_argument("--out", default="docs/media/sim2sim")
+    parser.add_argument("--seed", type=int, default=0, help="the random seed (recording, training)")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -151,7 +152,9 @@ def main() -> None:
 
     # 1. Record.
     episodes, steps, held_out = (8, 300, 2) if args.small else (12, 500, 2)
-    states, forces, dropped = mj.record(excitation(guess, episodes, 0), episodes, steps, seed=0)
+    states, forces, dropped = mj.record(
+        excitation(guess, episodes, args.seed), episodes, steps, seed=args.seed
+    )
     train_s, train_f = states[:-held_out], forces[:-held_out]
     test_s, test_f = states[-held_out:], forces[-held_out:]
     report["record"] = {"episodes": len(states), "dropped": dropped, "steps": steps}
@@ -225,6 +228,7 @@ def main() -> None:
                 *size,
                 "stop_when_solved=true",
                 "progress=false",
+                f"seed={args.seed}",
                 f"run_dir={run_dir}",
             )
             summary = json.loads((run_dir / "summary.json").read_text())
@@ -233,7 +237,7 @@ def main() -> None:
                 f"run_dir={run_dir}",
                 f"transfer={mj.ENV_ID}",
                 f"episodes={transfer_episodes}",
-                "seed=1000",
+                f"seed={args.seed + 1000}",
             )
             transfer = json.loads((run_dir / "transfer.json").read_text())
             row = {
@@ -252,7 +256,7 @@ def main() -> None:
                 f"success {row['mujoco_success']:.2f}, return {row['mujoco_return_mean']:.1f}"
             )
             if label == "identified (APG)":
-                _figure(run_dir, out / "mujoco_trajectories.png", 4 if args.small else 8)
+                _figure(run_dir, out / "mujoco_trajectories.png", 4 if args.small else 8, args.seed)
 
     # MuJoCo's own env, side by side: 1 M steps (small: 50k, scaled).
     steps = 50_000 if args.small else 1_000_000
@@ -268,7 +272,7 @@ def main() -> None:
     print(json.dumps(report))
 
 
-def _figure(run_dir: Path, path: Path, episodes: int) -> None:
+def _figure(run_dir: Path, path: Path, episodes: int, seed: int) -> None:
     """x and theta of the identified model's APG policy over MuJoCo episodes."""
     from matplotlib.figure import Figure
 
@@ -276,13 +280,13 @@ def _figure(run_dir: Path, path: Path, episodes: int) -> None:
 
     trainer, state, _ = load_run(run_dir)
     policy = jax.tree.map(lambda x: x[0], trainer.agent.policy_params(state))
-    act = jax.jit(lambda obs: trainer.agent.act(policy, obs, jax.random.key(0), True))
+    act = jax.jit(lambda obs: trainer.agent.act(policy, obs, jax.random.key(seed), True))
 
     def controller(obs, t):
         del t
         return mj.MUJOCO_CTRL_MAX * np.asarray(act(obs.astype(np.float32))).reshape(-1)
 
-    states, _, ended = mj.record(controller, episodes, 1000, seed=2000)
+    states, _, ended = mj.record(controller, episodes, 1000, seed=seed + 2000)
     fig = Figure(figsize=(10, 4))
     time_axis = np.arange(states.shape[1]) * 0.04
     for ax, (i, name) in zip(

@@ -7,10 +7,12 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+import seeding  # noqa: E402
 from gymnax.environments import spaces  # noqa: E402
 from gymnax.wrappers import (  # noqa: E402
     FlattenObservationWrapper,
@@ -48,13 +50,13 @@ for name in ("cartpole_v1", "balance"):
 
         return jax.lax.scan(body, (key, obs, state), None, length=STEPS)[1]
 
-    ended, returns = jax.device_get(rollout(jax.random.key(0)))
+    ended, returns = jax.device_get(rollout(seeding.key(0)))
     finished = np.asarray(returns)[np.asarray(ended)]
     out[f"{name}_episodes"] = int(finished.size)
     out[f"{name}_mean_return"] = float(finished.mean())
     # gymnax's Gymnasium bridge: a gymnasium.Env over the rlcart env.
-    gym_env = GymnaxToGymWrapper(env, params, seed=0)
-    obs, _ = gym_env.reset(seed=0)
+    gym_env = GymnaxToGymWrapper(env, params, seed=seeding.seed(0))
+    obs, _ = gym_env.reset(seed=seeding.seed(0))
     total = 0.0
     for _ in range(50):
         obs, reward, term, trunc, _ = gym_env.step(gym_env.action_space.sample())

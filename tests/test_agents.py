@@ -4,6 +4,7 @@ hand-worked numbers, the APG window gradient against float64 finite differences.
 import jax
 import jax.numpy as jnp
 import numpy as np
+import seeding
 from jax.test_util import check_grads
 
 import rlcart
@@ -32,7 +33,7 @@ def _gae_loop(reward, value, final_value, terminated, truncated, last_value, gam
 
 
 def test_gae_matches_python_loop():
-    rng = np.random.default_rng(0)
+    rng = seeding.rng(0)
     steps, envs = 40, 5
     reward, value, final_value = (rng.normal(size=(steps, envs)) for _ in range(3))
     terminated = rng.random((steps, envs)) < 0.08
@@ -108,15 +109,15 @@ def test_apg_window_gradient_matches_finite_differences(x64):
     network, act = make_actor(config)
     # Starts whose window crosses no termination boundary within the finite-difference
     # step (where one does, the loss jumps and no derivative exists to compare).
-    obs, vstate = venv.reset(jax.random.key(1), params)
-    policy = network.init(jax.random.key(1), obs[:1])
+    obs, vstate = venv.reset(seeding.key(1), params)
+    policy = network.init(seeding.key(1), obs[:1])
     policy = jax.tree.map(lambda p: p.astype(jnp.float64), policy)
     stats = EpisodeStats.zeros(8)
     obs_norm = ObsNorm.identity(4).updated(obs)  # standardised inputs, as in training
 
     def loss(p):
         policy_params = (p, obs_norm)
-        key = jax.random.key(2)
+        key = seeding.key(2)
         return window_loss(act, venv, params, config, policy_params, vstate, obs, stats, key)[0]
 
     check_grads(loss, (policy,), order=1, modes=("fwd", "rev"), atol=1e-6, rtol=1e-6, eps=1e-6)
@@ -125,7 +126,7 @@ def test_apg_window_gradient_matches_finite_differences(x64):
 
 
 def test_obs_norm_matches_numpy():
-    rng = np.random.default_rng(1)
+    rng = seeding.rng(1)
     a, b = rng.normal(2.0, 3.0, size=(100, 4)), rng.normal(-1.0, 0.5, size=(50, 4))
     norm = ObsNorm.identity(4).updated(jnp.asarray(a)).updated(jnp.asarray(b))
     both = np.concatenate([a, b])

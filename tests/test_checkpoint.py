@@ -6,13 +6,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 
 from agents.training import checkpoint
 from agents.training.checkpoint import CheckpointError
 
 
 def _state(scale: float):
-    return {"params": {"w": jnp.arange(6.0).reshape(2, 3) * scale}, "key": jax.random.key(7)}
+    return {"params": {"w": jnp.arange(6.0).reshape(2, 3) * scale}, "key": seeding.key(7)}
 
 
 def _save(directory, index, run_id="a"):
@@ -36,8 +37,8 @@ def test_round_trip_keeps_keys_and_meta(tmp_path):
         lambda data: data[: len(data) // 2],  # truncated: a write cut short
         lambda data: b"",  # empty
         lambda data: data[:100] + bytes(100) + data[200:],  # zeroed bytes in the middle
-        lambda data: data[:-30] + bytes(np.random.default_rng(0).integers(0, 256, 30, np.uint8)),
-        lambda data: bytes(np.random.default_rng(1).integers(0, 256, 500, np.uint8)),
+        lambda data: data[:-30] + bytes(seeding.rng(0).integers(0, 256, 30, np.uint8)),
+        lambda data: bytes(seeding.rng(1).integers(0, 256, 500, np.uint8)),
     ],
 )
 def test_a_damaged_newest_checkpoint_is_named_and_passed_over(tmp_path, capsys, damage):
@@ -63,7 +64,7 @@ def test_pruning_keeps_the_newest_three_of_this_run_only(tmp_path):
 
 def test_a_state_of_another_shape_is_refused(tmp_path):
     path = _save(tmp_path, 1)
-    other = {"params": {"w": jnp.zeros((3, 3))}, "key": jax.random.key(0)}
+    other = {"params": {"w": jnp.zeros((3, 3))}, "key": seeding.key(0)}
     with pytest.raises(CheckpointError, match=r"does not fit this config's training state"):
         checkpoint.restore(path, other)
 

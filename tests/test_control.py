@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 from jax.test_util import check_grads
 
 import rlcart
@@ -79,7 +80,7 @@ def test_lqr_balances_every_start(name):
     LQR force (clipped to force_max) keeps balance up for 500 steps too."""
     venv, params = rlcart.make_vec(name, 256)
     controller = lqr(params)
-    _, state = venv.reset(jax.random.key(0), params)
+    _, state = venv.reset(seeding.key(0), params)
 
     def policy(env_state):
         u = jax.vmap(controller.force)(env_state)

@@ -9,14 +9,16 @@ import subprocess
 import sys
 import textwrap
 
-SCRIPT = textwrap.dedent(
+import seeding
+
+SCRIPT = seeding.PRELUDE + textwrap.dedent(
     """
     import jax, jax.numpy as jnp, numpy as np, rlcart
     assert jax.local_device_count() == 4
     results = {}
     for devices in (None, 2, 4, "all"):
         venv, params = rlcart.make_vec("cartpole_v1", 64, devices=devices)
-        batch = rlcart.randomize(jax.random.key(9), params, {"pole_mass": (0.05, 0.3)}, 64)
+        batch = rlcart.randomize(seeding.key(9), params, {"pole_mass": (0.05, 0.3)}, 64)
 
         @jax.jit
         def run(key):
@@ -28,11 +30,11 @@ SCRIPT = textwrap.dedent(
                 return (obs, state), (obs, reward, term | trunc)
             return jax.lax.scan(body, (obs, state), None, length=300)[1]
 
-        obs, reward, done = run(jax.random.key(0))
+        obs, reward, done = run(seeding.key(0))
         assert int(done.sum()) > 300  # episodes of ~43 steps: about 450 resets
         results[devices] = np.asarray(obs)
         # rollout: the same loop per device, its per-step sums over envs combined once.
-        obs0, state0 = venv.reset(jax.random.key(0), batch)
+        obs0, state0 = venv.reset(seeding.key(0), batch)
         policy = lambda o: (o[:, 2] > 0).astype(jnp.int32)
         roll = jax.jit(lambda o, s: venv.rollout(policy, o, s, batch, 300))
         last, _, sums = roll(obs0, state0)
@@ -52,7 +54,7 @@ SCRIPT = textwrap.dedent(
     with jax.enable_x64(True):
         venv, params = rlcart.make_vec("balance", 16, devices=4, max_steps=25)  # resets
         def ret(w, p):
-            obs, state = venv.reset(jax.random.key(3), p)
+            obs, state = venv.reset(seeding.key(3), p)
             def body(carry, _):
                 obs, state = carry
                 obs, state, reward, *_ = venv.step(None, state, jnp.tanh(obs @ w)[:, None], p)
@@ -79,7 +81,7 @@ def test_one_two_four_devices_agree():
     assert result.returncode == 0 and "ok" in result.stdout, result.stderr[-3000:]
 
 
-TRAIN_SCRIPT = textwrap.dedent(
+TRAIN_SCRIPT = seeding.PRELUDE + textwrap.dedent(
     """
     import sys, tempfile
     from pathlib import Path
@@ -91,7 +93,7 @@ TRAIN_SCRIPT = textwrap.dedent(
     assert jax.device_count() == 4
 
     def cfg(*overrides):
-        return compose_config(sys.argv[1], "progress=false", *overrides)
+        return compose_config(sys.argv[1], "progress=false", seeding.seed_arg(), *overrides)
 
     APG = ("agent=apg", "env=balance", "num_envs=64", "agent.horizon=20", "total_steps=6400",
            "log_every=5", "eval_envs=64", "stop_when_solved=false", "agent.normalize_obs=false")

@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 
 import rlcart
 from rlcart.toolbox.diagnostics import gradient_diagnostics
@@ -25,7 +26,7 @@ def linear_policy(w, obs):
 def test_growth_follows_the_unstable_eigenvalue(setup, x64):
     venv, params = setup
     w = jnp.array([0.0, 0.0, 0.05, 0.0])  # too weak to hold the pole up
-    d = gradient_diagnostics(venv, params, linear_policy, w, jax.random.key(0), (64, 128))
+    d = gradient_diagnostics(venv, params, linear_policy, w, seeding.key(0), (64, 128))
     a, b = rlcart.linearize(params)
     closed = a + params.force_max * b @ w[None, :]  # tanh'(0) = 1 near upright
     predicted = np.log(np.abs(np.linalg.eigvals(closed)).max()) / params.dt
@@ -37,7 +38,7 @@ def test_growth_follows_the_unstable_eigenvalue(setup, x64):
 def test_bounded_under_lqr(setup, x64):
     venv, params = setup
     w = -rlcart.lqr(params).gain[0] / params.force_max
-    d = gradient_diagnostics(venv, params, linear_policy, w, jax.random.key(0), (16, 128, 512))
+    d = gradient_diagnostics(venv, params, linear_policy, w, seeding.key(0), (16, 128, 512))
     assert max(float(m["jacobian_norm"]) for m in d.values()) < 20
     assert float(d[512]["grad_norm"]) < 5 * float(d[128]["grad_norm"])
     assert all(float(m["snr"]) > 0.5 for m in d.values())
@@ -46,4 +47,4 @@ def test_bounded_under_lqr(setup, x64):
 def test_bad_horizons(setup):
     venv, params = setup
     with pytest.raises(ValueError, match=r"horizons=\(0,\) is invalid"):
-        gradient_diagnostics(venv, params, linear_policy, jnp.zeros(4), jax.random.key(0), (0,))
+        gradient_diagnostics(venv, params, linear_policy, jnp.zeros(4), seeding.key(0), (0,))

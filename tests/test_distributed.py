@@ -10,8 +10,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import seeding
+
 ROOT = Path(__file__).resolve().parents[1]
 TINY = (
+    seeding.seed_arg(),
     "agent=apg",
     "num_envs=64",
     "agent.horizon=20",

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 from jax.test_util import check_grads
 
 import rlcart
@@ -29,10 +30,10 @@ def balance():
 
 def test_reset_and_step_shapes(balance):
     env, params = balance
-    obs, state = env.reset(jax.random.key(0), params)
+    obs, state = env.reset(seeding.key(0), params)
     assert obs.shape == (env.obs_size,) and state.time == 0
     obs, state, reward, term, trunc, info = jax.jit(env.step)(
-        jax.random.key(1), state, jnp.asarray(0.5), params
+        seeding.key(1), state, jnp.asarray(0.5), params
     )
     assert obs.shape == (4,) and reward.shape == () and state.time == 1
     assert not term and not trunc
@@ -42,26 +43,26 @@ def test_reset_and_step_shapes(balance):
 def test_auto_reset_keeps_final_obs(balance):
     env, params = balance
     state = rlcart.EnvState(*(jnp.asarray(v) for v in (0.0, 0.0, 0.205, 2.0)), jnp.asarray(7))
-    obs, new, _, term, trunc, info = env.step(jax.random.key(3), state, jnp.asarray(0.0), params)
+    obs, new, _, term, trunc, info = env.step(seeding.key(3), state, jnp.asarray(0.0), params)
     assert term and not trunc
     assert info["final_obs"][2] > params.theta_limit  # the episode ended there
     assert new.time == 0 and np.all(np.abs(np.asarray(obs)) <= 0.05)  # a fresh start
     # Truncation at max_steps, with the same reset.
     state = rlcart.EnvState(*(jnp.asarray(0.0) for _ in range(4)), jnp.asarray(499))
-    _, new, _, term, trunc, _ = env.step(jax.random.key(3), state, jnp.asarray(0.0), params)
+    _, new, _, term, trunc, _ = env.step(seeding.key(3), state, jnp.asarray(0.0), params)
     assert trunc and not term and new.time == 0
 
 
 def test_vmap_equals_loop_of_single_envs(balance):
     env, params = balance
-    keys = jax.random.split(jax.random.key(0), N)
+    keys = jax.random.split(seeding.key(0), N)
     obs, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
     step = jax.jit(env.step)
     vstep = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
     singles = [jax.tree.map(lambda leaf, i=i: leaf[i], states) for i in range(N)]
     for t in range(30):
         action = jnp.sin(jnp.arange(N) + t)
-        step_keys = jax.random.split(jax.random.key(t + 1), N)
+        step_keys = jax.random.split(seeding.key(t + 1), N)
         obs, states, reward, *_ = vstep(step_keys, states, action, params)
         for i in range(N):
             o, singles[i], r, *_ = step(step_keys[i], singles[i], action[i], params)
@@ -72,10 +73,10 @@ def test_vmap_equals_loop_of_single_envs(balance):
 def test_second_call_with_other_parameters_does_not_recompile(balance):
     env, params = balance
     step = jax.jit(env.step)
-    _, state = env.reset(jax.random.key(0), params)
-    step(jax.random.key(1), state, jnp.asarray(0.1), params)
+    _, state = env.reset(seeding.key(0), params)
+    step(seeding.key(1), state, jnp.asarray(0.1), params)
     heavier = params.replace(pole_mass=0.3, gravity=9.0, dt=0.02)
-    step(jax.random.key(1), state, jnp.asarray(0.1), heavier)
+    step(seeding.key(1), state, jnp.asarray(0.1), heavier)
     assert step._cache_size() == 1
 
 
@@ -100,7 +101,7 @@ def _vec_rollout(venv, params, steps, key, policy=_lqr_action):
 def test_vec_env_matches_single_env_transitions():
     """Between resets, VecEnv's trajectory is the single env's, env by env."""
     venv, params = rlcart.make_vec("cartpole_v1", N)
-    obs, states, reward, done, final_obs = _vec_rollout(venv, params, 200, jax.random.key(0))
+    obs, states, reward, done, final_obs = _vec_rollout(venv, params, 200, seeding.key(0))
     transition = jax.jit(jax.vmap(venv.env.transition, in_axes=(0, 0, None)))
     prev = jax.tree.map(lambda leaf: leaf[:-1].reshape(-1), states)
     actions = _lqr_action(venv.env, obs[:-1].reshape(-1, 4))
@@ -115,7 +116,7 @@ def test_vec_env_resets_are_fresh_and_uniform():
     including steps where many envs reset at once and the buffer must be refilled."""
     venv, params = rlcart.make_vec("cartpole_v1", 256)
     push_right = lambda env, obs: jnp.ones(obs.shape[0], jnp.int32)  # episodes of ~10 steps
-    obs, states, _, done, _ = _vec_rollout(venv, params, 300, jax.random.key(1), push_right)
+    obs, states, _, done, _ = _vec_rollout(venv, params, 300, seeding.key(1), push_right)
     starts = np.asarray(obs)[np.asarray(done)]
     assert len(starts) > 2000
     assert np.all(np.abs(starts) <= 0.05)
@@ -139,8 +140,8 @@ def test_rollout_sums_equal_a_scan_around_step(stacked, native, monkeypatch):
     venv, params = rlcart.make_vec("cartpole_v1", 64)
     venv = dataclasses.replace(venv, native=native)
     push_right = lambda env, obs: jnp.ones(obs.shape[0], jnp.int32)  # episodes of ~10 steps
-    obs, _, reward, done, _ = _vec_rollout(venv, params, 60, jax.random.key(5), push_right)
-    key_reset = jax.random.split(jax.random.key(5))[1]  # _vec_rollout's reset key
+    obs, _, reward, done, _ = _vec_rollout(venv, params, 60, seeding.key(5), push_right)
+    key_reset = jax.random.split(seeding.key(5))[1]  # _vec_rollout's reset key
     obs0, state0 = venv.reset(key_reset, params)
     policy = lambda o: push_right(venv.env, o)
     last, _, sums = jax.jit(lambda o, s: venv.rollout(policy, o, s, params, 60))(obs0, state0)
@@ -152,14 +153,14 @@ def test_rollout_sums_equal_a_scan_around_step(stacked, native, monkeypatch):
 
 def test_vec_env_with_randomized_params():
     venv, params = rlcart.make_vec("balance", N)
-    batch = rlcart.randomize(jax.random.key(0), params, {"pole_mass": (0.05, 0.3)}, N)
+    batch = rlcart.randomize(seeding.key(0), params, {"pole_mass": (0.05, 0.3)}, N)
     assert batch.pole_mass.shape == (N,) and batch.cart_mass.shape == (N,)
     assert np.all(batch.cart_mass == params.cart_mass) and len(np.unique(batch.pole_mass)) == N
     assert np.all((batch.pole_mass >= 0.05) & (batch.pole_mass <= 0.3))
-    _, _, reward, *_ = _vec_rollout(venv, batch, 20, jax.random.key(2))
+    _, _, reward, *_ = _vec_rollout(venv, batch, 20, seeding.key(2))
     assert np.isfinite(np.asarray(reward)).all()
     # Each env's step equals a single env's step with that env's parameters.
-    obs, state = venv.reset(jax.random.key(3), batch)
+    obs, state = venv.reset(seeding.key(3), batch)
     action = jnp.full((N,), 0.7)
     nxt, *_ = venv.transition(state.env, action, batch)
     for i in (0, 5):
@@ -168,7 +169,7 @@ def test_vec_env_with_randomized_params():
         expect, *_ = venv.env.transition(single, action[i], one)
         np.testing.assert_allclose(nxt.theta_dot[i], expect.theta_dot, rtol=1e-6)
     step = jax.vmap(venv.env.step, in_axes=(0, 0, 0, 0))
-    keys = jax.random.split(jax.random.key(4), N)
+    keys = jax.random.split(seeding.key(4), N)
     out = step(keys, state.env, action, batch)
     assert out[0].shape == (N, 4)
 
@@ -176,19 +177,19 @@ def test_vec_env_with_randomized_params():
 @pytest.mark.parametrize("name", ["balance", "swingup", "cartpole_v1"])
 def test_float64_end_to_end(name, x64):
     venv, params = rlcart.make_vec(name, 4)
-    obs, _, reward, *_ = _vec_rollout(venv, params, 5, jax.random.key(0))
+    obs, _, reward, *_ = _vec_rollout(venv, params, 5, seeding.key(0))
     assert obs.dtype == jnp.float64 and reward.dtype == jnp.float64
 
 
 def test_swingup_starts_hanging():
     venv, params = rlcart.make_vec("swingup", 512)
-    obs, state = venv.reset(jax.random.key(0), params)
+    obs, state = venv.reset(seeding.key(0), params)
     theta = np.asarray(state.env.theta)
     assert np.all(np.abs(theta - np.pi) <= np.pi / 2)
     assert obs.shape == (512, 5)
     np.testing.assert_allclose(obs[:, 2], np.sin(theta), atol=1e-6)
     np.testing.assert_allclose(obs[:, 3], np.cos(theta), atol=1e-6)
-    _, _, reward, term, trunc, _ = venv.step(jax.random.key(1), state, jnp.zeros(512), params)
+    _, _, reward, term, trunc, _ = venv.step(seeding.key(1), state, jnp.zeros(512), params)
     assert not np.any(term) and np.all(np.asarray(reward) < -1.0)
 
 
@@ -227,8 +228,8 @@ def test_third_party_task_registration():
     try:
         assert "balance_short" in rlcart.registered()
         env, params = rlcart.make("balance_short", max_steps=10)
-        _, state = env.reset(jax.random.key(0), params)
-        _, _, reward, *_ = env.step(jax.random.key(0), state, jnp.asarray(0.0), params)
+        _, state = env.reset(seeding.key(0), params)
+        _, _, reward, *_ = env.step(seeding.key(0), state, jnp.asarray(0.0), params)
         assert reward <= 0.0
         with pytest.raises(ValueError, match="already registered"):
             rlcart.register(task)
@@ -248,8 +249,8 @@ def test_policy_rollout_equals_a_loop_of_transitions():
     """Rewards, forces (per-env force_max) and the alive mask through a termination, against
     a Python loop of `venv.transition` and each env's own `task.force`."""
     venv, params = rlcart.make_vec("balance", 4)
-    batch = rlcart.randomize(jax.random.key(0), params, {"force_max": (10.0, 20.0)}, 4)
-    _, vstate = venv.reset(jax.random.key(1), batch)
+    batch = rlcart.randomize(seeding.key(0), params, {"force_max": (10.0, 20.0)}, 4)
+    _, vstate = venv.reset(seeding.key(1), batch)
     env = vstate.env  # env 0 starts falling
     start = env.replace(theta=env.theta.at[0].set(0.15), theta_dot=env.theta_dot.at[0].set(1.0))
     policy = _linear_policy(jnp.array([0.1, 0.2, 0.5, 0.1]))
@@ -281,7 +282,7 @@ def test_policy_rollout_gradient_matches_finite_differences(x64):
     """d (sum of rewards) / d (linear policy weights, pole_mass) against float64 central
     differences, 3 envs over 20 steps."""
     venv, params = rlcart.make_vec("balance", 3)
-    _, vstate = venv.reset(jax.random.key(0), params)
+    _, vstate = venv.reset(seeding.key(0), params)
 
     def total_reward(w, pole_mass):
         p = params.replace(pole_mass=pole_mass)
@@ -306,7 +307,7 @@ def test_start_streams_are_uniform_and_independent():
     coordinates, episodes or neighbouring envs, and a batched draw equals a looped one."""
     from rlcart.streams import COUNTER
 
-    words = jax.random.bits(jax.random.key(0), (4096, 2), jnp.uint32)
+    words = jax.random.bits(seeding.key(0), (4096, 2), jnp.uint32)
     keys = jax.random.wrap_key_data(words, impl=COUNTER)
 
     def starts(key):

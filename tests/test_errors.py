@@ -6,6 +6,7 @@ import re
 import jax
 import jax.numpy as jnp
 import pytest
+import seeding
 
 import rlcart
 
@@ -39,25 +40,23 @@ import rlcart
         (lambda: rlcart.make("balance", pole_mass=[0.1, 0.2]), r"an array of one value per env"),
         (lambda: rlcart.make_vec("balance", 0), r"num_envs=0 .*integer >= 1"),
         (
-            lambda: rlcart.randomize(jax.random.key(0), rlcart.EnvParams(), {"mass": (1, 2)}, 4),
+            lambda: rlcart.randomize(seeding.key(0), rlcart.EnvParams(), {"mass": (1, 2)}, 4),
             r"unknown randomized field 'mass'.*cart_mass",
         ),
         (
             lambda: rlcart.randomize(
-                jax.random.key(0), rlcart.EnvParams(), {"pole_mass": (0.3, 0.1)}, 4
+                seeding.key(0), rlcart.EnvParams(), {"pole_mass": (0.3, 0.1)}, 4
             ),
             r"pole_mass.*low <= high",
         ),
         (
             lambda: rlcart.randomize(
-                jax.random.key(0), rlcart.EnvParams(), {"pole_mass": (-0.1, 0.1)}, 4
+                seeding.key(0), rlcart.EnvParams(), {"pole_mass": (-0.1, 0.1)}, 4
             ),
             r"pole_mass=-0.1 .*> 0",
         ),
         (
-            lambda: rlcart.randomize(
-                jax.random.key(0), rlcart.EnvParams(), {"substeps": (1, 2)}, 4
-            ),
+            lambda: rlcart.randomize(seeding.key(0), rlcart.EnvParams(), {"substeps": (1, 2)}, 4),
             r"'substeps' is static",
         ),
     ],
@@ -76,24 +75,24 @@ def test_bad_params(call, message):
 )
 def test_wrong_action_shape(name, action, message):
     env, params = rlcart.make(name)
-    _, state = env.reset(jax.random.key(0), params)
+    _, state = env.reset(seeding.key(0), params)
     with pytest.raises(ValueError, match=message):
-        jax.jit(env.step)(jax.random.key(0), state, action, params)
+        jax.jit(env.step)(seeding.key(0), state, action, params)
 
 
 def test_wrong_batched_action_shape():
     venv, params = rlcart.make_vec("balance", 8)
-    _, state = venv.reset(jax.random.key(0), params)
+    _, state = venv.reset(seeding.key(0), params)
     with pytest.raises(ValueError, match=r"shape \(4,\); expected \(8,\) or \(8, 1\)"):
-        venv.step(jax.random.key(0), state, jnp.zeros(4), params)
+        venv.step(seeding.key(0), state, jnp.zeros(4), params)
 
 
 def test_out_of_range_discrete_actions_clip():
     """cartpole_v1: an integer action outside {0, 1} is clipped to it; a float is the
     relaxed force (its gradient is tested in test_gradients)."""
     env, params = rlcart.make("cartpole_v1")
-    _, state = env.reset(jax.random.key(0), params)
-    step = lambda a: float(env.step(jax.random.key(1), state, a, params)[1].x_dot)
+    _, state = env.reset(seeding.key(0), params)
+    step = lambda a: float(env.step(seeding.key(1), state, a, params)[1].x_dot)
     assert step(jnp.int32(5)) == step(jnp.int32(1)) and step(jnp.int32(-7)) == step(jnp.int32(0))
     assert step(jnp.int32(1)) > step(jnp.int32(0))
     assert step(jnp.float32(0.5)) != step(jnp.int32(0))  # halfway: no force, not clipped
@@ -101,21 +100,21 @@ def test_out_of_range_discrete_actions_clip():
 
 def test_params_of_the_wrong_shape():
     env, params = rlcart.make("balance")
-    _, state = env.reset(jax.random.key(0), params)
+    _, state = env.reset(seeding.key(0), params)
     with pytest.raises(ValueError, match=r"params.pole_mass has shape \(3,\); expected \(\)"):
         jax.jit(env.step)(
-            jax.random.key(0), state, jnp.zeros(()), params.replace(pole_mass=jnp.ones(3))
+            seeding.key(0), state, jnp.zeros(()), params.replace(pole_mass=jnp.ones(3))
         )
     venv, params = rlcart.make_vec("balance", 8)
-    _, vstate = venv.reset(jax.random.key(0), params)
+    _, vstate = venv.reset(seeding.key(0), params)
     for bad in (jnp.ones(3), jnp.ones((8, 2))):
         shape = re.escape(str(bad.shape))
         with pytest.raises(
             ValueError, match=rf"pole_mass has shape {shape}; expected \(\) or \(8,\)"
         ):
-            venv.step(jax.random.key(0), vstate, jnp.zeros(8), params.replace(pole_mass=bad))
+            venv.step(seeding.key(0), vstate, jnp.zeros(8), params.replace(pole_mass=bad))
     with pytest.raises(ValueError, match=r"params.gravity has shape \(4,\)"):
-        venv.reset(jax.random.key(0), params.replace(gravity=jnp.ones(4)))
+        venv.reset(seeding.key(0), params.replace(gravity=jnp.ones(4)))
 
 
 def test_a_diverged_state_ends_its_episode():
@@ -123,10 +122,10 @@ def test_a_diverged_state_ends_its_episode():
     with a fresh start (the reward of that step is left as computed)."""
     for name in ("swingup", "balance", "cartpole_v1"):
         env, params = rlcart.make(name)
-        _, state = env.reset(jax.random.key(0), params)
+        _, state = env.reset(seeding.key(0), params)
         state = state.replace(theta_dot=jnp.float32(jnp.inf))
         obs, next_state, _, terminated, _, info = env.step(
-            jax.random.key(1),
+            seeding.key(1),
             state,
             jnp.zeros((), jnp.int32 if env.discrete else jnp.float32),
             params,
@@ -138,7 +137,7 @@ def test_a_diverged_state_ends_its_episode():
 
 def test_rollout_checks_its_policy_and_steps():
     venv, params = rlcart.make_vec("balance", 8)
-    obs, state = venv.reset(jax.random.key(0), params)
+    obs, state = venv.reset(seeding.key(0), params)
     wide = lambda o: jnp.zeros((o.shape[0], 2))
     with pytest.raises(ValueError, match=r"balance: action has shape \(8, 2\); expected \(8,\)"):
         venv.rollout(wide, obs, state, params, 4)

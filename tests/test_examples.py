@@ -6,13 +6,17 @@ import sys
 from pathlib import Path
 
 import pytest
+import seeding
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run(name: str, *args: str) -> dict:
+def _run(name: str, *args: str, seeded: bool = True) -> dict:
+    """examples/<name>.py --small args... (and --seed, shifted, where it draws at random):
+    the JSON line it prints last."""
+    seed = [f"--seed={seeding.seed(0)}"] if seeded else []
     result = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / f"{name}.py"), "--small", *args],
+        [sys.executable, str(ROOT / "examples" / f"{name}.py"), "--small", *args, *seed],
         capture_output=True,
         text=True,
         cwd=ROOT,
@@ -23,7 +27,7 @@ def _run(name: str, *args: str) -> dict:
 
 
 def test_sensitivity_example():
-    out = _run("sensitivity")
+    out = _run("sensitivity", seeded=False)  # nothing random in it
     assert out["force_jacobian"] == pytest.approx(
         [0.00019021, 0.01902054, -7.0970666e-05, -0.00709707], rel=3e-5
     )

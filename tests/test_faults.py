@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import seeding
 from conftest import _run_script
 
 from agents.training import checkpoint, rundir
@@ -21,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # About 0.3 s per chunk here: long enough to be signalled mid-run, 12 chunks in all.
 SIGNALLED = (
+    seeding.seed_arg(),
     "agent=apg",
     "num_envs=2048",
     "agent.horizon=50",
@@ -31,9 +33,17 @@ SIGNALLED = (
     "stop_when_solved=false",
     "progress=false",
 )
-TINY = ("agent=apg", "num_envs=16", "agent.horizon=5", "total_steps=800", "log_every=5")
+TINY = (
+    seeding.seed_arg(),
+    "agent=apg",
+    "num_envs=16",
+    "agent.horizon=5",
+    "total_steps=800",
+    "log_every=5",
+)
 # Eight chunks of one update, a checkpoint after each: the fifth write prunes the first.
 STRUCK = (
+    seeding.seed_arg(),
     "agent=apg",
     "num_envs=16",
     "agent.horizon=5",
@@ -46,7 +56,7 @@ STRUCK = (
 
 
 def _cfg(*overrides: str) -> dict:
-    return compose_config(ROOT / "configs", "progress=false", *overrides)
+    return compose_config(ROOT / "configs", "progress=false", seeding.seed_arg(), *overrides)
 
 
 def _train_py(run_dir: Path, cache: Path, *extra: str) -> subprocess.Popen:
@@ -283,6 +293,7 @@ def test_diverging_physics_ends_with_a_message_and_strict_json(tmp_path, overrid
     finite, and evaluate.py says so with status 2."""
     run_dir, cache = tmp_path / "run", tmp_path / "cache"
     common = ("num_envs=64", "total_steps=5120", "log_every=2", "eval_envs=64", "progress=false")
+    common += (seeding.seed_arg(),)
     trained = _script("train.py", *overrides, *common, f"run_dir={run_dir}", f"cache_dir={cache}")
     assert trained.returncode == 2, trained.stderr[-2000:]
     assert "Traceback" not in trained.stderr and "error: training diverged: " in trained.stderr

@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 from jax.test_util import check_grads
 
 import rlcart
@@ -93,7 +94,7 @@ def setup(request):
 @pytest.mark.parametrize("path", ["step", "rollout"])
 def test_check_grads_action_state_params(setup, path, x64):
     env, params, phys, actions = setup
-    fn = _scalar_functions(env, jax.random.key(0))[path]
+    fn = _scalar_functions(env, seeding.key(0))[path]
     check_grads(
         fn, (params, phys, actions), order=1, modes=("fwd", "rev"), atol=1e-5, rtol=1e-5, eps=1e-6
     )
@@ -117,7 +118,7 @@ def _fd_per_leaf(fn, params, eps=1e-6):
 @pytest.mark.parametrize("path", ["step", "rollout"])
 def test_gradient_each_parameter(setup, path, x64):
     env, params, phys, actions = setup
-    fn = _scalar_functions(env, jax.random.key(0))[path]
+    fn = _scalar_functions(env, seeding.key(0))[path]
     names, grad, fd = _fd_per_leaf(jax.jit(lambda p: fn(p, phys, actions)), params)
     for name, g, f in zip(names, grad, fd, strict=True):
         assert abs(g - f) <= 1e-6 + 1e-5 * abs(f), f"d/d {name}: autodiff {g}, FD {f}"
@@ -143,11 +144,11 @@ def test_gradients_in_every_task(x64):
     """Reward and observation are differentiable in the action in each registered task."""
     for name in rlcart.registered():
         env, params = rlcart.make(name)
-        _, state = env.reset(jax.random.key(1), params)
+        _, state = env.reset(seeding.key(1), params)
         action = jnp.asarray(0.3) if not env.discrete else jnp.asarray(1.0)
 
         def f(a, state=state, env=env, params=params):
-            obs, _, reward, *_ = env.step(jax.random.key(2), state, a, params)
+            obs, _, reward, *_ = env.step(seeding.key(2), state, a, params)
             return jnp.sum(obs) + reward
 
         check_grads(f, (action,), order=1, modes=("fwd", "rev"), atol=1e-5, rtol=1e-5)
@@ -189,7 +190,7 @@ def test_vec_env_rollout_gradient_across_resets(x64):
     """Reverse and forward mode through `VecEnv.step` in a scan (the APG path), with envs
     that terminate and reset mid-rollout: autodiff equals float64 finite differences."""
     venv, params = rlcart.make_vec("balance", 4)
-    _, vstate = venv.reset(jax.random.key(0), params)
+    _, vstate = venv.reset(seeding.key(0), params)
     # Env 0 starts about to fall, so it terminates and restarts inside the window.
     env0 = vstate.env.replace(
         theta=vstate.env.theta.at[0].set(0.2), theta_dot=vstate.env.theta_dot.at[0].set(1.0)
@@ -202,7 +203,7 @@ def test_vec_env_rollout_gradient_across_resets(x64):
 
         def body(carry, action):
             state, total = carry
-            _, state, reward, term, trunc, _ = venv.step(jax.random.key(1), state, action, p)
+            _, state, reward, term, trunc, _ = venv.step(seeding.key(1), state, action, p)
             return (state, total + reward.sum()), term | trunc
 
         (_, total), done = jax.lax.scan(body, (vstate, 0.0), actions)

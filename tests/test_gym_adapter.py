@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 from gymnasium.envs.classic_control import CartPoleEnv
 from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
@@ -20,7 +21,7 @@ import rlcart
 from rlcart.adapters.gym import ENV_IDS, GymEnv, GymVectorEnv, register_gymnasium_envs
 
 LQR_K = np.array([-0.91, -2.13, -30.6, -7.84])  # Gymnasium's model, Q = I, R = 1
-SEEDS = range(6)
+SEEDS = range(seeding.seed(0), seeding.seed(6))
 EPISODES_PER_SEED = 3  # reset(seed=s), then reset() twice: np_random carries on
 N = 4
 
@@ -74,7 +75,7 @@ def test_cartpole_matches_gymnasium_in_float64():
     # (measured max 3e-15 over these seeds).
     with jax.enable_x64(True):
         env = GymEnv()
-        env.reset(seed=0)
+        env.reset(seed=seeding.seed(0))
         assert env.state.x.dtype == jnp.float64
         episodes = 0
         for seed in SEEDS:
@@ -83,7 +84,7 @@ def test_cartpole_matches_gymnasium_in_float64():
             episodes += sum(f[1] or f[2] for *_, f in rows)
         assert episodes == len(SEEDS) * EPISODES_PER_SEED
         # Truncation where Gymnasium's TimeLimit puts it: LQR episodes cut at 40 steps.
-        rows = _both_episodes(0, policy="lqr", max_steps=40)
+        rows = _both_episodes(seeding.seed(0), policy="lqr", max_steps=40)
         _check_parity(rows, state_tol=1e-12, obs_tol=1e-6)
         assert [len(rows), rows[-1][5][2]] == [40 * EPISODES_PER_SEED, True]
 
@@ -95,7 +96,7 @@ def test_cartpole_matches_gymnasium_in_float32():
     # real modelling difference gives: gravity off by 0.1% moves every one of these
     # episodes by 1.2e-4 or more.
     env = GymEnv()
-    env.reset(seed=0)
+    env.reset(seed=seeding.seed(0))
     assert env.state.x.dtype == jnp.float32
     for seed in SEEDS:
         rows = _both_episodes(seed)
@@ -105,7 +106,7 @@ def test_cartpole_matches_gymnasium_in_float32():
 def test_cartpole_truncates_at_gymnasiums_time_limit():
     ours = gymnasium.make("rlcart/CartPole-v1")
     assert ours.unwrapped.params.max_steps == gymnasium.spec("CartPole-v1").max_episode_steps
-    obs, _ = ours.reset(seed=0)
+    obs, _ = ours.reset(seed=seeding.seed(0))
     for t in range(1, 501):
         obs, reward, terminated, truncated, _ = ours.step(_lqr(obs))
         assert not terminated and truncated == (t == 500) and reward == 1.0
@@ -164,7 +165,7 @@ def test_make_passes_params_overrides():
     assert env.unwrapped.params.pole_mass == 0.2
     envs = gymnasium.make_vec("rlcart/Balance-v0", num_envs=2, pole_mass=0.2)
     assert envs.unwrapped.params.pole_mass == 0.2
-    obs, _ = env.reset(seed=0)
+    obs, _ = env.reset(seed=seeding.seed(0))
     ends = [env.step(np.zeros(1, np.float32))[3] for _ in range(7)]
     assert ends == [False] * 6 + [True]
     with pytest.raises(ValueError, match=r"unknown EnvParams field 'pole_lenght'.*pole_mass"):
@@ -178,7 +179,7 @@ def test_make_passes_params_overrides():
 @pytest.mark.parametrize("task", ["balance", "swingup"])
 def test_step_is_the_functional_transition(task):
     env = GymEnv(task, pole_mass=0.3)
-    obs, _ = env.reset(seed=1)
+    obs, _ = env.reset(seed=seeding.seed(1))
     functional, params = rlcart.make(task, pole_mass=0.3)
     state = env.state
     np.testing.assert_allclose(obs, functional.observation(state), atol=1e-7)
@@ -210,7 +211,7 @@ def test_gymnasium_env_checker(env_id):
 def test_new_envs_reuse_the_compiled_step():
     envs = [GymEnv("balance", pole_mass=m) for m in (0.1, 0.2, 0.3)]
     for env in envs:
-        env.reset(seed=0)
+        env.reset(seed=seeding.seed(0))
         env.step(np.ones(1, np.float32))
     assert envs[0]._fns is envs[2]._fns
     assert envs[0]._fns.step._cache_size() == 1  # params are traced, not baked in
@@ -222,13 +223,13 @@ def test_render():
     assert env.metadata["render_modes"] == ["rgb_array"]
     assert env.metadata["render_fps"] == 50  # 1 / dt
     assert GymEnv("balance").metadata["render_fps"] == 100
-    env.reset(seed=0)
+    env.reset(seed=seeding.seed(0))
     env.step(1)
     frame = env.render()
     assert frame.shape == (400, 600, 3) and frame.dtype == np.uint8
     envs = gymnasium.make_vec("rlcart/SwingUp-v0", num_envs=2, render_mode="rgb_array")
     assert envs.metadata["render_fps"] == pytest.approx(60)
-    envs.reset(seed=0)
+    envs.reset(seed=seeding.seed(0))
     frames = envs.render()
     assert isinstance(frames, tuple) and len(frames) == 2
     assert all(f.shape == (400, 600, 3) and f.dtype == np.uint8 for f in frames)
@@ -268,7 +269,7 @@ def test_unknown_render_mode_fails_at_construction(make):
 )
 def test_action_outside_the_space_is_rejected(task, action):
     env = GymEnv(task)
-    env.reset(seed=0)
+    env.reset(seed=seeding.seed(0))
     space = str(env.action_space).replace("(", r"\(").replace(")", r"\)")
     with pytest.raises(ValueError, match=rf"action .+ is not in the action space {space}"):
         env.step(action)
@@ -299,7 +300,7 @@ def cartpole_vec():
 
 def _rollout(envs, seed, steps: int, actions_seed: int = 0):
     """Observations [steps + 1, N, 4] of `steps` random-action steps after reset(seed)."""
-    rng = np.random.default_rng(actions_seed)
+    rng = seeding.rng(actions_seed)
     obs = [envs.reset(seed=seed)[0]]
     for _ in range(steps):
         obs.append(envs.step(rng.integers(0, 2, envs.num_envs))[0])
@@ -315,7 +316,7 @@ def test_vector_spaces_and_dtypes(cartpole_vec):
     assert envs.single_action_space == single.action_space
     assert envs.observation_space == gymnasium.vector.utils.batch_space(single.observation_space, N)
     assert envs.action_space == gymnasium.spaces.MultiDiscrete([2] * N)
-    obs, info = envs.reset(seed=0)
+    obs, info = envs.reset(seed=seeding.seed(0))
     assert obs.shape == (N, 4) and obs.dtype == np.float32 and info == {}
     assert obs in envs.observation_space
     obs, reward, term, trunc, info = envs.step(envs.action_space.sample())
@@ -324,25 +325,25 @@ def test_vector_spaces_and_dtypes(cartpole_vec):
     assert (reward.dtype, term.dtype, trunc.dtype) == (np.float32, np.bool_, np.bool_)
     balance = gymnasium.make_vec("rlcart/Balance-v0", num_envs=2)
     assert balance.action_space == gymnasium.spaces.Box(-1, 1, (2, 1), np.float32)
-    balance.reset(seed=0)
+    balance.reset(seed=seeding.seed(0))
     assert balance.step(np.full((2, 1), 0.5))[0].shape == (2, 4)
 
 
 def test_vector_seeding(cartpole_vec):
-    envs = cartpole_vec
-    first = _rollout(envs, 3, 40)
-    np.testing.assert_array_equal(_rollout(envs, 3, 40), first)
-    np.testing.assert_array_equal(_rollout(envs, [3, 4, 5, 6], 40), first)  # s -> s + i
-    assert not np.array_equal(_rollout(envs, 4, 40)[0], first[0])
+    envs, s = cartpole_vec, seeding.seed(3)
+    first = _rollout(envs, s, 40)
+    np.testing.assert_array_equal(_rollout(envs, s, 40), first)
+    np.testing.assert_array_equal(_rollout(envs, [s, s + 1, s + 2, s + 3], 40), first)  # s + i
+    assert not np.array_equal(_rollout(envs, s + 1, 40)[0], first[0])
     # reset() goes on with each env's own stream: deterministic after a seeded reset.
-    envs.reset(seed=3)
+    envs.reset(seed=s)
     again = envs.reset()[0]
-    envs.reset(seed=3)
+    envs.reset(seed=s)
     np.testing.assert_array_equal(envs.reset()[0], again)
     assert not np.array_equal(again, first[0])
     # None leaves an env's stream alone; the others restart.
-    envs.reset(seed=3)
-    mixed = envs.reset(seed=[3, None, 5, None])[0]
+    envs.reset(seed=s)
+    mixed = envs.reset(seed=[s, None, s + 2, None])[0]
     np.testing.assert_array_equal(mixed[[0, 2]], first[0][[0, 2]])
     np.testing.assert_array_equal(mixed[[1, 3]], again[[1, 3]])
 
@@ -353,7 +354,7 @@ def test_vector_seeds_of_any_size(cartpole_vec):
     big = 2**40 + 7
     first = _rollout(cartpole_vec, big, 20)
     np.testing.assert_array_equal(_rollout(cartpole_vec, [big + i for i in range(N)], 20), first)
-    assert not np.array_equal(_rollout(cartpole_vec, 7, 20)[0], first[0])
+    assert not np.array_equal(_rollout(cartpole_vec, seeding.seed(7), 20)[0], first[0])
     assert not np.array_equal(
         _rollout(cartpole_vec, 2**32, 20)[0], _rollout(cartpole_vec, 0, 20)[0]
     )
@@ -362,11 +363,12 @@ def test_vector_seeds_of_any_size(cartpole_vec):
 
 def test_vector_env_i_depends_only_on_its_seed(cartpole_vec):
     # One batch of N against N single-env batches, the same actions: vmap equals a loop.
-    batch = _rollout(cartpole_vec, [11, 12, 13, 14], 40)
+    seeds = [seeding.seed(11 + i) for i in range(N)]
+    batch = _rollout(cartpole_vec, seeds, 40)
     single = gymnasium.make_vec("rlcart/CartPole-v1", num_envs=1, autoreset_mode="SameStep")
-    rng = np.random.default_rng(0)
+    rng = seeding.rng(0)
     actions = rng.integers(0, 2, (40, N))
-    for i, seed in enumerate([11, 12, 13, 14]):
+    for i, seed in enumerate(seeds):
         obs = [single.reset(seed=seed)[0]]
         obs += [single.step(actions[t, i : i + 1])[0] for t in range(40)]
         np.testing.assert_array_equal(np.stack(obs)[:, 0], batch[:, i])
@@ -376,9 +378,9 @@ def test_vector_physics_is_gymnasiums(cartpole_vec):
     """Every step of every env (the final observation where an episode ended) against
     Gymnasium's CartPoleEnv stepped from the same state; float32 round-off apart."""
     envs, reference = cartpole_vec, CartPoleEnv()
-    reference.reset(seed=0)
-    rng = np.random.default_rng(1)
-    obs, _ = envs.reset(seed=7)
+    reference.reset(seed=seeding.seed(0))
+    rng = seeding.rng(1)
+    obs, _ = envs.reset(seed=seeding.seed(7))
     episodes = 0
     for _ in range(80):
         actions = rng.integers(0, 2, N)
@@ -398,8 +400,8 @@ def test_vector_physics_is_gymnasiums(cartpole_vec):
 
 def test_vector_same_step_autoreset(cartpole_vec):
     envs = cartpole_vec
-    obs, _ = envs.reset(seed=0)
-    rng = np.random.default_rng(0)
+    obs, _ = envs.reset(seed=seeding.seed(0))
+    rng = seeding.rng(0)
     for _ in range(200):
         obs, reward, term, trunc, info = envs.step(rng.integers(0, 2, N))
         if term.any():
@@ -438,7 +440,7 @@ def test_vector_info_format_is_sync_vector_envs():
         max_episode_steps=3,
     )
     for envs in (ours, sync):
-        envs.reset(seed=0)
+        envs.reset(seed=seeding.seed(0))
         infos = [envs.step(np.array([0, 1]))[4] for _ in range(3)]
         assert infos[:2] == [{}, {}]
         assert set(infos[2]) == {"final_obs", "_final_obs", "final_info", "_final_info"}
@@ -458,7 +460,7 @@ def test_vector_works_with_gymnasium_episode_statistics():
             "rlcart/CartPole-v1", num_envs=2, max_steps=5, autoreset_mode=AutoresetMode.SAME_STEP
         )
     )
-    envs.reset(seed=0)
+    envs.reset(seed=seeding.seed(0))
     for t in range(1, 11):
         *_, trunc, info = envs.step(np.array([0, 1]))
         assert trunc.all() == (t % 5 == 0)
@@ -475,8 +477,8 @@ def test_vector_default_is_next_step_as_gymnasiums_cartpole():
     theirs = gymnasium.make_vec("CartPole-v1", num_envs=N, vectorization_mode="vector_entry_point")
     assert ours.metadata["autoreset_mode"] == theirs.metadata["autoreset_mode"]
     assert ours.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
-    obs, _ = ours.reset(seed=0)
-    theirs.reset(seed=0)
+    obs, _ = ours.reset(seed=seeding.seed(0))
+    theirs.reset(seed=seeding.seed(0))
     theirs.unwrapped.state = obs.T.astype(np.float64)
     ended, restarts = np.zeros(N, bool), 0
     for _ in range(25):
@@ -500,7 +502,7 @@ def test_vector_default_is_next_step_as_gymnasiums_cartpole():
 
 def test_vector_disabled_autoreset_and_reset_mask():
     envs = gymnasium.make_vec("rlcart/CartPole-v1", num_envs=N, autoreset_mode="Disabled")
-    envs.reset(seed=0)
+    envs.reset(seed=seeding.seed(0))
     for _ in range(15):
         obs, *_, term, trunc, info = envs.step(np.ones(N, int))
     assert term.all() and info == {}  # fallen, and nothing restarted them
@@ -516,7 +518,7 @@ def test_vector_disabled_autoreset_and_reset_mask():
 
 
 def _run_wrapped(envs, steps: int, action):
-    envs.reset(seed=0)
+    envs.reset(seed=seeding.seed(0))
     out = [envs.step(action) for _ in range(steps)]
     return envs, out
 
@@ -572,7 +574,7 @@ def test_vector_action_wrappers_on_a_continuous_task():
     }
     obs = {}
     for name, (envs, action) in runs.items():
-        envs.reset(seed=0)
+        envs.reset(seed=seeding.seed(0))
         obs[name] = envs.step(action)[0]
     np.testing.assert_array_equal(obs["clip"], obs["plain"])
     np.testing.assert_allclose(obs["rescale"], obs["plain"], rtol=1e-6)
@@ -591,7 +593,7 @@ def test_vector_action_wrappers_on_a_continuous_task():
     ],
 )
 def test_vector_bad_input(cartpole_vec, call, message):
-    cartpole_vec.reset(seed=0)
+    cartpole_vec.reset(seed=seeding.seed(0))
     with pytest.raises(ValueError, match=message):
         call(cartpole_vec)
 

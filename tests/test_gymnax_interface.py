@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 
 import rlcart
 from rlcart.spaces import _classes
@@ -28,7 +29,7 @@ def test_spaces_and_default_params(name):
     else:
         assert isinstance(space, Box) and space.shape == (1,)
         np.testing.assert_array_equal([space.low, space.high], [-1.0, 1.0])
-    actions = jax.vmap(space.sample)(jax.random.split(jax.random.key(0), 256))
+    actions = jax.vmap(space.sample)(jax.random.split(seeding.key(0), 256))
     assert bool(jax.vmap(space.contains)(actions).all())
     if env.discrete:
         assert set(np.unique(actions).tolist()) == {0, 1}
@@ -37,7 +38,7 @@ def test_spaces_and_default_params(name):
         assert not bool(space.contains(jnp.array([1.5])))
     obs_space = env.observation_space(params)
     assert obs_space.shape == (env.obs_size,)
-    obs, _ = env.reset(jax.random.key(1), params)
+    obs, _ = env.reset(seeding.key(1), params)
     assert bool(obs_space.contains(obs))
 
 
@@ -72,7 +73,7 @@ def test_a_purejaxrl_style_loop_runs_unchanged():
         carry = (key, obs, state, jnp.zeros(num_envs))
         return jax.lax.scan(body, carry, None, length=steps)[1]
 
-    done, ret = rollout(jax.random.key(0))
+    done, ret = rollout(seeding.key(0))
     finished = np.asarray(ret)[np.asarray(done)]
     assert len(finished) > 20  # random actions: episodes of about 20 steps
     assert 8 <= finished.mean() <= 40

@@ -11,6 +11,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 
 import rlcart
 from rlcart.adapters import mujoco as mj
@@ -23,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def mujoco_env():
     env = mj.make_env()
-    env.reset(seed=0)
+    env.reset(seed=seeding.seed(0))
     return env
 
 
@@ -48,7 +49,7 @@ def _states(rng, n, x_range):
 def test_one_step_matches_mujoco_away_from_the_slider_limit(mujoco_env, x64):
     """From 100 random states with |x| < 0.8 (the limit is not touched in one step), MuJoCo's
     step and rlcart's RK4 step agree to float64 rounding (measured 9e-16)."""
-    rng = np.random.default_rng(0)
+    rng = seeding.rng(0)
     states = _states(rng, 100, (-0.8, 0.8))
     # MuJoCo's action space is float32: draw its actions, and give rlcart the same force.
     actions = rng.uniform(-3, 3, 100).astype(np.float32).astype(np.float64) / 3.0
@@ -62,8 +63,8 @@ def test_open_loop_trajectories_match_mujoco(mujoco_env, x64):
     while the pole falls to about 0.1 rad: the unstable pole amplifies rounding, and the
     trajectories still agree to 1e-10."""
     step = mj.model_step()
-    rng = np.random.default_rng(1)
-    obs, _ = mujoco_env.reset(seed=3)
+    rng = seeding.rng(1)
+    obs, _ = mujoco_env.reset(seed=seeding.seed(3))
     mujoco_state = mj.to_rlcart(obs)[None]
     mine = jnp.asarray(mujoco_state)
     for _ in range(20):
@@ -82,6 +83,7 @@ def test_transfer_refuses_a_run_of_another_task(tmp_path):
     cfg = compose_config(
         ROOT / "configs",
         "progress=false",
+        seeding.seed_arg(),
         "num_envs=16",
         "agent.horizon=10",
         "total_steps=160",
@@ -102,7 +104,13 @@ def test_sim2sim_example_identifies_trains_and_transfers(tmp_path):
     balancing MuJoCo for 1,000 steps in every one of 20 episodes through evaluate.py's
     transfer= (transfer.json)."""
     result = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "sim2sim.py"), "--small", "--out", str(tmp_path)],
+        [
+            sys.executable,
+            str(ROOT / "examples" / "sim2sim.py"),
+            "--small",
+            f"--seed={seeding.seed(0)}",
+            f"--out={tmp_path}",
+        ],
         capture_output=True,
         text=True,
         cwd=ROOT,

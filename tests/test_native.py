@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 
 import rlcart
 from rlcart import native
@@ -32,7 +33,7 @@ def _pair(n=N, **overrides):
 
 def _random_state(venv, params, key, n=N):
     """A reset state whose envs are moved to random states near and past the limits."""
-    _, state = venv.reset(jax.random.key(0), params)
+    _, state = venv.reset(seeding.key(0), params)
     k = jax.random.split(key, 5)
     u = lambda i, a: jax.random.uniform(k[i], (n,), minval=-a, maxval=a)
     env = EnvState(u(0, 2.6), u(1, 2.0), u(2, 0.25), u(3, 2.0), jnp.full(n, 498, jnp.int32))
@@ -45,7 +46,7 @@ def _uses_kernel(fn, *args) -> bool:
 
 def test_one_step_equals_the_jax_step_including_resets():
     fast, slow, params = _pair()
-    state = _random_state(fast, params, jax.random.key(1))
+    state = _random_state(fast, params, seeding.key(1))
     action = jnp.arange(N, dtype=jnp.int32) % 2
     assert _uses_kernel(fast.step, None, state, action, params)
     assert not _uses_kernel(slow.step, None, state, action, params)
@@ -87,7 +88,7 @@ def test_rollouts_agree_and_every_reset_is_a_fresh_start(overrides):
 
             return jax.lax.scan(body, (obs, state), None, 60)[1]
 
-        return jax.jit(go)(jax.random.key(2))
+        return jax.jit(go)(seeding.key(2))
 
     (obs, done, final), (obs_j, done_j, final_j) = run(fast), run(slow)
     np.testing.assert_array_equal(done, done_j)  # the same episodes end on the same steps
@@ -101,7 +102,7 @@ def test_rollouts_agree_and_every_reset_is_a_fresh_start(overrides):
 
 def test_gradients_are_the_jax_steps():
     fast, slow, params = _pair(64)
-    state = _random_state(fast, params, jax.random.key(3), 64)
+    state = _random_state(fast, params, seeding.key(3), 64)
     action = jnp.ones(64, jnp.int32)
 
     def loss(venv):
@@ -127,9 +128,9 @@ def test_gradients_are_the_jax_steps():
 
 def test_per_env_parameters_and_vmap():
     fast, slow, params = _pair(64)
-    batch = rlcart.randomize(jax.random.key(4), params, {"pole_mass": (0.05, 0.3)}, 64)
+    batch = rlcart.randomize(seeding.key(4), params, {"pole_mass": (0.05, 0.3)}, 64)
     states = jax.vmap(lambda k: _random_state(fast, params, k, 64))(
-        jax.random.split(jax.random.key(5), 3)
+        jax.random.split(seeding.key(5), 3)
     )
     action = jnp.arange(64, dtype=jnp.int32) % 2
     for p in (params, batch):
@@ -147,7 +148,7 @@ def test_rollout_sums_per_batch_element_under_vmap():
     step's and to one rollout of that element alone."""
     fast, slow, params = _pair(64)
     states = jax.vmap(lambda k: _random_state(fast, params, k, 64))(
-        jax.random.split(jax.random.key(6), 3)
+        jax.random.split(seeding.key(6), 3)
     )
     obs = jax.vmap(fast.observation)(states.env)
     policy = lambda o: (o[:, 2] > 0).astype(jnp.int32)
@@ -165,7 +166,7 @@ def test_rollout_sums_per_batch_element_under_vmap():
 
 def test_other_cases_run_the_jax_step(monkeypatch):
     venv, params = rlcart.make_vec("cartpole_v1", 8)
-    _, state = venv.reset(jax.random.key(0), params)
+    _, state = venv.reset(seeding.key(0), params)
     ints = jnp.ones(8, jnp.int32)
     assert _uses_kernel(venv.step, None, state, ints, params)
     assert not _uses_kernel(venv.step, None, state, jnp.ones(8), params)  # relaxed action
@@ -176,11 +177,11 @@ def test_other_cases_run_the_jax_step(monkeypatch):
     ]:
         assert not _uses_kernel(venv.step, None, state, ints, p), name
     balance, bparams = rlcart.make_vec("balance", 8)
-    _, bstate = balance.reset(jax.random.key(0), bparams)
+    _, bstate = balance.reset(seeding.key(0), bparams)
     assert not _uses_kernel(balance.step, None, bstate, jnp.zeros(8), bparams)
     with jax.enable_x64(True):
         venv64, p64 = rlcart.make_vec("cartpole_v1", 8)
-        _, s64 = venv64.reset(jax.random.key(0), p64)
+        _, s64 = venv64.reset(seeding.key(0), p64)
         assert not _uses_kernel(venv64.step, None, s64, ints, p64)  # float64
     native._load.cache_clear()
     monkeypatch.setenv("RLCART_NATIVE", "0")
@@ -229,7 +230,7 @@ def test_build_failure_is_reported(monkeypatch, tmp_path):
 def test_gpu_programs_run_the_jax_step():
     """Lowered for a GPU (no GPU needed), the step has no CPU kernel in it."""
     venv, params = rlcart.make_vec("cartpole_v1", 8)
-    _, state = venv.reset(jax.random.key(0), params)
+    _, state = venv.reset(seeding.key(0), params)
     step = jax.jit(lambda s: venv.step(None, s, jnp.ones(8, jnp.int32), params))
     allow = [jax.export.DisabledSafetyCheck.custom_call(native.TARGET)]
     for platforms, has_kernel in ((["cpu"], True), (["cuda"], False), (["rocm"], False)):

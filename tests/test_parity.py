@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 
 import rlcart
 
@@ -48,7 +49,7 @@ def _gymnasium_steps(integrator: str, policy: str, seed: int):
 
 @pytest.fixture(scope="module", params=["euler", "semi-implicit"])
 def gym_run(request):
-    runs = {p: _gymnasium_steps(request.param, p, seed=7) for p in ("random", "lqr")}
+    runs = {p: _gymnasium_steps(request.param, p, seed=seeding.seed(7)) for p in ("random", "lqr")}
     rlcart_integrator = "euler" if request.param == "euler" else "semi_implicit"
     return rlcart_integrator, runs
 
@@ -90,7 +91,7 @@ def test_time_limit_and_reset_distribution():
     assert params.x_limit == gym_env.unwrapped.x_threshold
     assert params.force_max == gym_env.unwrapped.force_mag
     assert params.dt == gym_env.unwrapped.tau
-    keys = jax.random.split(jax.random.key(0), 4096)
+    keys = jax.random.split(seeding.key(0), 4096)
     obs, _ = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
     assert np.all(np.abs(np.asarray(obs)) <= 0.05)
     np.testing.assert_allclose(np.asarray(obs).mean(0), 0.0, atol=0.003)

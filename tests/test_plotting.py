@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import seeding
 from PIL import Image
 from tensorboardX import SummaryWriter
 
@@ -35,7 +36,12 @@ COMMON = ("env=balance", "log_every=2", "eval_envs=16", "checkpoint_every=0")
 
 def _train(run_dir: Path, overrides: tuple[str, ...]) -> dict:
     cfg = compose_config(
-        ROOT / "configs", "progress=false", "stop_when_solved=false", *COMMON, *overrides
+        ROOT / "configs",
+        "progress=false",
+        "stop_when_solved=false",
+        seeding.seed_arg(),
+        *COMMON,
+        *overrides,
     )
     return run(cfg, run_dir)
 

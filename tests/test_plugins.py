@@ -12,6 +12,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+import seeding
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -112,6 +113,7 @@ def test_plugin_trains_through_the_driver(plugin_dir, tmp_path, monkeypatch):
         "log_every": 10,
         "eval_envs": 64,
         "progress": False,
+        "seed": seeding.seed(0),
     }
     summary = run(cfg, tmp_path)
     assert summary["agent"] == "random_search" and summary["env_steps"] == 64_000
@@ -126,6 +128,7 @@ def test_plugin_trains_through_train_py(plugin_dir, tmp_path):
         "agent=random_search",
         "env=cartpole_v1",
         "agent.sigma=0.25",
+        seeding.seed_arg(),
         "num_envs=64",
         "total_steps=32_000",
         "log_every=5",

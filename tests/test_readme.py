@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import seeding
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
@@ -15,9 +16,17 @@ def test_readme_has_examples():
     assert len(BLOCKS) >= 2
 
 
+def _shifted(block: str) -> str:
+    """The block with its seeds and keys shifted by RLCART_TEST_SEED (tests/seeding.py)."""
+    block = re.sub(
+        r"jax\.random\.key\((\d+)\)", lambda m: f"jax.random.key({seeding.seed(int(m[1]))})", block
+    )
+    return re.sub(r"\bseed=(\d+)\b", lambda m: f"seed={seeding.seed(int(m[1]))}", block)
+
+
 @pytest.mark.parametrize("index", range(len(BLOCKS)))
 def test_readme_example_runs(index):
     result = subprocess.run(
-        [sys.executable, "-c", BLOCKS[index]], capture_output=True, text=True, timeout=300
+        [sys.executable, "-c", _shifted(BLOCKS[index])], capture_output=True, text=True, timeout=300
     )
     assert result.returncode == 0, result.stderr[-3000:]

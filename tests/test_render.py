@@ -9,6 +9,7 @@ import imageio.v3 as iio
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 from PIL import Image
 
 import rlcart
@@ -100,7 +101,7 @@ def test_pole_lean_mirrors_and_positive_theta_leans_right():
 
 def test_shapes_dtype_and_batch_equals_loop_of_single_renders():
     params = _params("swingup")
-    rng = np.random.default_rng(0)
+    rng = seeding.rng(0)
     x, theta = rng.uniform(-3, 3, (3, 2)), rng.uniform(-4, 4, (3, 2))
     force, time = rng.uniform(-1000, 1000, (3, 2)), rng.integers(0, 240, (3, 2))
     frames = render(params, _state(x, theta, time), force=force, width=W, height=H)

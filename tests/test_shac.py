@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 from jax.test_util import check_grads
 
 import rlcart
@@ -52,7 +53,7 @@ def _lambda_return_loop(reward, next_value, done, gamma, lam):
 
 
 def test_td_lambda_targets_match_a_python_loop():
-    rng = np.random.default_rng(0)
+    rng = seeding.rng(0)
     steps, envs, gamma, lam = 9, 4, 0.97, 0.8
     reward = rng.normal(size=(steps, envs))
     next_value = rng.normal(size=(steps, envs))
@@ -77,7 +78,7 @@ def test_td_lambda_targets_match_a_python_loop():
 def _state(task: str, num_envs: int, config: SHACConfig, total_steps: int = 10_000, **env):
     venv, params = rlcart.make_vec(task, num_envs, **env)
     agent = make_shac(config, venv, params, total_steps)
-    return venv, params, agent, agent.init(jax.random.key(0))
+    return venv, params, agent, agent.init(seeding.key(0))
 
 
 def test_actor_loss_gradient_matches_finite_differences(x64):
@@ -113,7 +114,7 @@ def test_critic_bootstraps_a_truncation_from_final_obs():
     runs = {}
     for max_steps in (12, 240):
         venv, params, _, state = _state("swingup", 4, config, max_steps=max_steps)
-        state = state.replace(env_state=venv.reset(jax.random.key(1), params)[1])
+        state = state.replace(env_state=venv.reset(seeding.key(1), params)[1])
         state = state.replace(obs=venv.observation(state.env_state.env))
         _, _, act, value = make_networks(config)
         _, aux = actor_loss(act, value, venv, params, config, state.actor, state)
@@ -159,7 +160,7 @@ SHAC_SMALL = (
 
 
 def _cfg(*overrides: str) -> dict:
-    return compose_config(CONFIGS, "progress=false", *overrides)
+    return compose_config(CONFIGS, "progress=false", seeding.seed_arg(), *overrides)
 
 
 def _final_params(run_dir: Path):

@@ -8,27 +8,34 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import seeding
 from test_training import APG_TINY, _cfg, _final_params, _hparams_plugin
 
 from agents.training.driver import run
 
 RATES = (3e-3, 3e-2)
+SEEDS = (seeding.seed(5), seeding.seed(6))  # seed=SEEDS[0] num_seeds=2
 
 
 @pytest.fixture(scope="module")
 def sweep_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("sweep")
     rates = ",".join(str(r) for r in RATES)
-    overrides = (*APG_TINY, f"sweep.agent.learning_rate=[{rates}]", "num_seeds=2", "seed=5")
+    overrides = (
+        *APG_TINY,
+        f"sweep.agent.learning_rate=[{rates}]",
+        "num_seeds=2",
+        f"seed={SEEDS[0]}",
+    )
     return run_dir, run(_cfg(*overrides), run_dir)
 
 
 @pytest.mark.parametrize("member", [0, 3])
 def test_each_member_equals_its_own_run(sweep_run, member, tmp_path):
-    """Member m trains learning rate RATES[m // 2] with seed 5 + m % 2, exactly as a run of
-    that learning rate and seed alone does."""
+    """Member m trains learning rate RATES[m // 2] with seed SEEDS[m % 2], exactly as a run
+    of that learning rate and seed alone does."""
     run_dir, summary = sweep_run
-    rate, seed = RATES[member // 2], 5 + member % 2
+    rate, seed = RATES[member // 2], SEEDS[member % 2]
     alone = run(_cfg(*APG_TINY, f"agent.learning_rate={rate}", f"seed={seed}"), tmp_path)
     for a, b in zip(_final_params(run_dir), _final_params(tmp_path), strict=True):
         np.testing.assert_allclose(a[member], b[0], rtol=2e-5, atol=1e-6)
@@ -52,11 +59,11 @@ def test_each_member_logs_its_own_run_and_summary(sweep_run):
     for c, (name, rate) in enumerate(zip(names, RATES, strict=True)):
         folder = run_dir / "sweep" / name
         own = json.loads((folder / "summary.json").read_text())
-        assert own["values"] == {"learning_rate": rate} and own["seeds"] == [5, 6]
+        assert own["values"] == {"learning_rate": rate} and own["seeds"] == list(SEEDS)
         returns = summary["final_eval"]["return_mean"][2 * c : 2 * c + 2]
         assert own["final_eval"]["return_mean"] == returns
         assert own["return_mean"] == pytest.approx(np.mean(returns))
-        for k, seed in enumerate((5, 6)):
+        for k, seed in enumerate(SEEDS):
             session, experiment = _hparams_plugin(folder / "tensorboard" / f"seed_{k}")
             assert session["agent"].string_value == "apg"
             assert session["seed"].number_value == seed
@@ -100,6 +107,6 @@ def test_evaluate_names_each_member_and_matches_the_run(sweep_run):
 
     run_dir, summary = sweep_run
     result = evaluate_run(run_dir, eval_envs=16)
-    assert result["members"] == [f"learning_rate={r:g} seed {s}" for r in RATES for s in (5, 6)]
+    assert result["members"] == [f"learning_rate={r:g} seed {s}" for r in RATES for s in SEEDS]
     assert len(result["return_mean"]) == 4
     assert result["env_steps"] == summary["env_steps"]

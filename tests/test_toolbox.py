@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seeding
 from jax.test_util import check_grads
 
 import rlcart
@@ -96,7 +97,7 @@ def test_open_loop_optimisation_respects_limits():
 def test_mpc_balances_from_the_reset_distribution():
     venv, params = rlcart.make_vec("balance", 8)
     mpc = MPC()
-    _, vstate = venv.reset(jax.random.key(0), params)
+    _, vstate = venv.reset(seeding.key(0), params)
 
     @jax.jit
     def run(env_state):

@@ -8,6 +8,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+import seeding
 
 from agents.base import get_agent
 from agents.training import checkpoint
@@ -20,7 +21,7 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def _cfg(*overrides: str) -> dict:
-    return compose_config(CONFIGS, "progress=false", *overrides)
+    return compose_config(CONFIGS, "progress=false", seeding.seed_arg(), *overrides)
 
 
 APG_SMALL = (
@@ -71,7 +72,7 @@ def _final_params(run_dir: Path):
 def _untrained_eval(*overrides):
     trainer = Trainer(*parse_config(_cfg(*overrides)))
     state = trainer.init_fn()(trainer.seed_keys())
-    keys = jax.vmap(jax.random.key)(np.arange(1))
+    keys = jax.vmap(jax.random.key)(np.arange(1) + seeding.seed(0))
     return jax.device_get(trainer.eval_fn()(state, keys))
 
 
@@ -142,7 +143,9 @@ def test_event_files_have_the_expected_tags(apg_run):
     # the agent's own fields, in an experiment whose columns cover every agent.
     assert not [p for p in (run_dir / "tensorboard").iterdir() if p.is_dir()]
     session, experiment = _hparams_plugin(run_dir / "tensorboard")
-    assert session["agent"].string_value == "apg" and session["seed"].number_value == 0
+    assert session["agent"].string_value == "apg" and session["seed"].number_value == seeding.seed(
+        0
+    )
     assert session["agent.horizon"].number_value == 100 and "agent.lr_decay" in session
     assert "progress" not in session and "resume" not in session
     columns = {h.name for h in experiment.hparam_infos}
@@ -221,10 +224,11 @@ def test_a_fresh_run_into_a_used_run_dir_stops_unless_overwrite(apg_run, tmp_pat
 
 
 def test_vmapped_seeds_equal_separate_runs(tmp_path):
-    together = run(_cfg(*APG_TINY, "num_seeds=2", "seed=5"), tmp_path / "both")
-    alone = [run(_cfg(*APG_TINY, f"seed={s}"), tmp_path / f"s{s}") for s in (5, 6)]
+    seeds = (seeding.seed(5), seeding.seed(6))
+    together = run(_cfg(*APG_TINY, "num_seeds=2", f"seed={seeds[0]}"), tmp_path / "both")
+    alone = [run(_cfg(*APG_TINY, f"seed={s}"), tmp_path / f"s{s}") for s in seeds]
     both = _final_params(tmp_path / "both")
-    for k, s in enumerate((5, 6)):
+    for k, s in enumerate(seeds):
         single = _final_params(tmp_path / f"s{s}")
         for a, b in zip(both, single, strict=True):
             np.testing.assert_allclose(a[k], b[0], rtol=2e-5, atol=1e-6)
@@ -234,7 +238,7 @@ def test_vmapped_seeds_equal_separate_runs(tmp_path):
             rtol=1e-4,
         )
     assert (tmp_path / "both" / "tensorboard" / "seed_1").is_dir()
-    for k, s in enumerate((5, 6)):  # each seed's run records the seed it used
+    for k, s in enumerate(seeds):  # each seed's run records the seed it used
         session, _ = _hparams_plugin(tmp_path / "both" / "tensorboard" / f"seed_{k}")
         assert session["seed"].number_value == s
 
@@ -344,6 +348,7 @@ def test_train_py_sweep_and_bad_value(tmp_path, run_script):
         "train.py",
         "-m",
         "agent.learning_rate=1e-3,3e-3",
+        seeding.seed_arg(),
         *tiny,
         f"hydra.sweep.dir={tmp_path / 'sweep'}",
         cwd=tmp_path,
@@ -390,11 +395,9 @@ def test_robustness_grid_rejects_unknown_fields():
 
     trainer = Trainer(*parse_config(_cfg("agent=apg", "num_envs=16")))
     with pytest.raises(ValueError, match=r"unknown grid field 'pole_lenght'"):
-        robustness_grid(
-            trainer, None, {"pole_mass": [0.1], "pole_lenght": [1.0]}, jax.random.key(0)
-        )
+        robustness_grid(trainer, None, {"pole_mass": [0.1], "pole_lenght": [1.0]}, seeding.key(0))
     with pytest.raises(ValueError, match=r"expected two fields"):
-        robustness_grid(trainer, None, {"pole_mass": [0.1]}, jax.random.key(0))
+        robustness_grid(trainer, None, {"pole_mass": [0.1]}, seeding.key(0))
 
 
 def test_evaluate_renders_the_trained_policy(apg_run):
@@ -406,7 +409,7 @@ def test_evaluate_renders_the_trained_policy(apg_run):
     run_dir, _ = apg_run
     result = evaluate_run(run_dir, eval_envs=64, render=True)
     gif = Path(result["videos"][0])
-    assert gif.name == "balance_seed0.gif"
+    assert gif.name == f"balance_seed{seeding.seed(0)}.gif"
     with Image.open(gif) as image:
         frames = image.n_frames  # the start + 500 steps of a balanced episode, every 2nd
         durations = []
@@ -459,6 +462,7 @@ def test_train_py_imports_only_what_the_run_uses(tmp_path):
         "import runpy, sys\n"
         f"sys.argv = ['train.py', 'num_envs=16', 'agent.horizon=10', 'total_steps=320',\n"
         f"            'log_every=2', 'eval_envs=16', 'progress=false', 'cache_dir=null',\n"
+        f"            {seeding.seed_arg()!r},\n"
         f"            'run_dir={tmp_path / 'run'}']\n"
         f"runpy.run_path({str(CONFIGS.parent / 'train.py')!r}, run_name='__main__')\n"
         "heavy = ('distrax', 'PIL', 'imageio', 'matplotlib', 'tensorboard', 'gymnasium')\n"
