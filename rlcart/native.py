@@ -10,11 +10,12 @@ order, env by env (`tests/test_native.py` checks it against the JAX step). Every
 and every derivative (a `custom_jvp` whose rule is JAX's own step), runs the JAX step.
 
 The kernel is compiled once per machine with the system's C++ compiler against jaxlib's
-FFI headers (`jax.ffi.include_dir()`) into `user_cache_dir("native")`, keyed by the source,
+FFI headers (`jax.ffi.include_dir()`) into the first private folder of `build_folders()`
+(`rlcart.folders`: this user's, mode 0700, writable by no one else), keyed by the source,
 the jaxlib version, the compiler, its flags and the CPU; loading it registers the FFI
 target. Without a compiler, or with `RLCART_NATIVE=0` in the environment, `available()` is
-False (the reason is in `unavailable_reason()`; a failed build also warns) and `VecEnv`
-runs the JAX step everywhere.
+False (the reason is in `unavailable_reason()`; a failed or refused build also warns, once)
+and `VecEnv` runs the JAX step everywhere.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import jaxlib
 import numpy as np
 
 from rlcart.env import Task
+from rlcart.folders import UnsafeFolder, private_file_exists, private_folder, user_cache_dir
 from rlcart.params import EnvParams
 from rlcart.physics import inertia_factor
 from rlcart.tasks import CARTPOLE_V1, GYMNASIUM_START
@@ -53,12 +55,6 @@ _FLAGS = (
 )
 
 
-def user_cache_dir(name: str) -> str:
-    """$XDG_CACHE_HOME/rlcart/`name`, or ~/.cache/rlcart/`name` when XDG_CACHE_HOME is unset."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "rlcart", name)
-
-
 def _compiler() -> str | None:
     return os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++")
 
@@ -73,24 +69,41 @@ def _cpu_tag() -> str:
     return "\n".join(tag) or platform.processor() or platform.machine()
 
 
+def _library_name(compiler: str) -> str:
+    """The library's file name, keyed by the source, jaxlib, the compiler, its flags and
+    the CPU."""
+    parts = [SOURCE.read_bytes(), jaxlib.__version__.encode(), compiler.encode()]
+    parts += [_cpu_tag().encode(), *(f.encode() for f in _FLAGS)]
+    digest = hashlib.sha256(b"\0".join(parts)).hexdigest()[:16]
+    return f"cartpole_step-{digest}.so"
+
+
+def build_folders() -> tuple[str, str]:
+    """Where the library is built and loaded from: the user's cache folder, or when that
+    is not private (`rlcart.folders`) or cannot be made, `<tempdir>/rlcart-native-<uid>`."""
+    fallback = os.path.join(tempfile.gettempdir(), f"rlcart-native-{os.geteuid()}")
+    return user_cache_dir("native"), fallback
+
+
+def _folder() -> Path:
+    """The first of `build_folders()` that is private (made with mode 0700 if missing)."""
+    refused = []
+    for candidate in build_folders():
+        try:
+            return private_folder(candidate)
+        except OSError as err:
+            refused.append(str(err))
+    raise UnsafeFolder("no private folder to build in: " + "; ".join(refused))
+
+
 def _build(compiler: str) -> Path:
-    """The shared library for this source, jaxlib and CPU: from the cache, or compiled into
-    it (written under a temporary name and renamed, so concurrent builds are safe)."""
-    source = SOURCE.read_bytes()
-    key = hashlib.sha256(
-        b"\0".join(
-            [source, jaxlib.__version__.encode(), compiler.encode(), _cpu_tag().encode()]
-            + [f.encode() for f in _FLAGS]
-        )
-    ).hexdigest()[:16]
-    folder = Path(user_cache_dir("native"))
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError:  # no writable cache: a folder of this user's under the temporary one
-        folder = Path(tempfile.gettempdir()) / f"rlcart-native-{os.getuid()}"
-        folder.mkdir(parents=True, exist_ok=True)
-    library = folder / f"cartpole_step-{key}.so"
-    if library.exists():
+    """The shared library for this source, jaxlib and CPU: from the build folder, or
+    compiled into it (written under a temporary name and renamed, so concurrent builds are
+    safe). Only a private folder and a file of this user's that no one else can write are
+    used (UnsafeFolder otherwise)."""
+    folder = _folder()
+    library = folder / _library_name(compiler)
+    if private_file_exists(library):
         return library
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
         partial = Path(tmp) / library.name
@@ -98,6 +111,7 @@ def _build(compiler: str) -> Path:
         done = subprocess.run(command, capture_output=True, text=True, check=False)
         if done.returncode != 0:
             raise RuntimeError(f"{' '.join(command)} failed:\n{done.stderr[-2000:]}")
+        os.chmod(partial, 0o700)  # whatever the umask: no one else may write it
         os.replace(partial, library)
     return library
 
@@ -114,14 +128,17 @@ def _load() -> tuple[bool, str]:
         return False, "no C++ compiler found (set CXX, or install g++)"
     try:
         library = ctypes.cdll.LoadLibrary(str(_build(compiler)))
+    except UnsafeFolder as err:
+        reason = f"refused to build or load {SOURCE.name}'s library: {err}"
     except (OSError, RuntimeError) as err:
         reason = f"building {SOURCE.name} failed: {err}"
-        warnings.warn(f"rlcart.native: {reason}; VecEnv runs the JAX step", stacklevel=2)
-        return False, reason
-    jax.ffi.register_ffi_target(
-        TARGET, jax.ffi.pycapsule(library.RlcartCartpoleStep), platform="cpu"
-    )
-    return True, ""
+    else:
+        jax.ffi.register_ffi_target(
+            TARGET, jax.ffi.pycapsule(library.RlcartCartpoleStep), platform="cpu"
+        )
+        return True, ""
+    warnings.warn(f"rlcart.native: {reason}; VecEnv runs the JAX step", stacklevel=2)
+    return False, reason
 
 
 def available() -> bool:

@@ -4,6 +4,9 @@ wrong one), `cache_dir=null` turns it off. Outcomes are read from summary.json's
 `programs` (JAX's cache-hit and cache-miss events), not from times."""
 
 import json
+import os
+
+import seeding
 
 from agents.training.config import TrainConfig, default_cache_dir
 
@@ -15,6 +18,7 @@ TINY = (
     "log_every=2",
     "eval_envs=32",
     "progress=false",
+    seeding.seed_arg(),
 )
 
 
@@ -56,3 +60,23 @@ def test_default_cache_dir_follows_xdg_cache_home(monkeypatch, tmp_path):
     monkeypatch.delenv("XDG_CACHE_HOME")
     assert default_cache_dir().endswith("/.cache/rlcart/jax")
     assert TrainConfig().cache_dir is not None  # on by default
+
+
+def test_a_cache_others_can_write_is_refused_and_the_run_goes_on(tmp_path, run_script):
+    """A cache entry is a compiled program: one in a folder that other users can write (or
+    own) is never loaded. The run warns once, naming the folder, and trains uncached."""
+    shared = tmp_path / "shared_cache"
+    shared.mkdir()
+    if os.geteuid() == 0:
+        os.chown(shared, 65534, 65534)  # another user's folder
+    else:
+        shared.chmod(0o777)
+    run_dir = tmp_path / "run"
+    result = run_script(
+        "train.py", *TINY, f"cache_dir={shared}", f"run_dir={run_dir}", cwd=tmp_path
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    warned = [line for line in result.stderr.splitlines() if "compilation cache is off" in line]
+    assert len(warned) == 1 and "shared_cache" in warned[0], result.stderr[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert _outcomes(summary) == {"off"} and not list(shared.iterdir())

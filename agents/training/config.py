@@ -12,6 +12,7 @@ import dataclasses
 import itertools
 import os
 import typing
+import warnings
 from typing import Any
 
 import jax
@@ -20,7 +21,7 @@ from jax.experimental.compilation_cache import compilation_cache
 import rlcart
 from agents.base import AgentSpec, get_agent
 from agents.hparams import from_dict, hp, require
-from rlcart.native import user_cache_dir
+from rlcart.folders import private_folder, user_cache_dir
 from rlcart.vec import device_count
 
 ENV_FIELDS = ("env", "env_overrides", "randomize")  # TrainConfig fields from the env group
@@ -37,7 +38,20 @@ def use_compilation_cache(cache_dir: str | None) -> None:
     """Send every program JAX compiles from now on through the persistent compilation cache
     in `cache_dir` (however small or quick to compile: no threshold), or turn the cache off
     (None). JAX keys each entry by the program, its shapes, the backend and the versions,
-    so a changed program gets a new entry. Safe to call again with another directory."""
+    so a changed program gets a new entry. Safe to call again with another directory.
+
+    A cache entry is a compiled program: the folder is made with mode 0700 where missing,
+    and one that another user owns or could write (`rlcart.folders`) is refused with a
+    warning, the run going on with the cache off."""
+    if cache_dir is not None:
+        try:
+            cache_dir = str(private_folder(cache_dir))
+        except OSError as err:
+            warnings.warn(
+                f"cache_dir={cache_dir!r}: {err}; JAX's compilation cache is off for this run",
+                stacklevel=2,
+            )
+            cache_dir = None
     settings = {
         "jax_enable_compilation_cache": cache_dir is not None,
         "jax_compilation_cache_dir": cache_dir,
