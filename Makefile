@@ -1,32 +1,46 @@
 # rlcart: set-up, tests, benchmarks. Everything depends on `setup`, which builds .venv once
-# and re-installs only when pyproject.toml changes.
+# and re-installs only when pyproject.toml or the lock changes.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The versions the suite last passed with (uv's universal lock of pyproject.toml with every
+# extra); `make lock` upgrades them.
+LOCK := locks/rlcart.txt
+ANCHORS_LOCK := locks/anchors.txt
 
-.PHONY: setup test bench lint format train clean
+.PHONY: setup test bench lint format train clean lock
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
+# Exactly the locked versions, then rlcart itself; `pip check` fails if pyproject.toml asks
+# for something the lock does not hold (run `make lock`).
+$(STAMP): pyproject.toml $(LOCK)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,mujoco]"
+	$(BIN)/python -m pip install --quiet -r $(LOCK)
+	$(BIN)/python -m pip install --quiet --no-deps -e .
+	$(BIN)/python -m pip check
 	touch $(STAMP)
+
+# Resolve the newest versions that pyproject.toml allows (and the anchors', with the same
+# jax) into the locks; then `make test`, and commit the locks if it passes.
+lock: setup
+	$(BIN)/uv pip compile --quiet --upgrade --universal --fork-strategy fewest --all-extras \
+		pyproject.toml -o $(LOCK)
+	grep -E '^jax(lib)?==' $(LOCK) | sed 's/ *;.*//' > $(VENV)/jax-pin.txt
+	$(BIN)/uv pip compile --quiet --upgrade --universal --fork-strategy fewest \
+		--constraint $(VENV)/jax-pin.txt locks/anchors.in -o $(ANCHORS_LOCK)
 
 # The benchmark's anchors (gymnax) get their own environment: gymnax 1.1.0 needs
 # Gymnasium < 1.4, and the project's .venv (Gymnasium 1.4, what the tests run with) is
-# never downgraded. The anchors get the same jax as .venv; the bench JSON records both
-# environments' versions.
+# never downgraded. The anchors' lock has the same jax as .venv's; the bench JSON records
+# both environments' versions.
 ANCHORS := .venv-anchors
 ANCHORS_STAMP := $(ANCHORS)/.installed
 
-$(ANCHORS_STAMP): $(STAMP)
+$(ANCHORS_STAMP): $(STAMP) $(ANCHORS_LOCK)
 	test -x $(ANCHORS)/bin/python || $(PYTHON) -m venv $(ANCHORS)
-	$(ANCHORS)/bin/python -m pip install --quiet --upgrade pip
-	$(ANCHORS)/bin/python -m pip install --quiet "gymnax==1.1.0" distrax \
-		"jax==$$($(BIN)/python -c 'import jax; print(jax.__version__)')"
+	$(ANCHORS)/bin/python -m pip install --quiet -r $(ANCHORS_LOCK)
 	touch $(ANCHORS_STAMP)
 
 # The tests run gymnax's own wrappers on rlcart's envs in the anchors' environment.
