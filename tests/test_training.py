@@ -301,6 +301,7 @@ def test_no_recompile_after_first_chunk():
         (("agent=ppo", "agent.gamma=-0.1"), r"agent.gamma=-0.1 is invalid; expected in \[0, 1\]"),
         (("diagnose_horizons=[8,0]",), r"config.diagnose_horizons=\[8, 0\] is invalid"),
         (("cache_dir=3",), r"config.cache_dir=3 is invalid; expected a str or null"),
+        (("stall_warning_s=-1",), r"config.stall_warning_s=-1.0 is invalid; expected >= 0"),
         (("devices=0",), r"config.devices=0 is invalid; expected None, 'all' or an integer"),
         (("devices=most",), r"config.devices='most' is invalid"),
         # Sweeps (tests/test_sweep.py has the rest).

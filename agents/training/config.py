@@ -90,6 +90,9 @@ class TrainConfig:
     video_every: int = hp(0, ge=0)  # evaluations between rollout videos (TensorBoard + videos/)
     devices: Any = None  # None: one device; "all": every device (all processes); or a count
     cache_dir: str | None = default_cache_dir()  # JAX's persistent compilation cache; None: off
+    # Seconds one wait (a compile, a chunk, an evaluation, a checkpoint write) may last before
+    # the run says on stderr and in run_dir/watchdog.log that it makes no progress; 0: never
+    stall_warning_s: float = hp(600.0, ge=0)
     # Swept agent fields, (name, values) sorted by name: every combination of the values
     # trains in the same program as the seeds (sweep.agent.<name>=[...]; parse_sweep).
     sweep: tuple[tuple[str, tuple[float, ...]], ...] = ()

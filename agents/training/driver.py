@@ -39,6 +39,7 @@ from agents.training.config import (
     use_compilation_cache,
 )
 from agents.training.tracking import Tracker
+from agents.training.watchdog import Watchdog
 
 
 def _first_seed(tree):
@@ -424,12 +425,13 @@ class _Evaluations:
         self.video.write_video(frames, self.run_dir / "videos" / f"step_{step:012d}.gif", params)
 
 
-def _train_chunk(chunk, state, c: int, trainer: Trainer, progress: Progress, tracker, bar):
+def _train_chunk(chunk, state, c: int, trainer: Trainer, progress: Progress, tracker, bar, watch):
     """Run chunk `c`, log its metrics (indexed by env steps) and its speed."""
     config = trainer.config
     t0 = time.perf_counter()
-    state, metrics = chunk(state)
-    metrics = jax.device_get(metrics)
+    with watch.waiting(f"chunk {c} ({config.log_every} updates; device_get of its metrics)"):
+        state, metrics = chunk(state)
+        metrics = jax.device_get(metrics)
     dt = time.perf_counter() - t0
     progress.train_s += dt
     progress.last_chunk = c
@@ -521,9 +523,15 @@ def train(
         "implemented)",
     )
     lead = jax.process_index() == 0
-    with rundir.Lock(run_dir) if lead else contextlib.nullcontext(), _Signals() as signals:
+    # Process 0 keeps the watchdog's log in the run directory; the others print to stderr.
+    watch_log = Path(run_dir) / "watchdog.log" if lead else None
+    with (
+        rundir.Lock(run_dir) if lead else contextlib.nullcontext(),
+        _Signals() as signals,
+        Watchdog(config.stall_warning_s, watch_log) as watch,
+    ):
         rundir.claim(config, run_dir)
-        summary = _train(config, spec, agent_config, Path(run_dir), hparams, signals)
+        summary = _train(config, spec, agent_config, Path(run_dir), hparams, signals, watch)
     if signals.received is not None:
         raise rundir.Interrupted(
             f"stopped by {signals.received.name} after {summary['env_steps']:,} env steps; "
@@ -555,6 +563,7 @@ def _train(
     run_dir: Path,
     hparams: dict | None,
     signals: _Signals,
+    watch: Watchdog,
 ) -> dict:
     progress = Progress(start=time.perf_counter(), startup_s=process_age())
     use_compilation_cache(config.cache_dir)  # before the first program, however small
@@ -562,8 +571,9 @@ def _train(
     seed_keys = trainer.seed_keys()
     compile_start = time.perf_counter()
     programs: dict[str, dict] = {}
-    state, chunk, evaluate = trainer.compile(seed_keys, programs)
-    evaluations = _Evaluations(trainer, evaluate, run_dir, seed_keys, state, programs)
+    with watch.waiting("compiling the programs and running the init (JAX's compile)"):
+        state, chunk, evaluate = trainer.compile(seed_keys, programs)
+        evaluations = _Evaluations(trainer, evaluate, run_dir, seed_keys, state, programs)
     compile_s = time.perf_counter() - compile_start
     ckpt_dir = run_dir / "checkpoints"
     state = _restore(config, ckpt_dir, state, progress)
@@ -585,15 +595,18 @@ def _train(
         dynamic_ncols=True,
     )
     for c in range(progress.first_chunk, trainer.num_chunks):
-        state = _train_chunk(chunk, state, c, trainer, progress, tracker, bar)
+        state = _train_chunk(chunk, state, c, trainer, progress, tracker, bar, watch)
         is_last = c == trainer.num_chunks - 1
         if (c + 1) % config.eval_every == 0 or is_last:
-            evaluations(state, c, progress)
+            with watch.waiting(f"the evaluation after chunk {c}"):
+                evaluations(state, c, progress)
         stop = config.stop_when_solved and progress.solved_at is not None
         stop = stop or signals.received is not None
         if (config.checkpoint_every and (c + 1) % config.checkpoint_every == 0) or is_last or stop:
-            tracker.flush()  # the events up to this checkpoint are on disk before it is
-            progress.checkpoint = checkpoint.save(ckpt_dir, c, state, progress.meta(), lead).name
+            with watch.waiting(f"writing the checkpoint after chunk {c}"):
+                tracker.flush()  # the events up to this checkpoint are on disk before it is
+                saved = checkpoint.save(ckpt_dir, c, state, progress.meta(), lead)
+            progress.checkpoint = saved.name
         if stop:
             break
     bar.close()

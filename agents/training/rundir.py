@@ -40,6 +40,7 @@ RESUMABLE = (
     "diagnose_horizons",
     "cache_dir",
     "devices",
+    "stall_warning_s",
 )
 LOCK = ".lock"
 
