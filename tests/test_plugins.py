@@ -46,12 +46,15 @@ PLUGIN = textwrap.dedent(
             return (obs @ w > 0).astype(jnp.int32)
 
         def window(w, env_state, obs, stats):
+            # The mean over envs of the reward each env collects until its episode first
+            # ends: every step scores 1 in CartPole-v1, so the steps survived from a start.
             def body(carry, _):
-                env_state, obs, stats, total = carry
+                env_state, obs, stats, alive, total = carry
                 obs, env_state, r, te, tr, _ = venv.step(None, env_state, act(w, obs, None, True),
                                                          env_params)
-                return (env_state, obs, stats.record(r, te | tr), total + r.mean()), None
-            carry = (env_state, obs, stats, 0.0)
+                total = total + jnp.mean(r * alive)
+                return (env_state, obs, stats.record(r, te | tr), alive & ~(te | tr), total), None
+            carry = (env_state, obs, stats, jnp.ones(venv.num_envs, bool), 0.0)
             return jax.lax.scan(body, carry, None, length=config.horizon)[0]
 
         def init(key):
@@ -62,9 +65,11 @@ PLUGIN = textwrap.dedent(
                                EpisodeStats.zeros(venv.num_envs), key)
 
         def update(state):
-            key, key_noise = jax.random.split(state.key)
+            key, key_noise, key_env = jax.random.split(state.key, 3)
             trial = state.weights + config.sigma * jax.random.normal(key_noise, state.weights.shape)
-            env_state, obs, stats, total = window(trial, state.env_state, state.obs, state.stats)
+            trial = trial / jnp.linalg.norm(trial)  # sign(obs @ w) ignores |w|: steps stay sigma
+            obs, env_state = venv.reset(key_env, env_params)  # every trial from fresh starts
+            env_state, obs, stats, _, total = window(trial, env_state, obs, state.stats)
             better = total > state.best
             stats, m = stats.summary()
             new = SearchState(jnp.where(better, trial, state.weights),
@@ -106,18 +111,20 @@ def test_plugin_trains_through_the_driver(plugin_dir, tmp_path, monkeypatch):
     from agents.training.driver import run
 
     cfg = {
-        "agent": {"name": "random_search", "sigma": 0.5, "horizon": 50},
+        "agent": {"name": "random_search", "sigma": 0.5, "horizon": 100},
         "env": {"name": "cartpole_v1", "overrides": {}},
         "num_envs": 64,
-        "total_steps": 64 * 50 * 20,
+        "total_steps": 64 * 100 * 30,
         "log_every": 10,
         "eval_envs": 64,
         "progress": False,
         "seed": seeding.seed(0),
     }
     summary = run(cfg, tmp_path)
-    assert summary["agent"] == "random_search" and summary["env_steps"] == 64_000
-    assert summary["final_eval"]["return_mean"][0] > 50  # a zero policy scores about 9
+    assert summary["agent"] == "random_search" and summary["env_steps"] == 192_000
+    # A zero policy scores about 9.4. Over 40 seeds (20 vmapped from seed 0, 20 from 1000),
+    # these 30 trials ended between 102.5 and 500: half the lowest is the bound.
+    assert summary["final_eval"]["return_mean"][0] > 50
 
 
 def test_plugin_trains_through_train_py(plugin_dir, tmp_path):
