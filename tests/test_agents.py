@@ -105,13 +105,16 @@ def test_apg_window_gradient_matches_finite_differences(x64):
     """d(-return)/d(policy params) of a 30-step window through the simulator and the
     observation normalisation, float64."""
     config = APGConfig(horizon=30, hidden=(8,))
-    venv, params = rlcart.make_vec("balance", 8)
+    # No termination (limits no start reaches): a window that crosses one has a jump, and no
+    # derivative to compare. A tenth of the initial weights keeps the closed loop near its
+    # linearisation: with full-size random weights some seeds' 30-step loss curves so much
+    # that central differences at eps 1e-6 miss by more than the tolerance (4 of 20 seeds by
+    # 1e3-1e6 times it); scaled, the largest miss in 20 seeds was 0.6% of the tolerance.
+    venv, params = rlcart.make_vec("balance", 8, theta_limit=100.0, x_limit=1e6)
     network, act = make_actor(config)
-    # Starts whose window crosses no termination boundary within the finite-difference
-    # step (where one does, the loss jumps and no derivative exists to compare).
     obs, vstate = venv.reset(seeding.key(1), params)
     policy = network.init(seeding.key(1), obs[:1])
-    policy = jax.tree.map(lambda p: p.astype(jnp.float64), policy)
+    policy = jax.tree.map(lambda p: 0.1 * p.astype(jnp.float64), policy)
     stats = EpisodeStats.zeros(8)
     obs_norm = ObsNorm.identity(4).updated(obs)  # standardised inputs, as in training
 

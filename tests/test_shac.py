@@ -91,6 +91,12 @@ def test_actor_loss_gradient_matches_finite_differences(x64):
     f64 = lambda tree: jax.tree.map(lambda x: x.astype(jnp.float64), tree)
     state = state.replace(actor=f64(state.actor), critic=f64(state.critic))
     state = state.replace(target=state.critic)
+    # Env 0 starts where it crosses the angle limit on the first step (by 0.015 rad, far
+    # beyond what a finite-difference step moves), so the window has a termination whatever
+    # the seed; max_steps 10 in a 16-step window gives the truncations.
+    env = state.env_state.env
+    env = env.replace(theta=env.theta.at[0].set(0.095), theta_dot=env.theta_dot.at[0].set(2.0))
+    state = state.replace(env_state=state.env_state.replace(env=env), obs=venv.observation(env))
 
     def loss(actor):
         return actor_loss(act, value, venv, params, config, actor, state)
