@@ -59,20 +59,24 @@ def test_one_step_matches_mujoco_away_from_the_slider_limit(mujoco_env, x64):
 
 
 def test_open_loop_trajectories_match_mujoco(mujoco_env, x64):
-    """20 steps (0.8 s) open loop under the same small random actions from MuJoCo's reset,
-    while the pole falls to about 0.1 rad: the unstable pole amplifies rounding, and the
-    trajectories still agree to 1e-10."""
+    """20 steps (0.8 s) open loop under the same small random actions from MuJoCo's reset
+    with the pole tilted 0.02 rad and 0.05 rad/s further, while it falls: the unstable pole
+    amplifies rounding, and the trajectories still agree to 1e-10. The pole ends 0.39-0.81
+    rad from upright over ten seeds (from the reset alone, how far it falls depends on the
+    seed: 0.0195 rad for one of five)."""
     step = mj.model_step()
     rng = seeding.rng(1)
     obs, _ = mujoco_env.reset(seed=seeding.seed(3))
     mujoco_state = mj.to_rlcart(obs)[None]
+    tilt = np.sign(mujoco_state[0, 2])
+    mujoco_state[0, 2:] += [0.02 * tilt, 0.05 * tilt]  # tilted and falling further
     mine = jnp.asarray(mujoco_state)
     for _ in range(20):
         action = np.asarray([rng.uniform(-0.06, 0.06)], np.float32).astype(np.float64) / 3.0
         mujoco_state = mj.step_from(mujoco_env, mujoco_state, action)
         mine = step(mine, jnp.asarray(action))
     np.testing.assert_allclose(np.asarray(mine), mujoco_state, rtol=0, atol=1e-10)
-    assert np.abs(mujoco_state[0, 2]) > 0.02  # the pole fell some way
+    assert np.abs(mujoco_state[0, 2]) > 0.1, mujoco_state  # the pole fell some way
 
 
 def test_transfer_refuses_a_run_of_another_task(tmp_path):
