@@ -2,6 +2,7 @@
 agents.training.cli): learning, seeds, resume, compiles, TensorBoard events, bad input."""
 
 import json
+import math
 import shutil
 from pathlib import Path
 
@@ -36,6 +37,11 @@ APG_SMALL = (
     "stop_when_solved=false",
 )
 # Two APG updates on 32 envs: runs compared member by member (vmapped seeds, sweeps).
+# Without observation normalisation: its running statistics' last bit depends on the batch
+# layout (one member of a vmap or a run alone), and a random-init policy's 20-step gradient
+# amplifies it; with it, the members of 16 seeds' pairs differed from their runs alone by up
+# to 0.024 in a parameter (a whole Adam step) and 0.5% in return, without it by at most
+# 6e-8 and 1e-7 (measured on an AMD EPYC).
 APG_TINY = (
     "agent=apg",
     "num_envs=32",
@@ -44,6 +50,7 @@ APG_TINY = (
     "log_every=2",
     "eval_envs=16",
     "stop_when_solved=false",
+    "agent.normalize_obs=false",
 )
 PPO_SMALL = (
     "agent=ppo",
@@ -69,33 +76,26 @@ def _final_params(run_dir: Path):
     )
 
 
-def _untrained_eval(*overrides):
-    trainer = Trainer(*parse_config(_cfg(*overrides)))
-    state = trainer.init_fn()(trainer.seed_keys())
-    keys = jax.vmap(jax.random.key)(np.arange(1) + seeding.seed(0))
-    return jax.device_get(trainer.eval_fn()(state, keys))
-
-
 def test_apg_learns_balance(apg_run):
-    """The untrained policy's evaluation episodes last about 230-300 steps (measured 230
-    with threefry starts, 303 with the counter streams); 40 APG updates on 256 envs (1 M
-    env steps) bring them to about 500 (measured 497.6)."""
+    """40 APG updates on 256 envs (1 M env steps) bring the evaluation episodes to the time
+    limit: over 20 seeds (vmapped) the mean length was 499.9-500 and the fraction lasting
+    500 steps 0.992-1.0; the untrained policy's lasted 25-468 steps, which depends on the
+    seed, so the bound is a fixed one well above a random policy's."""
     run_dir, summary = apg_run
-    baseline = _untrained_eval(*APG_SMALL)
     final = summary["final_eval"]
     assert summary["env_steps"] == 1_024_000
-    assert baseline["length_mean"][0] < 350, baseline
     assert final["length_mean"][0] > 450 and final["success"][0] > 0.5, final
     assert json.loads((run_dir / "summary.json").read_text())["env_steps"] == 1_024_000
 
 
 def test_ppo_learns_cartpole(tmp_path):
-    """60k env steps of PPO on CartPole-v1: evaluation return far above the untrained
-    policy's."""
-    baseline = _untrained_eval(*PPO_SMALL)["return_mean"][0]
+    """60k env steps of PPO on CartPole-v1: an evaluation return far above a random
+    policy's (about 22). Measured over 11 seeds (10 of them vmapped): 366-492, so 150 has a
+    margin of more than 2x. (The untrained policy's greedy actions score 9-204 depending on
+    the seed, so it is no baseline to beat by a fixed amount.)"""
     summary = run(_cfg(*PPO_SMALL), tmp_path)
     final = summary["final_eval"]["return_mean"][0]
-    assert baseline < 60 and final > 150, (baseline, summary["final_eval"])
+    assert final > 150, summary["final_eval"]
     # The diagnostics PPO users read (CleanRL, SB3), as TensorBoard reads them back.
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -104,10 +104,16 @@ def test_ppo_learns_cartpole(tmp_path):
     tags = set(acc.Tags()["scalars"])
     for tag in ("train/explained_variance", "loss/clip_fraction", "train/learning_rate"):
         assert tag in tags, (tag, sorted(tags))
+    # Explained variance stays small in this short run and wanders (its last value was below
+    # its first for one seed of five); over 20 seeds its largest value per run was 0.12-0.34.
     explained = [e.value for e in acc.Scalars("train/explained_variance")]
-    assert explained[-1] > explained[0] and explained[-1] <= 1  # the critic learns
+    assert all(math.isfinite(v) and v <= 1 for v in explained) and max(explained) > 0.05
+    # Whether any ratio leaves the clip range in these small updates depends on the seed
+    # (none did for one seed of five); the policy moving does not: the k3 estimate of the
+    # KL is >= 0, and > 0 once a minibatch's ratios differ from 1.
     clipped = [e.value for e in acc.Scalars("loss/clip_fraction")]
-    assert all(0 <= c <= 1 for c in clipped) and max(clipped) > 0
+    kl = [e.value for e in acc.Scalars("loss/approx_kl")]
+    assert all(0 <= c <= 1 for c in clipped) and min(kl) >= 0 and max(kl) > 0
     session, _ = _hparams_plugin(tmp_path / "tensorboard")
     assert session["agent"].string_value == "ppo" and "agent.clip_eps" in session
 
