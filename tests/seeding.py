@@ -1,4 +1,5 @@
-"""Every random seed and key the suite uses, shifted by `RLCART_TEST_SEED=k` (default 0).
+"""What a run of the suite may vary: every random seed and key it uses, shifted by
+`RLCART_TEST_SEED=k` (default 0), and the XLA flags its subprocesses inherit.
 
 A test written as `key(3)`, `rng(3)` or `seed(3)` (or `train.py seed=...` with `seed(0)`)
 gets seed 3 + 1000 k, so `RLCART_TEST_SEED=1 make test` runs the whole suite on seeds no
@@ -52,3 +53,9 @@ PRELUDE = (
     f"import sys; sys.path.insert(0, {os.path.dirname(os.path.abspath(__file__))!r}); "
     "import seeding\n"
 )
+
+
+def xla_flags(*flags: str) -> str:
+    """XLA_FLAGS for a subprocess: `flags` after the suite's own (so that a suite run with,
+    say, --xla_cpu_max_isa=AVX2 runs its subprocesses with it too)."""
+    return " ".join([os.environ.get("XLA_FLAGS", ""), *flags]).strip()

@@ -74,7 +74,7 @@ SCRIPT = seeding.PRELUDE + textwrap.dedent(
 
 
 def test_one_two_four_devices_agree():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    env = dict(os.environ, XLA_FLAGS=seeding.xla_flags("--xla_force_host_platform_device_count=4"))
     result = subprocess.run(
         [sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=600
     )
@@ -118,17 +118,17 @@ TRAIN_SCRIPT = seeding.PRELUDE + textwrap.dedent(
         ref_params, ref = runs["null"]
         for devices, (params, summary) in runs.items():
             # Splitting the env batch changes only the order of the sums over envs (partial
-            # sums per device, then across devices): a few float32 ulps, measured 6e-8 on
-            # parameters of size 0.7 after 5 updates.
+            # sums per device, then across devices). Measured over five seeds on an AMD
+            # EPYC, after 5 updates: APG's and PPO's parameters within 6e-8 (an ulp) and
+            # their evaluations equal; SHAC's parameters within 1.8e-6, and its swing-up
+            # evaluation, 240 chaotic steps that amplify that, within 3.6e-5 relative in
+            # the mean return and 3e-4 in its std (a difference of two large sums). The
+            # bounds are about 6-10x those; splitting wrongly (a device's envs dropped or
+            # their gradient not reduced) moves parameters by a step size, 1e-3 or more.
             for a, b in zip(ref_params, params, strict=True):
-                np.testing.assert_allclose(a, b, rtol=0, atol=1e-6, err_msg=f"{name} {devices}")
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-5, err_msg=f"{name} {devices}")
             for k, v in ref["final_eval"].items():
-                # A std is a difference of two large sums: swing-up's returns (about -1900,
-                # std 360) make it 25x more sensitive to the order of the sums than the mean
-                # (measured 3.5e-5 relative on 4 devices). SHAC's swing-up mean moved by
-                # 1.3e-5 relative, and its std 1.3e-4, once the start streams changed (the
-                # same order-of-sums effect on other starts): 3e-5 and 3e-4.
-                rtol = 3e-4 if k == "return_std" else 3e-5
+                rtol = 3e-3 if k == "return_std" else 3e-4
                 np.testing.assert_allclose(v, summary["final_eval"][k], rtol=rtol, err_msg=k)
         print(name, "ok")
     try:
@@ -148,7 +148,7 @@ def test_training_on_one_two_four_devices_agrees():
     batch statistics' last bit depends on the split, and a random-init high-gain policy's
     20-step gradient amplifies that (a 1e-7 change of the mean on one device moves the
     gradient by 0.7%, measured), so runs agree in distribution but not to the ulp."""
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    env = dict(os.environ, XLA_FLAGS=seeding.xla_flags("--xla_force_host_platform_device_count=4"))
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     result = subprocess.run(
         [sys.executable, "-c", TRAIN_SCRIPT, os.path.join(root, "configs")],

@@ -36,7 +36,7 @@ def _free_port() -> int:
 
 def _env(devices: int, **extra) -> dict:
     env = dict(os.environ, PYTHONUNBUFFERED="1", **extra)
-    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    env["XLA_FLAGS"] = seeding.xla_flags(f"--xla_force_host_platform_device_count={devices}")
     return env
 
 
