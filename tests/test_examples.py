@@ -39,29 +39,39 @@ def test_control_example():
     assert out["open_loop_drop"] > 0.8  # measured 82.2%, this cost's optimum with 18 N
     # No force sequence at all does better than the linearised least-squares bound (86.5%).
     assert out["open_loop_drop"] < out["unconstrained_linear_bound"] < 0.9
-    assert out["mpc_alive"] == 1.0
-    # Swing-up MPC (measured -712, 16 of 16 up): better than doing nothing (about -1950).
+    assert out["mpc_alive"] == 1.0  # MPC kept every start up on each of ten seeds
+    # Swing-up MPC from 4 starts, over ten seeds: mean returns -646 to -1184, every start up
+    # for the last 40 steps; doing nothing scores about -1950.
     assert out["swingup_return"] > -1800 and out["swingup_up"] > 0.5
 
 
 def test_sysid_example():
     out = _run("sysid")
     good, wrong = out["rk4 model"], out["semi-implicit model"]
-    assert max(good[f] for f in ("cart_mass", "pole_mass", "pole_half_length")) < 0.02
-    assert max(good["cart_friction"], good["pole_friction"]) < 0.10
-    assert wrong["pole_friction"] > 0.15  # the integrator mismatch lands in the friction
-    assert max(wrong[f] for f in ("cart_mass", "pole_mass", "pole_half_length")) < 0.02
+    # Relative errors measured over ten seeds (the noise and the forces): the right model's
+    # masses and length within 0.64% and its frictions within 6.4% (the pole's 0.02 N m s is
+    # the hardest to see through the noise); the semi-implicit model's masses within 1.2%,
+    # while its pole friction is off by 18-47%, 4.8-690 times the right model's error: the
+    # integrator mismatch lands in the friction.
+    masses = ("cart_mass", "pole_mass", "pole_half_length")
+    assert max(good[f] for f in masses) < 0.02
+    assert max(good["cart_friction"], good["pole_friction"]) < 0.15
+    assert wrong["pole_friction"] > max(0.1, 2 * good["pole_friction"])
+    assert max(wrong[f] for f in masses) < 0.03
 
 
 def test_robustness_example(tmp_path):
     out = _run("robustness", "--out", str(tmp_path / "grid.png"))
     nominal, randomised = out["nominal"], out["randomised"]
-    # Trained over the grid's range, the policy holds across all of it. How far the
-    # nominal policy generalises depends on its seed (the small run's worst cell,
-    # measured: 1.0, 0.98 and 0.59 for seeds 0, 1, 2), so it is only bounded above.
-    assert randomised["min_success"] > 0.95
-    assert randomised["min_success"] >= nominal["min_success"]
-    assert randomised["mean_success"] >= nominal["mean_success"]
+    # Both policies balance over most of the 5 x 5 grid of pole masses and lengths (an
+    # untrained one scores about 0). Which is the more robust depends on the seed at this
+    # size (1,024 envs, 20 updates): over ten seeds the nominal policy's grid mean was
+    # 0.82-1.0 (worst cell 0.05-1.0) and the randomised one's 0.86-1.0 (worst cell
+    # 0.52-1.0); randomising helped clearly in three seeds and cost in three, so no
+    # ordering is asserted (docs/toolbox.md has the figures).
+    for policy in (nominal, randomised):
+        assert policy["mean_success"] > 0.5 and policy["min_success"] <= policy["mean_success"]
+    assert randomised["min_success"] > 0.2
     assert (tmp_path / "grid_randomised.png").is_file() and (
         tmp_path / "grid_nominal.png"
     ).is_file()
@@ -70,10 +80,16 @@ def test_robustness_example(tmp_path):
 def test_diagnostics_example():
     out = _run("diagnostics")
     weak, actor, lqr = out["too-weak linear"], out["random-init APG actor"], out["LQR"]
-    # Growth follows the closed-loop unstable rate (measured 1.96 against 1.89 1/s) ...
+    # Figures measured over ten seeds (the starts and the actor's initial weights).
+    # The Jacobian grows at the closed-loop unstable rate: 1.954-1.965 against 1.887 1/s.
     assert abs(weak["measured_rate"] - weak["predicted_rate"]) < 0.1 * weak["predicted_rate"]
-    assert actor["measured_rate"] > 0.7 * actor["predicted_rate"] > 0  # 1.75 against 2.20
-    assert actor["grad_norm"]["128"] > 3 * actor["grad_norm"]["32"]  # measured 5x
-    # ... and stays bounded under LQR.
+    # A random-init actor's closed loop is unstable (1.87-12.7 1/s, which depends on the
+    # seed; where it is high the pole has left the linear range before H = 32, so its
+    # growth there is not compared with the rate), and its gradient grows with the horizon:
+    # 2.9-235 times from H = 32 to 128.
+    assert actor["predicted_rate"] > 0
+    assert actor["grad_norm"]["128"] > 1.5 * actor["grad_norm"]["32"]
+    # Under LQR the Jacobian stays bounded (at most 10.13) and so does the gradient (5.2-5.4
+    # times from H = 32 to 128, where the actor's grew up to 235 times).
     assert max(lqr["jacobian_norm"].values()) < 20 and lqr["predicted_rate"] < 0
     assert lqr["grad_norm"]["128"] < 10 * max(lqr["grad_norm"]["32"], 0.1)

@@ -152,13 +152,13 @@ def test_shac_update_moves_actor_critic_and_target():
 
 
 # A short SHAC run on swingup (its tuned config: 64 envs x 32-step windows = 2,048 env steps
-# per update), 160 updates in 4 chunks of 40, a checkpoint after each.
+# per update), 240 updates in 4 chunks of 60, a checkpoint after each.
 SHAC_SMALL = (
     "agent=shac",
     "env=swingup",
     "num_envs=64",
-    "total_steps=327_680",
-    "log_every=40",
+    "total_steps=491_520",
+    "log_every=60",
     "eval_envs=256",
     "checkpoint_every=1",
     "stop_when_solved=false",
@@ -180,15 +180,18 @@ def shac_run(tmp_path_factory):
 
 
 def test_shac_learns_swingup(shac_run):
-    """Doing nothing scores about -1950 and the untrained policy about as badly; 160 SHAC
-    updates (0.33 M env steps) bring the pole up in most episodes."""
+    """Doing nothing scores about -1950 and the untrained policy as badly or worse (-30,800
+    to -1,755 over 20 seeds, success at most 0.004); 240 SHAC updates (0.49 M env steps)
+    bring the pole up: over 20 seeds (vmapped) the final return was -430 to -345 and the
+    success 0.89-1.0. (At 0.33 M env steps, mid-way up the learning curve, the spread was
+    -1,068 to -419 and 0.22-0.97: too wide for a bound with a margin.)"""
     trainer = Trainer(*parse_config(_cfg(*SHAC_SMALL)))
     state = trainer.init_fn()(trainer.seed_keys())
     untrained = jax.device_get(trainer.eval_fn()(state, trainer.seed_keys()))
     _, summary = shac_run
     final = summary["final_eval"]
-    assert untrained["return_mean"][0] < -1500 and untrained["success"][0] < 0.05, untrained
-    assert final["return_mean"][0] > -1000 and final["success"][0] > 0.3, final
+    assert untrained["return_mean"][0] < -1200 and untrained["success"][0] < 0.05, untrained
+    assert final["return_mean"][0] > -800 and final["success"][0] > 0.5, final
 
 
 def test_shac_resume_equals_uninterrupted(shac_run, tmp_path):
