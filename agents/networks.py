@@ -9,6 +9,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rlcart.linalg import unbatched
+
+
+def orthogonal(scale: float):
+    """flax's orthogonal initialiser, one matrix per call under vmap (a QR vmapped over
+    seeds can hang jaxlib's CPU backend: rlcart.linalg)."""
+    init = nn.initializers.orthogonal(scale)
+
+    def unbatched_init(key, shape, dtype=jnp.float32):
+        return unbatched(lambda k: init(k, shape, dtype))(key)
+
+    return unbatched_init
+
 
 class MLP(nn.Module):
     """A tanh MLP with orthogonal initialisation: [..., in] -> [..., out]."""
@@ -22,8 +35,8 @@ class MLP(nn.Module):
     def __call__(self, x: jax.Array) -> jax.Array:
         act = getattr(nn, self.activation)
         for width in self.hidden:
-            x = act(nn.Dense(width, kernel_init=nn.initializers.orthogonal(np.sqrt(2)))(x))
-        return nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
+            x = act(nn.Dense(width, kernel_init=orthogonal(np.sqrt(2)))(x))
+        return nn.Dense(self.out, kernel_init=orthogonal(self.out_scale))(x)
 
 
 class ActorCritic(nn.Module):

@@ -16,9 +16,14 @@ import jax
 import jax.numpy as jnp
 
 from rlcart.closed_loop import policy_rollout
+from rlcart.linalg import unbatched
 from rlcart.params import EnvParams
 from rlcart.physics import state_vector
 from rlcart.vec import VecEnv
+
+# The largest singular value of one [n, n] matrix: an SVD, one matrix per call under vmap
+# (rlcart.linalg: a batched SVD can hang jaxlib's CPU backend).
+_spectral_norm = unbatched(lambda m: jnp.linalg.norm(m, ord=2))
 
 
 def _returns(venv: VecEnv, params: EnvParams, policy: Callable, env_state, horizon: int):
@@ -73,6 +78,6 @@ def gradient_diagnostics(
         out[horizon] = {
             "grad_norm": jnp.linalg.norm(mean),
             "snr": jnp.linalg.norm(mean) / (noise + 1e-30),
-            "jacobian_norm": jnp.linalg.norm(jac, ord=2, axis=(1, 2)).mean(),
+            "jacobian_norm": jax.vmap(_spectral_norm)(jac).mean(),
         }
     return out
