@@ -16,6 +16,7 @@ defines), with 95% bootstrap bands, and the fraction of seeds solved against env
 (scipy's empirical CDF, unsolved seeds censored).
 
     python bench/seeds.py [--seeds 0 1 ... 9] [--pairs apg:balance ...] [--set key=value ...]
+    python bench/seeds.py --replot bench/results/seeds.json   # table and figure only
 """
 
 from __future__ import annotations
@@ -136,8 +137,9 @@ def figure(results: dict, path: Path) -> None:
         ax=left,
         xlabel=r"final evaluation success $\tau$ (fraction of episodes)",
         ylabel=r"fraction of runs with success $> \tau$",
+        linestyles=dict(zip(profiles, ("-", "--", ":", "-."), strict=False)),
     )
-    left.legend(list(profiles), loc="lower left", fontsize=8)
+    left.legend(loc="lower left", fontsize=8)  # the profiles' lines, not their bands
     left.set_title("performance profile, each agent over its tasks", fontsize=10)
     for name, pair in results.items():
         steps = [r.get("solved_env_steps") for r in pair["runs"]]
@@ -148,7 +150,9 @@ def figure(results: dict, path: Path) -> None:
             continue
         censored = [budget for s in steps if s is None]
         found = stats.ecdf(stats.CensoredData(uncensored=solved, right=censored)).cdf
-        right.step(found.quantiles, found.probabilities, where="post", label=name)
+        x = np.concatenate([found.quantiles[:1], found.quantiles])  # 0 before the first
+        y = np.concatenate([[0.0], found.probabilities])
+        right.step(x, y, where="post", label=name)
     right.set_xscale("log")
     right.set_xlabel("env steps per seed")
     right.set_ylabel("fraction of seeds solved")
@@ -199,7 +203,16 @@ def main() -> None:
     parser.add_argument("--out", default="bench/results/seeds.json")
     parser.add_argument("--figure", default="docs/media/seeds.png")
     parser.add_argument("--keep", default=None, help="keep the run directories here")
+    parser.add_argument(
+        "--replot", default=None, help="only redraw the table and figure of this JSON"
+    )
     args = parser.parse_args()
+    if args.replot:
+        results = json.loads(Path(args.replot).read_text())["pairs"]
+        print_table(results)
+        figure(results, ROOT / args.figure)
+        print(f"wrote {args.figure}")
+        return
     if args.timeout <= 0:
         parser.error(f"--timeout {args.timeout} is invalid; expected a number of seconds > 0")
     results = {}
