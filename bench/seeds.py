@@ -16,6 +16,7 @@ defines), with 95% bootstrap bands, and the fraction of seeds solved against env
 (scipy's empirical CDF, unsolved seeds censored).
 
     python bench/seeds.py [--seeds 0 1 ... 9] [--pairs apg:balance ...] [--set key=value ...]
+    python bench/seeds.py --pairs apg:swingup --update   # rerun one pair, keep the others
     python bench/seeds.py --replot bench/results/seeds.json   # table and figure only
 """
 
@@ -204,6 +205,9 @@ def main() -> None:
     parser.add_argument("--figure", default="docs/media/seeds.png")
     parser.add_argument("--keep", default=None, help="keep the run directories here")
     parser.add_argument(
+        "--update", action="store_true", help="replace only the pairs run in --out's report"
+    )
+    parser.add_argument(
         "--replot", default=None, help="only redraw the table and figure of this JSON"
     )
     args = parser.parse_args()
@@ -228,12 +232,24 @@ def main() -> None:
                 print(f"{name} seed {seed}: {rows[-1]}", flush=True)
             command = f"python train.py agent={agent} env={task} seed=S " + " ".join(args.set)
             results[name] = {"agent": agent, "task": task, "command": command.strip()}
+            results[name]["measured"] = time.strftime("%Y-%m-%d %H:%M")
             results[name].update(runs=rows, aggregate=aggregate(rows))
+    out = ROOT / args.out
+    if args.update and out.exists():  # the other pairs as their last run left them
+        kept = json.loads(out.read_text())
+        if kept["seeds"] != args.seeds:
+            parser.error(f"--update: {out} has seeds {kept['seeds']}, not {args.seeds}")
+        results = {**kept["pairs"], **results}
+        results = {
+            f"{LABELS[a]}, {t}": results[f"{LABELS[a]}, {t}"]
+            for a, t in PAIRS
+            if f"{LABELS[a]}, {t}" in results
+        }
     print_table(results)
     figure(results, ROOT / args.figure)
     print(f"wrote {args.figure}")
     report = {"machine": machine(), "seeds": args.seeds, "set": args.set, "pairs": results}
-    write_report(ROOT / args.out, report)
+    write_report(out, report)
 
 
 if __name__ == "__main__":
