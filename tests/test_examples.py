@@ -64,11 +64,12 @@ def test_robustness_example(tmp_path):
     out = _run("robustness", "--out", str(tmp_path / "grid.png"))
     nominal, randomised = out["nominal"], out["randomised"]
     # Both policies balance over most of the 5 x 5 grid of pole masses and lengths (an
-    # untrained one scores about 0). Which is the more robust depends on the seed at this
-    # size (1,024 envs, 20 updates): over ten seeds the nominal policy's grid mean was
-    # 0.82-1.0 (worst cell 0.05-1.0) and the randomised one's 0.86-1.0 (worst cell
-    # 0.52-1.0); randomising helped clearly in three seeds and cost in three, so no
-    # ordering is asserted (docs/toolbox.md has the figures).
+    # untrained one scores about 0). At this size (1,024 envs, 60 updates), over seeds 0-3
+    # with XLA's AVX-512 and its SSE4.2 code (AMD EPYC), the grid means were 0.95-1.0 and
+    # the randomised policy's worst cell 0.85-1.0: the bounds leave room for another CPU's
+    # rounding (with 20 updates the randomised grid mean fell to 0.09 under SSE4.2). Which
+    # policy is the more robust depends on the seed, so no ordering is asserted
+    # (docs/toolbox.md has the figures).
     for policy in (nominal, randomised):
         assert policy["mean_success"] > 0.5 and policy["min_success"] <= policy["mean_success"]
     assert randomised["min_success"] > 0.2

@@ -65,8 +65,11 @@ def test_one_step_equals_the_jax_step_including_resets():
             np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-6, atol=1e-7)
         np.testing.assert_array_equal(term, b[3])
         np.testing.assert_array_equal(trunc, b[4])
-        # The starts the resets take are the JAX step's, draw for draw.
-        np.testing.assert_array_equal(np.asarray(obs)[done], np.asarray(b[0])[done])
+        # The starts the resets take are the JAX step's, draw for draw: equal up to the
+        # rounding of U(-0.05, 0.05) from the same bits (the kernel is built -march=native,
+        # XLA may use other instructions: 3.7e-9, one float32 ulp, apart under XLA_FLAGS=
+        # --xla_cpu_max_isa=SSE4_2 on an AMD EPYC), where two different draws lie ~0.03 apart.
+        np.testing.assert_allclose(np.asarray(obs)[done], np.asarray(b[0])[done], rtol=0, atol=1e-7)
         # Each reset marks its env's buffer taken (the JAX step may also refill others).
         np.testing.assert_array_equal(new.start_used, used | done)
         np.testing.assert_array_equal(np.asarray(new.env.time)[done], 0)
