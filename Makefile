@@ -4,6 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+NATIVE_STAMP := $(VENV)/.native
 # The versions the suite last passed with (uv's universal lock of pyproject.toml with every
 # extra); `make lock` upgrades them.
 LOCK := locks/rlcart.txt
@@ -11,7 +12,7 @@ ANCHORS_LOCK := locks/anchors.txt
 
 .PHONY: setup test bench lint format train clean lock
 
-setup: $(STAMP)
+setup: $(STAMP) $(NATIVE_STAMP)
 
 # Exactly the locked versions, then rlcart itself; `pip check` fails if pyproject.toml asks
 # for something the lock does not hold (run `make lock`).
@@ -21,6 +22,13 @@ $(STAMP): pyproject.toml $(LOCK)
 	$(BIN)/python -m pip install --quiet --no-deps -e .
 	$(BIN)/python -m pip check
 	touch $(STAMP)
+
+# The native CartPole step's one-time C++ build (rlcart.native), here rather than inside the
+# first training run; again when its source changes. Without a compiler it says why and
+# runs go on with the JAX step.
+$(NATIVE_STAMP): $(STAMP) rlcart/csrc/cartpole_step.cc
+	$(BIN)/python -c "from rlcart import native; native.main()"
+	touch $(NATIVE_STAMP)
 
 # Resolve the newest versions that pyproject.toml allows (and the anchors', with the same
 # jax) into the locks; then `make test`, and commit the locks if it passes.

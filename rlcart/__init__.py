@@ -15,6 +15,7 @@ imported (so `gymnasium.make("rlcart:rlcart/CartPole-v1")` works too).
 import importlib
 import sys
 
+from rlcart import native
 from rlcart.closed_loop import Trajectory, policy_rollout
 from rlcart.env import Env, EnvState, Task
 from rlcart.math import sincos
@@ -95,6 +96,10 @@ def __getattr__(name: str):
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__))
 
+
+# The native step's one-time build, if `make setup` has not done it on this machine: at the
+# first import, not inside the first training run (rlcart.native.prebuild).
+native.prebuild()
 
 # Register the Gymnasium ids where gymnasium is already loaded (cheap then), so that
 # `import gymnasium; import rlcart` and gymnasium.make("rlcart:rlcart/CartPole-v1") work.

@@ -9,7 +9,9 @@ one C++ kernel per device per step that computes the same float32 operations in 
 order, env by env (`tests/test_native.py` checks it against the JAX step). Everything else,
 and every derivative (a `custom_jvp` whose rule is JAX's own step), runs the JAX step.
 
-The kernel is compiled once per machine with the system's C++ compiler against jaxlib's
+The kernel is compiled once per machine, by `make setup` (`rlcart.native.main`) or at
+the latest by the first `import rlcart` (`prebuild`), never inside a training run, with the
+system's C++ compiler against jaxlib's
 FFI headers (`jax.ffi.include_dir()`) into the first private folder of `build_folders()`
 (`rlcart.folders`: this user's, mode 0700, writable by no one else), keyed by the source,
 the jaxlib version, the compiler, its flags and the CPU; loading it registers the FFI
@@ -27,6 +29,7 @@ import os
 import platform
 import shutil
 import subprocess
+import sys
 import tempfile
 import warnings
 from pathlib import Path
@@ -114,6 +117,24 @@ def _build(compiler: str) -> Path:
         os.chmod(partial, 0o700)  # whatever the umask: no one else may write it
         os.replace(partial, library)
     return library
+
+
+def prebuild() -> Path | None:
+    """Build the library now if this machine has none yet (one line on stderr when it
+    does), so that no run pays for the build; the built library, or None. Never raises and
+    never loads it: where the build fails or is refused, `available()` says why and warns at
+    first use. Skipped with RLCART_NATIVE set to anything but 1."""
+    compiler = _compiler()
+    if os.environ.get("RLCART_NATIVE", "1") != "1" or compiler is None:
+        return None
+    try:
+        library = _folder() / _library_name(compiler)
+        if private_file_exists(library):
+            return library
+        print(f"rlcart.native: building {SOURCE.name} once for this machine", file=sys.stderr)
+        return _build(compiler)
+    except (OSError, RuntimeError):
+        return None
 
 
 @functools.cache
@@ -263,3 +284,12 @@ def cartpole_step(
         start_high=np.float32(GYMNASIUM_START),
         instance=np.int64(instance),
     )
+
+
+def main() -> None:
+    """Build now (make setup) and say where the library is, or why the JAX step runs."""
+    built = prebuild()
+    if built is not None and available():
+        print(f"rlcart.native: {built}")
+    else:
+        print(f"rlcart.native: not available ({unavailable_reason()}); VecEnv runs the JAX step")
