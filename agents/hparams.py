@@ -6,6 +6,13 @@
         learning_rate: float = hp(1e-3, gt=0)  # Adam's step size
         hidden: tuple[int, ...] = hp((32, 32), ge=1, nonempty=True)  # MLP widths
 
+A float field is data: the training driver passes its value into the compiled programs
+at run time, so a run that changes only such values compiles nothing new (the persistent
+cache's entries serve it). Every other field (integers, booleans, strings, tuples) is
+static: it shapes the program, and a change builds a new one. A float field that the code
+must read in Python (to choose what to build) is declared `hp(..., static=True)`;
+`data_fields(MyConfig)` lists the data fields.
+
 `from_dict(MyConfig, values, where="agent")` casts each value to its field's type and
 checks it against the field's declaration, raising ValueError that names `where.key`, the
 value and what is accepted. A config may add a `validate(where)` method for checks that
@@ -23,6 +30,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 _META = "rlcart.accepts"
+_STATIC = "rlcart.static"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,10 +84,28 @@ class Accepts:
         return "any value"
 
 
-def hp(default, **accepts) -> Any:
+def hp(default, *, static: bool = False, **accepts) -> Any:
     """A dataclass field with default `default` that accepts what `Accepts(**accepts)`
-    describes (no keywords: any value of the field's type)."""
-    return dataclasses.field(default=default, metadata={_META: Accepts(**accepts)})
+    describes (no keywords: any value of the field's type). `static=True` makes a float
+    field static (see the module's docstring); other types are static whatever it says."""
+    metadata = {_META: Accepts(**accepts), _STATIC: static}
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def data_fields(cls: type) -> tuple[str, ...]:
+    """The names of the dataclass config's data fields: its float fields, but those declared
+    `hp(..., static=True)`. The driver passes their values into the compiled programs."""
+    hints = typing.get_type_hints(cls)
+    return tuple(
+        f.name
+        for f in dataclasses.fields(cls)
+        if hints[f.name] is float and not f.metadata.get(_STATIC, False)
+    )
+
+
+def is_data(cls: type, name: str) -> bool:
+    """Whether field `name` of the dataclass config `cls` is data (`data_fields`)."""
+    return name in data_fields(cls)
 
 
 def require(condition: bool, key: str, value, accepted: str) -> None:

@@ -1,6 +1,7 @@
 """JAX's persistent compilation cache, on by default (`cache_dir`): a second process with the
-same config compiles every program from it, a changed config gets new entries (never a
-wrong one), `cache_dir=null` turns it off. Outcomes are read from summary.json's
+same config, or with only numbers changed (data: float agent fields, physics constants, the
+seed), compiles every program from it; a changed static field gets new entries (never a
+wrong one); `cache_dir=null` turns it off. Outcomes are read from summary.json's
 `programs` (JAX's cache-hit and cache-miss events), not from times."""
 
 import json
@@ -10,7 +11,7 @@ import seeding
 
 from agents.training.config import TrainConfig, default_cache_dir
 
-TINY = (
+BASE = (
     "agent=apg",
     "num_envs=32",
     "agent.horizon=10",
@@ -18,12 +19,23 @@ TINY = (
     "log_every=2",
     "eval_envs=32",
     "progress=false",
-    seeding.seed_arg(),
 )
+TINY = (*BASE, seeding.seed_arg())
+# Numbers are data: an agent's float field, a physics constant and the seed enter the
+# programs as runtime values.
+NUMBERS = (
+    *BASE,
+    "agent.learning_rate=0.02",
+    "agent.lr_decay=0.99",
+    "env.overrides.pole_mass=0.2",
+    seeding.seed_arg(5),
+)
+# Static fields shape the programs: a batch size and the network's widths.
+STATIC = (*TINY, "num_envs=64", "agent.hidden=[16,16]")
 
 
-def _train(run_script, run_dir, *overrides):
-    result = run_script("train.py", *TINY, *overrides, f"run_dir={run_dir}", cwd=run_dir.parent)
+def _train(run_script, run_dir, *overrides, base=TINY):
+    result = run_script("train.py", *base, *overrides, f"run_dir={run_dir}", cwd=run_dir.parent)
     assert result.returncode == 0, result.stderr[-3000:]
     return json.loads((run_dir / "summary.json").read_text())
 
@@ -44,14 +56,25 @@ def test_second_process_compiles_from_the_cache(tmp_path, run_script):
     assert sorted(p.name for p in cache.iterdir()) == entries  # nothing new to write
     assert second["policy_checksum"] == first["policy_checksum"]
 
-    # Another batch size is another program: new entries, and the same result as no cache.
-    wider = _train(run_script, tmp_path / "wider", f"cache_dir={cache}", "num_envs=64")
-    assert wider["programs"]["chunk"]["cache"] == "miss"
+    # Changed numbers (a learning rate, a decay, a pole mass, the seed): every program from
+    # the cache, and the result of the same numbers trained without it.
+    changed = _train(run_script, tmp_path / "changed", f"cache_dir={cache}", base=NUMBERS)
+    assert _outcomes(changed) == {"hit"}
+    assert sorted(p.name for p in cache.iterdir()) == entries
+    fresh = _train(run_script, tmp_path / "changed_uncached", "cache_dir=null", base=NUMBERS)
+    assert _outcomes(fresh) == {"off"}
+    assert fresh["policy_checksum"] == changed["policy_checksum"] != first["policy_checksum"]
+    assert fresh["final_eval"] == changed["final_eval"]
+
+    # Another batch size and other widths are other programs: new entries, and the same
+    # result as no cache.
+    static = _train(run_script, tmp_path / "static", f"cache_dir={cache}", base=STATIC)
+    assert static["programs"]["init"]["cache"] == static["programs"]["chunk"]["cache"] == "miss"
     assert set(entries) < {p.name for p in cache.iterdir()}
-    uncached = _train(run_script, tmp_path / "uncached", "cache_dir=null", "num_envs=64")
+    uncached = _train(run_script, tmp_path / "uncached", "cache_dir=null", base=STATIC)
     assert _outcomes(uncached) == {"off"}
-    assert uncached["policy_checksum"] == wider["policy_checksum"]
-    assert uncached["final_eval"] == wider["final_eval"]
+    assert uncached["policy_checksum"] == static["policy_checksum"]
+    assert uncached["final_eval"] == static["final_eval"]
 
 
 def test_default_cache_dir_follows_xdg_cache_home(monkeypatch, tmp_path):

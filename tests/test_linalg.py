@@ -52,7 +52,7 @@ def test_init_programs_factorise_one_matrix_at_a_time():
     for agent, env in (("apg", "balance"), ("ppo", "cartpole_v1"), ("shac", "balance")):
         overrides = (f"agent={agent}", f"env={env}", "num_envs=8", "num_seeds=3")
         trainer = Trainer(*parse_config(_cfg(*overrides)))
-        hlo = trainer.init_fn().lower(trainer.seed_keys()).compile().as_text()
+        hlo = trainer.init_fn().lower(trainer.data, trainer.seed_keys()).compile().as_text()
         assert _lapack_ranks(hlo) == {2}, (agent, _lapack_ranks(hlo))
     keys = jax.random.split(seeding.key(1), 3)
     x = jnp.zeros((1, 4))

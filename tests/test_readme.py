@@ -30,3 +30,24 @@ def test_readme_example_runs(index):
         [sys.executable, "-c", _shifted(BLOCKS[index])], capture_output=True, text=True, timeout=300
     )
     assert result.returncode == 0, result.stderr[-3000:]
+
+
+def test_readme_lists_each_agents_data_and_static_fields():
+    """The README's table of what recompiles is the config dataclasses' (data_fields)."""
+    import dataclasses
+
+    import agents  # noqa: F401  (registers the built-in agents)
+    from agents.base import get_agent
+    from agents.hparams import data_fields
+
+    rows = dict(
+        (m[1], (m[2], m[3]))
+        for m in re.finditer(r"^\| `(\w+)` \| (`.*?`) \| (`.*?`) \|$", README.read_text(), re.M)
+    )
+    names = lambda cell: re.findall(r"`(\w+)`", cell)
+    for agent in ("apg", "ppo", "shac"):
+        cls = get_agent(agent).config_cls
+        data, static = rows[agent]
+        assert names(data) == list(data_fields(cls)), agent
+        others = [f.name for f in dataclasses.fields(cls) if f.name not in data_fields(cls)]
+        assert names(static) == others, agent

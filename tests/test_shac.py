@@ -186,8 +186,8 @@ def test_shac_learns_swingup(shac_run):
     success 0.89-1.0. (At 0.33 M env steps, mid-way up the learning curve, the spread was
     -1,068 to -419 and 0.22-0.97: too wide for a bound with a margin.)"""
     trainer = Trainer(*parse_config(_cfg(*SHAC_SMALL)))
-    state = trainer.init_fn()(trainer.seed_keys())
-    untrained = jax.device_get(trainer.eval_fn()(state, trainer.seed_keys()))
+    state = trainer.init_fn()(trainer.data, trainer.seed_keys())
+    untrained = jax.device_get(trainer.eval_fn()(trainer.data, state, trainer.seed_keys()))
     _, summary = shac_run
     final = summary["final_eval"]
     assert untrained["return_mean"][0] < -1200 and untrained["success"][0] < 0.05, untrained

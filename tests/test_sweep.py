@@ -3,14 +3,18 @@ the swept values times every seed trains in one jitted program; each member equa
 it stands for, logs its own TensorBoard run with its own hparams, and each combination has
 its summary.json, the best one named."""
 
+import dataclasses
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 import seeding
 from test_training import APG_TINY, _cfg, _final_params, _hparams_plugin
 
+import agents.base
+from agents.algorithms.apg import APGConfig, make_apg
+from agents.base import register_agent
+from agents.hparams import hp
 from agents.training.driver import run
 
 RATES = (3e-3, 3e-2)
@@ -92,13 +96,52 @@ def test_unknown_sweep_group_is_named(tmp_path):
         run(cfg, tmp_path)
 
 
-def test_a_field_the_program_branches_on_is_refused_by_name(tmp_path):
-    """APG decides in Python whether to add exploration noise: action_noise cannot be a
-    traced value, and the error says so before training."""
-    overrides = (*APG_TINY, "sweep.agent.action_noise=[0.0,0.1]")
-    with pytest.raises(ValueError, match=r"sweep.agent.action_noise=\[0.0, 0.1\]: cannot be"):
-        run(_cfg(*overrides), tmp_path)
-    assert not list(Path(tmp_path).glob("checkpoints/*"))
+@pytest.fixture
+def branching_agents():
+    """Two agents reading a float field in Python to choose what to build: APG with an
+    extra `switch`, declared data in one and `hp(..., static=True)` in the other."""
+
+    @dataclasses.dataclass(frozen=True)
+    class DataSwitch(APGConfig):
+        switch: float = hp(0.0)
+
+    @dataclasses.dataclass(frozen=True)
+    class StaticSwitch(APGConfig):
+        switch: float = hp(0.0, static=True)
+
+    def factory(config, venv, env_params, total_steps):
+        if config.switch > 0:  # a Python decision: needs a concrete value
+            config = dataclasses.replace(config, horizon=config.horizon + 1)
+        return make_apg(config, venv, env_params, total_steps)
+
+    register_agent("data_switch", DataSwitch)(factory)
+    register_agent("static_switch", StaticSwitch)(factory)
+    yield
+    for name in ("data_switch", "static_switch"):
+        agents.base._AGENTS.pop(name)
+
+
+def _switch_cfg(agent: str, switch: float | None = None, sweep: list | None = None) -> dict:
+    cfg = _cfg(*APG_TINY)  # APG's config with the agent swapped (train.py's schema has APG's)
+    cfg["agent"]["name"] = agent
+    if switch is not None:
+        cfg["agent"]["switch"] = switch
+    if sweep is not None:
+        cfg["sweep"] = {"agent": {"switch": sweep}}
+    return cfg
+
+
+def test_a_float_read_in_python_must_be_declared_static(branching_agents, tmp_path):
+    """A data field is a runtime value inside the programs: an agent that reads one in
+    Python gets an error naming the fix before training; declared static, the field is a
+    constant of the program (the run trains) and cannot be swept."""
+    with pytest.raises(ValueError, match=r"agent 'data_switch' reads one of its data fields"):
+        run(_switch_cfg("data_switch"), tmp_path / "data")
+    assert not list((tmp_path / "data").glob("checkpoints/*"))
+    summary = run(_switch_cfg("static_switch", switch=1.0), tmp_path / "static")
+    assert summary["env_steps"] > 0
+    with pytest.raises(ValueError, match=r"sweep.agent.switch=\[0.0, 1.0\] is invalid; .*data"):
+        run(_switch_cfg("static_switch", sweep=[0.0, 1.0]), tmp_path / "sweep")
 
 
 def test_evaluate_names_each_member_and_matches_the_run(sweep_run):

@@ -255,9 +255,9 @@ def test_no_recompile_after_first_chunk():
     )
     trainer = Trainer(train_config, spec, agent_config)
     chunk = trainer.chunk_fn()
-    state = trainer.init_fn()(trainer.seed_keys())
+    state = trainer.init_fn()(trainer.data, trainer.seed_keys())
     for _ in range(3):
-        state, _ = chunk(state)
+        state, _ = chunk(trainer.data, state)
     assert chunk._cache_size() == 1
 
 
@@ -311,7 +311,7 @@ def test_no_recompile_after_first_chunk():
         (("devices=0",), r"config.devices=0 is invalid; expected None, 'all' or an integer"),
         (("devices=most",), r"config.devices='most' is invalid"),
         # Sweeps (tests/test_sweep.py has the rest).
-        (("sweep.agent.horizon=[10,20]",), r"sweep.agent.horizon=\[10, 20\] is invalid; .*float"),
+        (("sweep.agent.horizon=[10,20]",), r"sweep.agent.horizon=\[10, 20\] is invalid; .*data"),
         (("sweep.agent.clip_eps=[0.1]",), r"sweep.agent.clip_eps=\[0.1\] is invalid; .*'apg'"),
         (("sweep.agent.learning_rate=[]",), r"sweep.agent.learning_rate=\[\] is invalid"),
         (("sweep.agent.learning_rate=0.1",), r"expected a non-empty list of numbers"),

@@ -33,7 +33,8 @@ from agents.parts import (
 
 @dataclasses.dataclass(frozen=True)
 class APGConfig:
-    """APG hyperparameters. All are per-run constants."""
+    """APG hyperparameters. The float fields are data (`agents.hparams`): a run that
+    changes only them reuses the compiled programs."""
 
     horizon: int = hp(100, ge=1)  # steps per window (one update)
     learning_rate: float = hp(1e-2, gt=0)  # Adam's initial step size
@@ -58,8 +59,11 @@ def make_actor(config: APGConfig):
         params, obs_norm = policy_params
         # The normalisation is differentiable in obs: the gradient still reaches the state.
         u = network.apply(params, obs_norm.apply(obs))
-        if not deterministic and config.action_noise > 0:
-            u = u + config.action_noise * jax.random.normal(key, u.shape)
+        if not deterministic:  # the draw only where the scale, a runtime value, is > 0
+            noise = config.action_noise
+            u = jax.lax.cond(
+                noise > 0, lambda u: u + noise * jax.random.normal(key, u.shape), lambda u: u, u
+            )
         return jnp.tanh(u)
 
     return network, act
@@ -103,7 +107,12 @@ def make_apg(config: APGConfig, venv: rlcart.VecEnv, env_params, total_steps: in
     del total_steps  # the step size decays per update (lr_decay), not over a fixed run
     require_continuous("apg", venv)
     network, act = make_actor(config)
-    schedule = optax.exponential_decay(config.learning_rate, 1, config.lr_decay)
+    # learning_rate * lr_decay**count, optax.exponential_decay's schedule with one transition
+    # per update, written out: optax's asks `decay_rate == 0` in Python, which a runtime
+    # value cannot answer.
+    schedule = lambda count: (
+        config.learning_rate * jnp.power(config.lr_decay, jnp.asarray(count, jnp.float32))
+    )
     optimizer = make_optimizer(schedule, config.max_grad_norm, config.b1, config.b2)
 
     def init(key):

@@ -46,8 +46,8 @@ def store_train_schemas() -> None:
     store = ConfigStore.instance()
     train = {k: v for k, v in defaults(TrainConfig).items() if k not in ENV_FIELDS}
     # sweep.agent.<field>=[...] needs no "+": every agent's fields are in the schema (null:
-    # not swept); parse_sweep refuses, by name, a field that is not this agent's or not a
-    # float.
+    # not swept); parse_sweep refuses, by name, a field that is not this agent's or not one
+    # of its data fields.
     fields = {
         f.name: None
         for n in registered_agents()

@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import os
-import typing
 import warnings
 from typing import Any
 
@@ -20,7 +19,7 @@ from jax.experimental.compilation_cache import compilation_cache
 
 import rlcart
 from agents.base import AgentSpec, get_agent
-from agents.hparams import from_dict, hp, require
+from agents.hparams import data_fields, from_dict, hp, require
 from rlcart.folders import private_folder, user_cache_dir
 from rlcart.vec import device_count
 
@@ -153,15 +152,15 @@ def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
 
 def parse_sweep(sweep, spec: AgentSpec, agent: dict) -> tuple[tuple[str, tuple[float, ...]], ...]:
     """`sweep` ({agent: {field: [values] or null}}) -> TrainConfig.sweep. Only the agent's
-    float fields can be swept (an integer or tuple field decides array shapes, which one
-    program cannot vary), each with a non-empty list of distinct values that the field
-    accepts; every combination is checked as a whole config (the agent's `validate`)."""
+    data fields (`agents.hparams.data_fields`: its float fields but those declared static)
+    can be swept (a static field decides what the program is, which one program cannot
+    vary), each with a non-empty list of distinct values that the field accepts; every
+    combination is checked as a whole config (the agent's `validate`)."""
     sweep = dict(sweep or {})
     fields = dict(sweep.pop("agent", None) or {})
     if sweep:
         raise ValueError(f"unknown key sweep.{sorted(sweep)[0]}; valid keys are: agent")
-    hints = typing.get_type_hints(spec.config_cls)
-    floats = [f.name for f in dataclasses.fields(spec.config_cls) if hints[f.name] is float]
+    floats = data_fields(spec.config_cls)
     out = []
     for name, values in sorted(fields.items()):
         if values is None:  # the schema's placeholder of every agent's float fields
@@ -171,7 +170,7 @@ def parse_sweep(sweep, spec: AgentSpec, agent: dict) -> tuple[tuple[str, tuple[f
             name in floats,
             key,
             values,
-            f"a list of values of one of agent {spec.name!r}'s float fields ({', '.join(floats)})",
+            f"a list of values of one of agent {spec.name!r}'s data fields ({', '.join(floats)})",
         )
         require(
             isinstance(values, list | tuple) and len(values) >= 1,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -26,11 +27,12 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import NamedSharding, PartitionSpec
 from tqdm import tqdm
 
 import rlcart
 from agents.base import AgentSpec, get_agent, registered_agents
-from agents.hparams import defaults, require
+from agents.hparams import data_fields, defaults, require
 from agents.training import checkpoint, evaluation, rundir
 from agents.training.config import (
     TrainConfig,
@@ -89,17 +91,14 @@ class Trainer:
             for k in range(config.num_seeds)
         ]
         self.num_members = len(self.members)
-        # A sweep's members read their swept values as traced arrays [num_members]; the
-        # agent is built again inside the program from a config holding them.
-        self.sweep_values = {
-            name: jnp.asarray([combination[name] for combination, _ in self.members])
-            for name, _ in config.sweep
-        }
         self.agent_config = dataclasses.replace(agent_config, **self.combinations[0])
+        self.swept = tuple(name for name, _ in config.sweep)
+        self.data = self._data()
         # The factory (and its config checks) runs before anything is compiled. With a
         # sweep, this is member 0's agent: its steps_per_update, act and policy_params
-        # (which no float field changes) serve every member.
-        self.agent = self._build(self.agent_config)
+        # (which no float field changes) serve every member. Inside the programs the agent
+        # is built again from `data`.
+        self.agent = self._build(self.agent_config, self.train_params)
         self.steps_per_update = self.agent.steps_per_update
         self.num_updates = max(1, math.ceil(config.total_steps / self.steps_per_update))
         self.num_chunks = math.ceil(self.num_updates / config.log_every)
@@ -124,10 +123,33 @@ class Trainer:
     def combination_dir(self, run_dir: Path, combination: dict[str, float]) -> Path:
         return Path(run_dir) / "sweep" / self.combination_name(combination)
 
-    def _build(self, agent_config):
-        return self.spec.factory(
-            agent_config, self.venv, self.train_params, self.config.total_steps
-        )
+    def _data(self) -> dict:
+        """The run's numbers that enter every program as runtime values, not constants, so
+        that a run changing only them compiles nothing new: {"agent": the agent config's
+        data fields (agents.hparams.data_fields; a swept one [num_members], the others
+        scalars), "env": the nominal EnvParams (evaluation), "train": the training envs'
+        (per env when randomised)}. The seeds enter as the programs' keys. With several
+        devices, each is replicated on every device of the env mesh."""
+        values = {}
+        for name in data_fields(self.spec.config_cls):
+            if name in self.swept and self.num_members > 1:
+                values[name] = jnp.asarray([combination[name] for combination, _ in self.members])
+            else:
+                values[name] = jnp.asarray(getattr(self.agent_config, name))
+        env, train = (jax.tree.map(jnp.asarray, p) for p in (self.env_params, self.train_params))
+        data = {"agent": values, "env": env, "train": train}
+        if self.device_count > 1:
+            replicated = NamedSharding(rlcart.vec.env_mesh(self.device_count), PartitionSpec())
+            data = jax.device_put(data, replicated)
+        return data
+
+    def _build(self, agent_config, train_params):
+        return self.spec.factory(agent_config, self.venv, train_params, self.config.total_steps)
+
+    def _agent(self, values: dict, data: dict):
+        """The agent of a config whose data fields take `values` (runtime values inside a
+        program), training on data["train"]."""
+        return self._build(dataclasses.replace(self.agent_config, **values), data["train"])
 
     def seed_keys(self):
         return jax.vmap(jax.random.key)(jnp.asarray([seed for _, seed in self.members]))
@@ -138,77 +160,104 @@ class Trainer:
         return ",".join(f"{name}={value:g}" for name, value in combination.items())
 
     def _per_seed(self, fn):
-        """fn(agent, *args) over one member -> the same over a leading [num_members] axis of
-        args (vmap if > 1), each member with its own agent when sweeping."""
-        if self.sweep_values:
+        """fn(agent, data, *args) over one member -> (data, *args) over a leading
+        [num_members] axis of args (vmap if > 1), each member's agent built from its own
+        data values (a sweep's vary)."""
 
-            def member(values, *args):
-                return fn(self._build(dataclasses.replace(self.agent_config, **values)), *args)
+        def member(values, data, *args):
+            return fn(self._agent(values, data), data, *args)
 
-            batched = jax.vmap(member)
-            return lambda *args: batched(self.sweep_values, *args)
         if self.num_members == 1:
-            return lambda *args: jax.tree.map(lambda x: x[None], fn(self.agent, *_first_seed(args)))
-        return jax.vmap(lambda *args: fn(self.agent, *args))
+            return lambda data, *args: jax.tree.map(
+                lambda x: x[None], member(data["agent"], data, *_first_seed(args))
+            )
+        axes = {name: 0 if name in self.swept else None for name in self.data["agent"]}
+
+        def batched(data, *args):
+            in_axes = (axes, None) + (0,) * len(args)
+            return jax.vmap(member, in_axes=in_axes)(data["agent"], data, *args)
+
+        return batched
+
+    def _member0(self, data: dict):
+        """Member 0's agent inside a program (diagnostics and videos follow seed 0)."""
+        values = {k: v[0] if k in self.swept and v.ndim else v for k, v in data["agent"].items()}
+        return self._agent(values, data)
 
     def init_fn(self):
-        return jax.jit(self._per_seed(lambda agent, key: agent.init(key)))
+        """jitted (data, seed_keys [num_members]) -> the initial state."""
+        return jax.jit(self._per_seed(lambda agent, data, key: agent.init(key)))
 
     def chunk_fn(self, shardings=None):
-        """jitted state -> (state, metrics) over `log_every` updates; with `shardings` (the
-        initial state's), the state keeps them from chunk to chunk (the env batch split
+        """jitted (data, state) -> (state, metrics) over `log_every` updates; with `shardings`
+        (the initial state's), the state keeps them from chunk to chunk (the env batch split
         across devices, the rest replicated)."""
 
-        def chunk(agent, state):
+        def chunk(agent, data, state):
+            del data
             return jax.lax.scan(
                 lambda s, _: agent.update(s), state, None, length=self.config.log_every
             )
 
         if shardings is None:
             return jax.jit(self._per_seed(chunk))
+        data_shardings = jax.tree.map(lambda leaf: leaf.sharding, self.data)
         return jax.jit(
-            self._per_seed(chunk), in_shardings=(shardings,), out_shardings=(shardings, None)
+            self._per_seed(chunk),
+            in_shardings=(data_shardings, shardings),
+            out_shardings=(shardings, None),
         )
 
-    def _evaluate(self, agent, state, key):
+    def _evaluate(self, agent, data, state, key):
         params = agent.policy_params(state)
-        return evaluation.evaluate(self.eval_venv, self.env_params, agent.act, params, key)
+        return evaluation.evaluate(self.eval_venv, data["env"], agent.act, params, key)
 
     def eval_fn(self):
-        """jitted (state, keys [num_members]) -> {metric: [num_members]} (evaluation.evaluate)."""
+        """jitted (data, state, keys [num_members]) -> {metric: [num_members]}
+        (evaluation.evaluate)."""
         return jax.jit(self._per_seed(self._evaluate))
 
     def chunk_eval_fn(self):
-        """jitted (state, seed_keys [num_members], chunk) -> {metric: [num_members]}: the
+        """jitted (data, state, seed_keys [num_members], chunk) -> {metric: [num_members]}: the
         evaluation after `chunk`, each member's key derived from its own seed inside the
         program (so a seed evaluates the same alone or among others)."""
 
-        def run(agent, state, seed_key, chunk):
+        def run(agent, data, state, seed_key, chunk):
             key = jax.random.fold_in(jax.random.fold_in(seed_key, 0xE7A1), chunk)
-            return self._evaluate(agent, state, key)
+            return self._evaluate(agent, data, state, key)
 
         per_seed = self._per_seed(run)
         return jax.jit(
-            lambda state, seed_keys, chunk: per_seed(
-                state, seed_keys, jnp.full(seed_keys.shape, chunk)
+            lambda data, state, seed_keys, chunk: per_seed(
+                data, state, seed_keys, jnp.full(seed_keys.shape, chunk)
             )
         )
 
     def diagnostics_fn(self):
-        """jitted (state, seed_keys, chunk) -> {tag: value} gradient diagnostics of seed 0's
-        policy after `chunk`."""
+        """jitted (data, state, seed_keys, chunk) -> {tag: value} gradient diagnostics of
+        seed 0's policy after `chunk`."""
 
-        def run(state, seed_keys, chunk):
+        def run(data, state, seed_keys, chunk):
             key = jax.random.fold_in(seed_keys[0], chunk)
-            policy_params = _first_seed(self.agent.policy_params(state))
+            agent = self._member0(data)
             return evaluation.diagnostics(
                 self.eval_venv,
-                self.env_params,
-                self.agent.act,
-                policy_params,
+                data["env"],
+                agent.act,
+                _first_seed(agent.policy_params(state)),
                 key,
                 self.config.diagnose_horizons,
             )
+
+        return jax.jit(run)
+
+    def record_fn(self):
+        """jitted (data, policy_params, key) -> (states [T + 1], forces [T], length) of one
+        deterministic episode of seed 0's policy (evaluation.record_episode)."""
+
+        def run(data, policy_params, key):
+            act = self._member0(data).act
+            return evaluation.record_episode(self.venv.env, data["env"], act, policy_params, key)
 
         return jax.jit(run)
 
@@ -216,24 +265,25 @@ class Trainer:
         """(initial state, chunk, evaluate), compiled ahead of time for the state's shapes and
         shardings (the env batch split across devices); they cannot recompile. Each
         program's lowering and compile times and cache outcome go into `timings`."""
+        data = self.data
         try:
-            state = compile_program(self.init_fn(), timings, "init", seed_keys)(seed_keys)
+            init = compile_program(self.init_fn(), timings, "init", data, seed_keys)
+            state = init(data, seed_keys)
             shardings = jax.tree.map(lambda leaf: leaf.sharding, state)
-            chunk = compile_program(self.chunk_fn(shardings), timings, "chunk", state)
+            chunk = compile_program(self.chunk_fn(shardings), timings, "chunk", data, state)
             chunk_index = jnp.int32(0)
             evaluate = compile_program(
-                self.chunk_eval_fn(), timings, "evaluate", state, seed_keys, chunk_index
+                self.chunk_eval_fn(), timings, "evaluate", data, state, seed_keys, chunk_index
             )
-        except jax.errors.ConcretizationTypeError:
-            if not self.sweep_values:
-                raise
-            keys = ", ".join(f"sweep.agent.{name}={list(v)}" for name, v in self.config.sweep)
+        except jax.errors.ConcretizationTypeError as err:
+            name = self.spec.config_cls.__name__
             raise ValueError(
-                f"{keys}: cannot be swept in one "
-                f"program: agent {self.spec.name!r} decides with it in Python which program to "
-                "build. Train one run per value instead (train.py -m agent.<field>=a,b)"
-            ) from None
-        return state, chunk, evaluate
+                f"agent {self.spec.name!r} reads one of its data fields "
+                f"({', '.join(data_fields(self.spec.config_cls))}) in Python to decide what to "
+                f"build, which a runtime value cannot answer: declare that field "
+                f"hp(..., static=True) in {name} (agents.hparams)"
+            ) from err
+        return state, functools.partial(chunk, data), functools.partial(evaluate, data)
 
 
 # Outcomes of JAX's persistent compilation cache, counted from jax.monitoring's events.
@@ -354,18 +404,20 @@ class _Evaluations:
         self.run_dir, self.seed_keys = run_dir, seed_keys
         config, key = trainer.config, seed_keys[0]
         self.diagnose = self.record = self.video = None
+        data = trainer.data
         if config.diagnose_horizons:
-            jitted = trainer.diagnostics_fn()
-            args = (state, seed_keys, jnp.int32(0))
-            self.diagnose = compile_program(jitted, programs, "diagnostics", *args)
+            args = (data, state, seed_keys, jnp.int32(0))
+            compiled = compile_program(trainer.diagnostics_fn(), programs, "diagnostics", *args)
+            self.diagnose = functools.partial(compiled, data)
         if config.video_every:
             # Imported here, not at the top: rendering loads PIL, which only videos need.
             from agents.training import video
 
             self.video = video
-            jitted = video.episode_recorder(trainer.venv.env, trainer.env_params, trainer.agent.act)
             policy = _first_seed(trainer.agent.policy_params(state))
-            self.record = compile_program(jitted, programs, "record_episode", policy, key)
+            args = (data, policy, key)
+            compiled = compile_program(trainer.record_fn(), programs, "record_episode", *args)
+            self.record = functools.partial(compiled, data)
 
     def __call__(self, state, chunk: int, progress: Progress) -> None:
         start = time.perf_counter()

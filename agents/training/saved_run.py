@@ -4,6 +4,7 @@ last checkpoint, evaluate it (evaluate.py), render it, compare it with LQR."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from agents.training import checkpoint, rundir
 from agents.training.config import default_cache_dir, parse_config, use_compilation_cache
 from agents.training.driver import Trainer
 from agents.training.evaluation import balance_cost, lqr_act
-from agents.training.video import VIDEO_FORMATS, episode_frames, episode_recorder, write_video
+from agents.training.video import VIDEO_FORMATS, episode_frames, write_video
 from rlcart.adapters.mujoco import TARGETS, TASK
 
 
@@ -53,7 +54,7 @@ def load_run(run_dir: Path, **changes):
     train_config, spec, agent_config = parse_config(cfg)
     use_compilation_cache(train_config.cache_dir)  # before the first program, however small
     trainer = Trainer(train_config, spec, agent_config)
-    state, meta = checkpoint.restore(found, trainer.init_fn()(trainer.seed_keys()))
+    state, meta = checkpoint.restore(found, trainer.init_fn()(trainer.data, trainer.seed_keys()))
     return trainer, state, dict(meta, checkpoint=found.name)
 
 
@@ -70,7 +71,7 @@ def evaluate_run(run_dir: Path | str, **keys) -> dict:
     if config.transfer is not None:
         return transfer_run(trainer, state, meta, config)
     keys = jax.vmap(lambda k: jax.random.fold_in(k, config.seed))(trainer.seed_keys())
-    metrics = jax.device_get(trainer.eval_fn()(state, keys))
+    metrics = jax.device_get(trainer.eval_fn()(trainer.data, state, keys))
     result = {
         "checkpoint": meta["checkpoint"],
         "env_steps": meta["env_steps"],
@@ -102,7 +103,7 @@ def member_names(trainer: Trainer) -> dict:
 def render_videos(trainer: Trainer, state, keys, out_dir: Path, video_format: str) -> list[str]:
     """One episode per member (seed, or a sweep's combination and seed) from its evaluation
     key, written to out_dir; the paths."""
-    record = episode_recorder(trainer.venv.env, trainer.env_params, trainer.agent.act)
+    record = functools.partial(trainer.record_fn(), trainer.data)
     policies = trainer.agent.policy_params(state)
     paths = []
     for k, (combination, seed) in enumerate(trainer.members):

@@ -1,6 +1,7 @@
 """Videos of a trained policy: one deterministic episode, rendered on the host.
 
-Used by `evaluate.py render=true` (a GIF or MP4 per seed) and by training with
+Episodes are recorded by `Trainer.record_fn` (agents.training.driver). Used by
+`evaluate.py render=true` (a GIF or MP4 per seed) and by training with
 `video_every` (an image strip in TensorBoard and a GIF in the run directory). Every process
 of a multi-process run records (a jitted call spans them all); only the first renders.
 """
@@ -13,19 +14,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from agents.training.evaluation import record_episode
 from rlcart.adapters.render import render, save_video, video_fps
 
 VIDEO_FORMATS = ("gif", "mp4")
 GIF_MAX_FPS = 50.0  # browsers slow GIF frames shorter than 20 ms; keep every k-th state
-
-
-def episode_recorder(env, env_params, act):
-    """jitted (policy_params, key) -> (states [T + 1], forces [T], length) of one episode
-    (`record_episode`), compiled once for all the videos of a run."""
-    return jax.jit(
-        lambda policy_params, key: record_episode(env, env_params, act, policy_params, key)
-    )
 
 
 def episode_frames(env_params, states, forces, length, width: int = 480, height: int = 320):
