@@ -127,8 +127,13 @@ TRAIN_SCRIPT = seeding.PRELUDE + textwrap.dedent(
             # their gradient not reduced) moves parameters by a step size, 1e-3 or more.
             for a, b in zip(ref_params, params, strict=True):
                 np.testing.assert_allclose(a, b, rtol=0, atol=1e-5, err_msg=f"{name} {devices}")
+            # PPO's CartPole-v1 policy is an argmax: an ulp of its parameters can flip one
+            # action of 64 episodes x 500 steps, and a flip ends or lengthens an episode
+            # (RLCART_TEST_SEED=3 on an AMD EPYC: mean length 193.6 on 4 devices against
+            # 198.2 on 1, 2.3%); its evaluation is compared to 10%, its parameters above
+            # are what tell a wrong split.
             for k, v in ref["final_eval"].items():
-                rtol = 3e-3 if k == "return_std" else 3e-4
+                rtol = 0.1 if name == "ppo" else 3e-3 if k == "return_std" else 3e-4
                 np.testing.assert_allclose(v, summary["final_eval"][k], rtol=rtol, err_msg=k)
         print(name, "ok")
     try:
