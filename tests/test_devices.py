@@ -131,10 +131,12 @@ TRAIN_SCRIPT = seeding.PRELUDE + textwrap.dedent(
             # action of 64 episodes x 500 steps, and a flip ends or lengthens an episode
             # (RLCART_TEST_SEED=3 on an AMD EPYC: mean length 193.6 on 4 devices against
             # 198.2 on 1, 2.3%); its evaluation is compared to 10%, its parameters above
-            # are what tell a wrong split.
+            # are what tell a wrong split (seed 4: success 2 of 64 episodes against 1).
             for k, v in ref["final_eval"].items():
                 rtol = 0.1 if name == "ppo" else 3e-3 if k == "return_std" else 3e-4
-                np.testing.assert_allclose(v, summary["final_eval"][k], rtol=rtol, err_msg=k)
+                atol = 0.1 if name == "ppo" and k == "success" else 0.0
+                got = summary["final_eval"][k]
+                np.testing.assert_allclose(v, got, rtol=rtol, atol=atol, err_msg=k)
         print(name, "ok")
     try:
         Trainer(*parse_config(cfg("num_envs=66", "devices=4")))
