@@ -31,11 +31,11 @@ $(NATIVE_STAMP): $(STAMP) rlcart/csrc/cartpole_step.cc
 	touch $(NATIVE_STAMP)
 
 # Resolve the newest versions that pyproject.toml allows (and the anchors', with the same
-# jax) into the locks; then `make test`, and commit the locks if it passes.
+# jax and ml-dtypes) into the locks; then `make test`, and commit the locks if it passes.
 lock: setup
 	$(BIN)/uv pip compile --quiet --upgrade --universal --fork-strategy fewest --all-extras \
 		pyproject.toml -o $(LOCK)
-	grep -E '^jax(lib)?==' $(LOCK) | sed 's/ *;.*//' > $(VENV)/jax-pin.txt
+	grep -E '^(jax|jaxlib|ml-dtypes)==' $(LOCK) | sed 's/ *;.*//' > $(VENV)/jax-pin.txt
 	$(BIN)/uv pip compile --quiet --upgrade --universal --fork-strategy fewest \
 		--constraint $(VENV)/jax-pin.txt locks/anchors.in -o $(ANCHORS_LOCK)
 
