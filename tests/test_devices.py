@@ -127,16 +127,20 @@ TRAIN_SCRIPT = seeding.PRELUDE + textwrap.dedent(
             # their gradient not reduced) moves parameters by a step size, 1e-3 or more.
             for a, b in zip(ref_params, params, strict=True):
                 np.testing.assert_allclose(a, b, rtol=0, atol=1e-5, err_msg=f"{name} {devices}")
-            # PPO's CartPole-v1 policy is an argmax: an ulp of its parameters can flip one
-            # action of 64 episodes x 500 steps, and a flip ends or lengthens an episode
-            # (RLCART_TEST_SEED=3 on an AMD EPYC: mean length 193.6 on 4 devices against
-            # 198.2 on 1, 2.3%); its evaluation is compared to 10%, its parameters above
-            # are what tell a wrong split (seed 4: success 2 of 64 episodes against 1).
+            # PPO's CartPole-v1 policy is an argmax of two logits that 5 updates leave
+            # nearly equal, so an ulp of its parameters flips actions and a flip ends or
+            # lengthens an episode: on an AMD EPYC its mean length on 4 devices against 1
+            # was 193.6 against 198.2 (RLCART_TEST_SEED=3) and 62.9 against 53.2 (seed 1).
+            # Its parameters above are what tell a wrong split of its training; a wrong
+            # split of the evaluation (the same code for every agent) shows in APG's and
+            # SHAC's, whose policies are continuous.
             for k, v in ref["final_eval"].items():
-                rtol = 0.1 if name == "ppo" else 3e-3 if k == "return_std" else 3e-4
-                atol = 0.1 if name == "ppo" and k == "success" else 0.0
                 got = summary["final_eval"][k]
-                np.testing.assert_allclose(v, got, rtol=rtol, atol=atol, err_msg=k)
+                if name == "ppo":
+                    assert np.all(np.isfinite(got)), (k, got)
+                    continue
+                rtol = 3e-3 if k == "return_std" else 3e-4
+                np.testing.assert_allclose(v, got, rtol=rtol, err_msg=k)
         print(name, "ok")
     try:
         Trainer(*parse_config(cfg("num_envs=66", "devices=4")))
