@@ -57,6 +57,9 @@ def private_folder(path: str | os.PathLike) -> Path:
         missing.append(path.name)
         path = path.parent
     path = Path(os.path.realpath(path))  # symlinks above the folder are judged by their target
+    if missing:  # nothing is made inside a folder that fails
+        for above in (path, *path.parents):
+            _check(above, os.stat(above), own=False)
     for name in reversed(missing):
         path = path / name
         try:
