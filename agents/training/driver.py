@@ -9,7 +9,6 @@ depends on which agent is trained.
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import dataclasses
 import functools
@@ -40,6 +39,7 @@ from agents.training.config import (
     parse_config,
     use_compilation_cache,
 )
+from agents.training.programs import ProgramStore, compile_program, static_config
 from agents.training.tracking import Tracker
 from agents.training.watchdog import Watchdog
 
@@ -261,19 +261,34 @@ class Trainer:
 
         return jax.jit(run)
 
-    def compile(self, seed_keys, timings: dict):
+    def open_store(self) -> ProgramStore | None:
+        """The program store of config.cache_dir for this run's static config (None: off)."""
+        static = static_config(self.config, self.spec, self.agent_config)
+        return ProgramStore.open(self.config.cache_dir, self.spec, static)
+
+    def compile(self, seed_keys, timings: dict, store: ProgramStore | None = None):
         """(initial state, chunk, evaluate), compiled ahead of time for the state's shapes and
-        shardings (the env batch split across devices); they cannot recompile. Each
-        program's lowering and compile times and cache outcome go into `timings`."""
+        shardings (the env batch split across devices), or loaded from `store`; they cannot
+        recompile. Each program's lowering and compile times and cache outcomes go into
+        `timings`."""
         data = self.data
         try:
-            init = compile_program(self.init_fn(), timings, "init", data, seed_keys)
+            init = compile_program(self.init_fn(), timings, "init", data, seed_keys, store=store)
             state = init(data, seed_keys)
             shardings = jax.tree.map(lambda leaf: leaf.sharding, state)
-            chunk = compile_program(self.chunk_fn(shardings), timings, "chunk", data, state)
+            chunk = compile_program(
+                self.chunk_fn(shardings), timings, "chunk", data, state, store=store
+            )
             chunk_index = jnp.int32(0)
             evaluate = compile_program(
-                self.chunk_eval_fn(), timings, "evaluate", data, state, seed_keys, chunk_index
+                self.chunk_eval_fn(),
+                timings,
+                "evaluate",
+                data,
+                state,
+                seed_keys,
+                chunk_index,
+                store=store,
             )
         except jax.errors.ConcretizationTypeError as err:
             name = self.spec.config_cls.__name__
@@ -284,34 +299,6 @@ class Trainer:
                 f"hp(..., static=True) in {name} (agents.hparams)"
             ) from err
         return state, functools.partial(chunk, data), functools.partial(evaluate, data)
-
-
-# Outcomes of JAX's persistent compilation cache, counted from jax.monitoring's events.
-_CACHE_EVENTS: collections.Counter = collections.Counter()
-
-
-def _count_cache_event(event: str, **kwargs) -> None:
-    del kwargs
-    if event in ("/jax/compilation_cache/cache_hits", "/jax/compilation_cache/cache_misses"):
-        _CACHE_EVENTS[event.rsplit("/", 1)[1]] += 1
-
-
-jax.monitoring.register_event_listener(_count_cache_event)
-
-
-def compile_program(jitted, timings: dict, name: str, *args):
-    """`jitted` lowered and compiled for `args` (ahead of time: the compiled program never
-    retraces); timings[name] = {lower_s, compile_s, cache: "hit", "miss" or "off"}."""
-    before = _CACHE_EVENTS.copy()
-    t0 = time.perf_counter()
-    lowered = jitted.lower(*args)
-    t1 = time.perf_counter()
-    compiled = lowered.compile()
-    t2 = time.perf_counter()
-    seen = _CACHE_EVENTS - before
-    cache = "hit" if seen["cache_hits"] else "miss" if seen["cache_misses"] else "off"
-    timings[name] = {"lower_s": t1 - t0, "compile_s": t2 - t1, "cache": cache}
-    return compiled
 
 
 def policy_checksum(trainer: Trainer, state) -> str:
@@ -398,8 +385,11 @@ class _Evaluations:
     """After every `eval_every` chunks: the evaluation (TensorBoard eval/), the solved check,
     and when asked a rollout video and gradient diagnostics."""
 
-    def __init__(self, trainer: Trainer, evaluate, run_dir: Path, seed_keys, state, programs):
-        """Compiles the diagnostics and video programs that `trainer.config` asks for."""
+    def __init__(
+        self, trainer: Trainer, evaluate, run_dir: Path, seed_keys, state, programs, store=None
+    ):
+        """Compiles (or loads from `store`) the diagnostics and video programs that
+        `trainer.config` asks for."""
         self.trainer, self.evaluate, self.tracker = trainer, evaluate, None
         self.run_dir, self.seed_keys = run_dir, seed_keys
         config, key = trainer.config, seed_keys[0]
@@ -407,7 +397,9 @@ class _Evaluations:
         data = trainer.data
         if config.diagnose_horizons:
             args = (data, state, seed_keys, jnp.int32(0))
-            compiled = compile_program(trainer.diagnostics_fn(), programs, "diagnostics", *args)
+            compiled = compile_program(
+                trainer.diagnostics_fn(), programs, "diagnostics", *args, store=store
+            )
             self.diagnose = functools.partial(compiled, data)
         if config.video_every:
             # Imported here, not at the top: rendering loads PIL, which only videos need.
@@ -416,7 +408,9 @@ class _Evaluations:
             self.video = video
             policy = _first_seed(trainer.agent.policy_params(state))
             args = (data, policy, key)
-            compiled = compile_program(trainer.record_fn(), programs, "record_episode", *args)
+            compiled = compile_program(
+                trainer.record_fn(), programs, "record_episode", *args, store=store
+            )
             self.record = functools.partial(compiled, data)
 
     def __call__(self, state, chunk: int, progress: Progress) -> None:
@@ -624,8 +618,9 @@ def _train(
     compile_start = time.perf_counter()
     programs: dict[str, dict] = {}
     with watch.waiting("compiling the programs and running the init (JAX's compile)"):
-        state, chunk, evaluate = trainer.compile(seed_keys, programs)
-        evaluations = _Evaluations(trainer, evaluate, run_dir, seed_keys, state, programs)
+        store = trainer.open_store()
+        state, chunk, evaluate = trainer.compile(seed_keys, programs, store)
+        evaluations = _Evaluations(trainer, evaluate, run_dir, seed_keys, state, programs, store)
     compile_s = time.perf_counter() - compile_start
     ckpt_dir = run_dir / "checkpoints"
     state = _restore(config, ckpt_dir, state, progress)
@@ -636,7 +631,6 @@ def _train(
     # are purged, so that no step appears twice.
     purge = progress.env_steps + 1 if progress.first_chunk > 0 else None
     tracker = Tracker(trainer.member_dirs(run_dir), enabled=lead, purge_step=purge)
-    tracker.scalar_once("perf/compile_s", compile_s, progress.env_steps)
     evaluations.tracker = tracker
     bar = tqdm(
         total=trainer.num_updates * trainer.steps_per_update,
@@ -646,8 +640,11 @@ def _train(
         disable=not (config.progress and lead),
         dynamic_ncols=True,
     )
+    start_step = progress.env_steps
     for c in range(progress.first_chunk, trainer.num_chunks):
         state = _train_chunk(chunk, state, c, trainer, progress, tracker, bar, watch)
+        if c == progress.first_chunk:  # after it, so that tensorboardX's import overlapped it
+            tracker.scalar_once("perf/compile_s", compile_s, start_step)
         is_last = c == trainer.num_chunks - 1
         if (c + 1) % config.eval_every == 0 or is_last:
             with watch.waiting(f"the evaluation after chunk {c}"):

@@ -1,13 +1,32 @@
 """TensorBoard tracking on the host side of the loop: one tensorboardX writer per training
-member (a seed, or a sweep's combination and seed)."""
+member (a seed, or a sweep's combination and seed).
+
+tensorboardX takes 0.3-0.7 s to import where google-cloud-storage is installed (as flax's
+orbax brings it), which it imports for gs:// logs. So it is imported on a thread from the
+moment this module is, and the writers are made at the first write: a run's imports, its
+compiles and its first chunk (XLA computes without the GIL) go on meanwhile.
+"""
 
 from __future__ import annotations
 
+import importlib
+import threading
 from pathlib import Path
 
 import numpy as np
-from tensorboardX import SummaryWriter
-from tensorboardX.summary import hparams as hparams_summary
+
+
+def _import_tensorboardx() -> None:
+    importlib.import_module("tensorboardX")
+
+
+_IMPORTING = threading.Thread(target=_import_tensorboardx, name="import-tensorboardX", daemon=True)
+_IMPORTING.start()
+
+
+def _tensorboardx(module: str = "tensorboardX"):
+    _IMPORTING.join()
+    return importlib.import_module(module)  # raises here if the thread's import failed
 
 
 class Tracker:
@@ -18,10 +37,20 @@ class Tracker:
     def __init__(self, dirs: list[Path], enabled: bool = True, purge_step: int | None = None):
         """`dirs`: each member's event folder. `purge_step`: TensorBoard drops the events at
         and after it already in the log (a resumed run's, logged after its checkpoint by
-        the process that was stopped)."""
-        self.writers = (
-            [SummaryWriter(str(d), purge_step=purge_step) for d in dirs] if enabled else []
-        )
+        the process that was stopped). The writers (and their folders) are made at the
+        first write."""
+        self._dirs = list(dirs) if enabled else []
+        self._purge_step = purge_step
+        self._writers = None
+
+    @property
+    def writers(self) -> list:
+        if self._writers is None and not self._dirs:
+            self._writers = []
+        if self._writers is None:
+            writer = _tensorboardx().SummaryWriter
+            self._writers = [writer(str(d), purge_step=self._purge_step) for d in self._dirs]
+        return self._writers
 
     def scalars(self, metrics: dict[str, np.ndarray], steps: np.ndarray, prefix: str = ""):
         """metrics: name -> [members, len(steps)] values, written at `steps`."""
@@ -62,6 +91,7 @@ class Tracker:
         `hparam/<name>` scalars at `step`. The experiment's columns are `schema`'s keys
         (every agent's fields, so runs of different agents share one table) and the
         session's."""
+        hparams_summary = _tensorboardx("tensorboardX.summary").hparams
         for k, writer in enumerate(self.writers):
             values = {n: float(np.asarray(v)[k]) for n, v in final.items()}
             # A non-finite final value is left out (the run's non_finite_values tag counts it).
