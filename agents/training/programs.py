@@ -81,6 +81,8 @@ def compile_program(jitted, timings: dict, name: str, *args, store: ProgramStore
     from `store` when it holds it; timings[name] = {lower_s, compile_s, cache: "hit", "miss"
     or "off" (JAX's cache, or the store's when it holds the program), store: "hit", "miss"
     or "off"}."""
+    if store is not None and _device(args) is None:
+        store = None
     key = store.key(name, args) if store is not None else None
     t0 = time.perf_counter()
     compiled = store.load(key, args) if store is not None else None
@@ -206,6 +208,13 @@ def _in_source_file(obj) -> bool:
     return bool(path) and path.endswith(".py") and os.path.isfile(path)
 
 
+def _device(args):
+    """The one device that `args` live on, or None when they span several (the store keeps
+    only programs on one device: several would need their assignment restored too)."""
+    devices = {d for x in jax.tree.leaves(args) for d in x.sharding.device_set}
+    return next(iter(devices)) if len(devices) == 1 else None
+
+
 def _prepare_runtime() -> None:
     """Register what a program that was not lowered in this process may call: jaxlib's
     LAPACK kernels (a QR in an orthogonal initialiser; without them the call is a null
@@ -261,7 +270,9 @@ class ProgramStore:
             if in_tree != jax.tree.structure((args, {})):
                 return None
             _prepare_runtime()
-            return serialize_executable.deserialize_and_load(blob, in_tree, out_tree)
+            return serialize_executable.deserialize_and_load(
+                blob, in_tree, out_tree, execution_devices=[_device(args)]
+            )
         except Exception as err:  # noqa: BLE001 - any bad entry means: compile instead
             warnings.warn(
                 f"compiled program {path} not loaded ({err}); removed, compiling it",
