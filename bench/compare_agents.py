@@ -13,7 +13,11 @@ the curves show what follows. One figure per task from plot.py's library: evalua
 return against env steps and against seconds from the process start, mean and min-max band
 over the seeds.
 
-    python bench/compare_agents.py [--seeds 0 1 2] [--tasks swingup balance]
+    python bench/compare_agents.py [--seeds 0 1 2] [--tasks swingup balance] [--warm]
+
+`--warm` runs each seed as a researcher's next run: with the cache a first run of the same
+agent and task (another seed, not measured) left, so that every program loads from the
+program store (agents/training/programs.py); it writes compare_agents_warm.json.
 """
 
 from __future__ import annotations
@@ -40,14 +44,16 @@ TASKS = {
     "swingup": {"reference": -450.0, "budget_s": 30.0, "figure": "docs/media/swingup_agents.png"},
     "balance": {"reference": None, "budget_s": 15.0, "figure": "docs/media/balance_agents.png"},
 }
+PRIME_SEED = 1000  # --warm: the run whose cache the measured seeds use
 SOLVED = {"swingup": (("success", 0.95), ("return", -450.0)), "balance": (("success", 0.99),)}
 
 
-def train(run_dir: Path, agent: str, task: str, seed: int) -> None:
-    with tempfile.TemporaryDirectory() as cache:
+def train(run_dir: Path, agent: str, task: str, seed: int, cache: Path | None = None) -> None:
+    """One `train.py` process: with an empty cache_dir of its own, or with `cache`."""
+    with tempfile.TemporaryDirectory() as empty:
         cmd = [sys.executable, str(ROOT / "train.py"), f"agent={agent}", f"env={task}"]
         cmd += [f"seed={seed}", "progress=false", "stop_when_solved=false"]
-        cmd += [f"cache_dir={cache}", f"run_dir={run_dir}"]
+        cmd += [f"cache_dir={cache or empty}", f"run_dir={run_dir}"]
         subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
 
 
@@ -91,13 +97,18 @@ def _fmt(value, spec: str, missing: str = "not within budget") -> str:
     return missing if value is None else format(value, spec)
 
 
-def compare(task: str, seeds: list[int], keep: Path) -> dict:
+def compare(task: str, seeds: list[int], keep: Path, warm: bool = False) -> dict:
+    """Each agent's runs on `task`, one per seed: cold, or with `warm` from the cache a
+    first run (seed PRIME_SEED, not measured) left, as a researcher's next seed runs."""
     results, runs = {}, {}
     for agent in AGENTS:
         rows = []
+        cache = keep / task / f"{agent}_cache" if warm else None
+        if warm:
+            train(keep / task / f"{agent}_prime", agent, task, PRIME_SEED, cache)
         for seed in seeds:
             run_dir = keep / task / f"{agent}_seed{seed}"
-            train(run_dir, agent, task, seed)
+            train(run_dir, agent, task, seed, cache)
             rows.append({"seed": seed, **measure(run_dir, task)})
             runs.setdefault(agent, []).append(str(run_dir))
             print(f"{task} {agent} seed {seed}: {rows[-1]}", flush=True)
@@ -107,17 +118,27 @@ def compare(task: str, seeds: list[int], keep: Path) -> dict:
             "runs": rows,
             **{f"median_{k}": _median(rows, k) for k in keys},
         }
-    figure = ROOT / TASKS[task]["figure"]
-    dirs = [d for agent in AGENTS for d in runs[agent]]
-    labels = [LABELS[agent] for agent in AGENTS for _ in runs[agent]]
-    plot_runs(PlotConfig(tuple(dirs), str(figure), labels=tuple(labels), log_steps=True))
-    _print_table(task, results, len(seeds))
-    return {"budget_s": TASKS[task]["budget_s"], "figure": TASKS[task]["figure"], **results}
+    if not warm:  # the figure is the cold runs'
+        figure = ROOT / TASKS[task]["figure"]
+        dirs = [d for agent in AGENTS for d in runs[agent]]
+        labels = [LABELS[agent] for agent in AGENTS for _ in runs[agent]]
+        plot_runs(PlotConfig(tuple(dirs), str(figure), labels=tuple(labels), log_steps=True))
+    ratios = {
+        f"{a} / PPO, seconds to solved": results[a]["median_solved_s"]
+        / results["ppo"]["median_solved_s"]
+        for a in ("apg", "shac")
+        if results[a]["median_solved_s"] and results["ppo"]["median_solved_s"]
+    }
+    _print_table(task, results, len(seeds), "warm" if warm else "cold")
+    for name, value in ratios.items():
+        print(f"{name}: {value:.2f}")
+    figure = None if warm else TASKS[task]["figure"]
+    return {"budget_s": TASKS[task]["budget_s"], "figure": figure, "ratios": ratios, **results}
 
 
-def _print_table(task: str, results: dict, num_seeds: int) -> None:
+def _print_table(task: str, results: dict, num_seeds: int, cache: str) -> None:
     budget = TASKS[task]["budget_s"]
-    print(f"\n{task}: medians of {num_seeds} seeds, seconds from the process start (cold)")
+    print(f"\n{task}: medians of {num_seeds} seeds, seconds from the process start ({cache})")
     head = "| agent | to -450: env steps | to -450: s | solved: env steps | solved: s "
     head += f"| at {budget:.0f} s: return | at {budget:.0f} s: success | final return |"
     if TASKS[task]["reference"] is None:
@@ -145,14 +166,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
-    parser.add_argument("--out", default="bench/results/compare_agents.json")
+    parser.add_argument(
+        "--warm", action="store_true", help="each seed with the cache of a first run (a new seed)"
+    )
+    parser.add_argument("--out", help="default bench/results/compare_agents[_warm].json")
     args = parser.parse_args()
-    out = ROOT / args.out
+    out = ROOT / (args.out or f"bench/results/compare_agents{'_warm' if args.warm else ''}.json")
     # Tasks run separately keep each other's results (each with its own machine reading).
     report = json.loads(out.read_text()) if out.is_file() else {"tasks": {}}
     with tempfile.TemporaryDirectory() as keep:
         for task in args.tasks:
-            found = compare(task, args.seeds, Path(keep))
+            found = compare(task, args.seeds, Path(keep), args.warm)
             report["tasks"][task] = {"machine": machine(), "seeds": args.seeds, **found}
     write_report(out, report)
 

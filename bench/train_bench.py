@@ -1,6 +1,8 @@
 """Training benchmark: time to result for APG and PPO, each with its tuned defaults, run
 exactly as a user runs them (`python train.py ...`, one process per run), cold (an empty
-compilation cache) and warm (the cache the cold run left), against PureJaxRL's own PPO.
+cache_dir) and warm (the cache the cold run left, with numbers changed as a researcher's
+next run changes them: a learning rate, for APG a pole mass, and the seed; `WARM`),
+against PureJaxRL's own PPO.
 
 Reports per job, medians over `--seeds` (one cold and one warm process per seed): the
 whole process's wall-clock time cold and warm; start-up (the process's time outside the
@@ -57,6 +59,15 @@ RUNS = {
     "ppo_balance": ["agent=ppo", "env=balance"],
     "ppo_cartpole_v1": ["agent=ppo", "env=cartpole_v1"],
 }
+# What the warm process changes, as a researcher's next run does: numbers only (data, so
+# every program comes from the cache), and the seed (+ WARM_SEED).
+WARM = {
+    "apg_balance": ["agent.learning_rate=0.011", "env.overrides.pole_mass=0.11"],
+    "apg_balance_all_devices": ["agent.learning_rate=0.011", "env.overrides.pole_mass=0.11"],
+    "ppo_balance": ["agent.learning_rate=3e-4"],
+    "ppo_cartpole_v1": ["agent.learning_rate=3e-4"],
+}
+WARM_SEED = 100
 
 
 def _train_py(run_dir: Path, *overrides: str) -> float:
@@ -81,6 +92,7 @@ def _process(run_dir: Path, overrides: list[str], cache: Path) -> dict:
         "compile_s": summary["compile_s"],
         "programs": {k: v["lower_s"] + v["compile_s"] for k, v in programs.items()},
         "cache": sorted({v["cache"] for v in programs.values()}),
+        "store": sorted({v.get("store", "off") for v in programs.values()}),
         "train_s": summary["train_s"],
         "eval_s": summary["eval_s"],
         "env_steps_per_s": summary["env_steps_per_s"],
@@ -90,17 +102,25 @@ def _process(run_dir: Path, overrides: list[str], cache: Path) -> dict:
     }
 
 
-def run_once(overrides: list[str], seed: int) -> dict:
-    """One seed's cold process (an empty cache) and warm process (the cache it left)."""
+def run_once(overrides: list[str], seed: int, warm_changes: list[str]) -> dict:
+    """One seed's cold process (an empty cache) and warm process (the cache it left, with
+    `warm_changes` and the seed + WARM_SEED)."""
     with tempfile.TemporaryDirectory() as tmp:
         cache, args = Path(tmp) / "cache", [*overrides, f"seed={seed}"]
         cold = _process(Path(tmp) / "cold", args, cache)
-        warm = _process(Path(tmp) / "warm", args, cache)
+        changed = [*overrides, *warm_changes, f"seed={seed + WARM_SEED}"]
+        warm = _process(Path(tmp) / "warm", changed, cache)
         lqr = {}
         if "env=balance" in overrides:  # the quadratic cost of the policy against LQR's
             lqr = evaluate_run(Path(tmp) / "cold", cache_dir=str(cache))
     ratio = lqr.get("cost_ratio_to_lqr")
-    return {"seed": seed, "cold": cold, "warm": warm, "cost_ratio_to_lqr": ratio}
+    return {
+        "seed": seed,
+        "warm_changes": [*warm_changes, f"seed={seed + WARM_SEED}"],
+        "cold": cold,
+        "warm": warm,
+        "cost_ratio_to_lqr": ratio,
+    }
 
 
 def purejaxrl_once(mirror: Path, seed: int, python: str | None = None) -> dict:
@@ -127,6 +147,8 @@ def summarise(rows: list[dict]) -> dict:
             times = (r[phase]["programs"][program] for r in rows)
             out[f"{phase}_compile_{program}_s"] = _median(times)
     out["solved_env_steps"] = _median(r["cold"]["solved_env_steps"] for r in rows)
+    out["warm_solved_env_steps"] = _median(r["warm"]["solved_env_steps"] for r in rows)
+    out["warm_all_from_store"] = all(r["warm"]["store"] == ["hit"] for r in rows)
     out["env_steps_per_s"] = _median(r["cold"]["env_steps_per_s"] for r in rows)
     out["cost_ratio_to_lqr"] = _median(r["cost_ratio_to_lqr"] for r in rows)
     if out["cold_solved_s"]:
@@ -157,7 +179,7 @@ def main() -> None:
         for seed in args.seeds:
             if name == "ppo_cartpole_v1" and side_by_side:  # interleaved, one round per seed
                 purejaxrl.append(purejaxrl_once(args.purejaxrl, seed, args.anchor_python))
-            rows.append(run_once(RUNS[name], seed))
+            rows.append(run_once(RUNS[name], seed, WARM[name]))
             cold = rows[-1]["cold"]
             print(
                 f"{name} seed {seed}: solved {cold['solved_s']} s cold, process "
@@ -208,6 +230,8 @@ def _print_table(results, anchor, ratios, seeds):
         "job",
         "solved cold",
         "steps",
+        "solved warm",
+        "steps",
         "process cold",
         "warm",
         "startup",
@@ -227,6 +251,8 @@ def _print_table(results, anchor, ratios, seeds):
             name,
             _fmt(r["cold_solved_s"], ".1f"),
             _fmt(r["solved_env_steps"], ",.0f"),
+            _fmt(r["warm_solved_s"], ".1f"),
+            _fmt(r["warm_solved_env_steps"], ",.0f"),
             _fmt(r["cold_process_s"], ".1f"),
             _fmt(r["warm_process_s"], ".1f"),
             _fmt(r["cold_startup_s"], ".1f"),
@@ -257,10 +283,13 @@ def _ratios(results, anchor):
             ppo["solved_env_steps"] / apg["solved_env_steps"]
         )
     cartpole = results.get("ppo_cartpole_v1")
-    if cartpole and cartpole["cold_solved_s"]:
-        out["cartpole_v1, cold: rlcart PPO time to 475 / PureJaxRL compile + run"] = (
-            cartpole["cold_solved_s"] / anchor["total_s"]
-        )
+    for phase in ("cold", "warm"):
+        if cartpole and cartpole[f"{phase}_solved_s"]:
+            out[f"cartpole_v1, {phase}: rlcart PPO time to 475 / PureJaxRL compile + run"] = (
+                cartpole[f"{phase}_solved_s"] / anchor["total_s"]
+            )
+    for name, r in results.items():
+        out[f"{name}: warm process / cold process"] = r["warm_over_cold_process"]
     return out
 
 

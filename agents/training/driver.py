@@ -9,6 +9,7 @@ depends on which agent is trained.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import dataclasses
 import functools
@@ -33,6 +34,7 @@ import rlcart
 from agents.base import AgentSpec, get_agent, registered_agents
 from agents.hparams import data_fields, defaults, require
 from agents.training import checkpoint, evaluation, rundir
+from agents.training import programs as programs_lib
 from agents.training.config import (
     TrainConfig,
     check_devices,
@@ -269,27 +271,13 @@ class Trainer:
     def compile(self, seed_keys, timings: dict, store: ProgramStore | None = None):
         """(initial state, chunk, evaluate), compiled ahead of time for the state's shapes and
         shardings (the env batch split across devices), or loaded from `store`; they cannot
-        recompile. Each program's lowering and compile times and cache outcomes go into
-        `timings`."""
-        data = self.data
+        recompile. The three are lowered here, one after the other, and compiled side by
+        side on threads (XLA's compile of one program keeps one core busy). Each program's
+        lowering and compile times and cache outcomes go into `timings`."""
+        data, index = self.data, jnp.int32(0)
         try:
-            init = compile_program(self.init_fn(), timings, "init", data, seed_keys, store=store)
-            state = init(data, seed_keys)
-            shardings = jax.tree.map(lambda leaf: leaf.sharding, state)
-            chunk = compile_program(
-                self.chunk_fn(shardings), timings, "chunk", data, state, store=store
-            )
-            chunk_index = jnp.int32(0)
-            evaluate = compile_program(
-                self.chunk_eval_fn(),
-                timings,
-                "evaluate",
-                data,
-                state,
-                seed_keys,
-                chunk_index,
-                store=store,
-            )
+            with concurrent.futures.ThreadPoolExecutor(3, "xla-compile") as pool:
+                state, built = self._programs(data, seed_keys, index, timings, store, pool)
         except jax.errors.ConcretizationTypeError as err:
             name = self.spec.config_cls.__name__
             raise ValueError(
@@ -298,7 +286,58 @@ class Trainer:
                 f"build, which a runtime value cannot answer: declare that field "
                 f"hp(..., static=True) in {name} (agents.hparams)"
             ) from err
+        for name, args in (
+            ("init", (data, seed_keys)),
+            ("chunk", (data, state)),
+            ("evaluate", (data, state, seed_keys, index)),
+        ):
+            programs_lib.keep(store, name, args, built[name], timings)
+        chunk, evaluate = built["chunk"], built["evaluate"]
         return state, functools.partial(chunk, data), functools.partial(evaluate, data)
+
+    def _programs(self, data, seed_keys, index, timings, store, pool):
+        """(initial state, {name: compiled}): each program from `store`, or lowered here and
+        compiled on `pool`, the chunk and the evaluation lowered for the state's shapes
+        (jax.eval_shape) while the init compiles."""
+        found = {"init": programs_lib.load(store, "init", (data, seed_keys), timings)}
+        state = None
+        if found["init"] is not None:
+            state = found["init"](data, seed_keys)
+            found["chunk"] = programs_lib.load(store, "chunk", (data, state), timings)
+            args = (data, state, seed_keys, index)
+            found["evaluate"] = programs_lib.load(store, "evaluate", args, timings)
+            if None not in found.values():
+                return state, found
+            abstract, shardings = state, None  # the store holds programs on one device
+        else:
+            init_fn = self.init_fn()
+            lowered = programs_lib.lower(init_fn, "init", (data, seed_keys), timings)
+            found["init"] = programs_lib.compile_async(lowered, "init", timings, pool)
+            abstract, shardings = jax.eval_shape(init_fn, data, seed_keys), None
+            if self.device_count > 1:  # the chunk keeps the state's shardings: the init's
+                shardings = found["init"].result().output_shardings
+                abstract = jax.tree.map(
+                    lambda a, s: jax.ShapeDtypeStruct(
+                        a.shape, a.dtype, sharding=s, weak_type=a.weak_type
+                    ),
+                    abstract,
+                    shardings,
+                )
+        if found.get("chunk") is None:
+            chunk_fn = self.chunk_fn(shardings)
+            lowered = programs_lib.lower(chunk_fn, "chunk", (data, abstract), timings)
+            found["chunk"] = programs_lib.compile_async(lowered, "chunk", timings, pool)
+        if found.get("evaluate") is None:
+            args = (data, abstract, seed_keys, index)
+            lowered = programs_lib.lower(self.chunk_eval_fn(), "evaluate", args, timings)
+            found["evaluate"] = programs_lib.compile_async(lowered, "evaluate", timings, pool)
+        done = {
+            name: program.result() if isinstance(program, concurrent.futures.Future) else program
+            for name, program in found.items()
+        }
+        if state is None:
+            state = done["init"](data, seed_keys)
+        return state, done
 
 
 def policy_checksum(trainer: Trainer, state) -> str:

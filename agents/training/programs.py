@@ -23,6 +23,7 @@ with one warning.
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import contextlib
 import dataclasses
 import hashlib
@@ -32,6 +33,7 @@ import pickle
 import platform
 import site
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -63,49 +65,84 @@ _LOOP_FIELDS = (
     "cache_dir",
 )
 
-# Outcomes of JAX's persistent compilation cache, counted from jax.monitoring's events.
-_CACHE_EVENTS: collections.Counter = collections.Counter()
+# Outcomes of JAX's persistent compilation cache, counted from jax.monitoring's events in
+# the thread that compiles (programs compile side by side, each on a thread of its own).
+_EVENTS = threading.local()
 
 
 def _count_cache_event(event: str, **kwargs) -> None:
     del kwargs
-    if event in ("/jax/compilation_cache/cache_hits", "/jax/compilation_cache/cache_misses"):
-        _CACHE_EVENTS[event.rsplit("/", 1)[1]] += 1
+    counter = getattr(_EVENTS, "counter", None)
+    if counter is not None and event.startswith("/jax/compilation_cache/cache_"):
+        counter[event.rsplit("/", 1)[1]] += 1
 
 
 jax.monitoring.register_event_listener(_count_cache_event)
 
 
-def compile_program(jitted, timings: dict, name: str, *args, store: ProgramStore | None = None):
-    """`jitted` compiled for `args` (ahead of time: the compiled program never retraces),
-    from `store` when it holds it; timings[name] = {lower_s, compile_s, cache: "hit", "miss"
-    or "off" (JAX's cache, or the store's when it holds the program), store: "hit", "miss"
-    or "off"}."""
-    if store is not None and _device(args) is None:
-        store = None
-    key = store.key(name, args) if store is not None else None
+def load(store: ProgramStore | None, name: str, args, timings: dict):
+    """Program `name` for `args` from `store`, or None (not held, or no store); a hit is
+    recorded in timings[name]."""
+    if store is None or _device(args) is None:
+        return None
     t0 = time.perf_counter()
-    compiled = store.load(key, args) if store is not None else None
+    compiled = store.load(store.key(name, args), args)
     if compiled is not None:
         load_s = time.perf_counter() - t0
         timings[name] = {"lower_s": 0.0, "compile_s": load_s, "cache": "hit", "store": "hit"}
-        return compiled
-    before = _CACHE_EVENTS.copy()
+    return compiled
+
+
+def lower(jitted, name: str, args, timings: dict):
+    """`jitted` lowered for `args` (arrays or jax.ShapeDtypeStructs) in this thread;
+    timings[name]["lower_s"]."""
     t0 = time.perf_counter()
     lowered = jitted.lower(*args)
-    t1 = time.perf_counter()
-    compiled = lowered.compile()
-    t2 = time.perf_counter()
-    seen = _CACHE_EVENTS - before
+    timings[name] = {"lower_s": time.perf_counter() - t0}
+    return lowered
+
+
+def _compile(lowered, name: str, timings: dict):
+    _EVENTS.counter = collections.Counter()
+    t0 = time.perf_counter()
+    try:
+        compiled = lowered.compile()
+    finally:
+        seen, _EVENTS.counter = _EVENTS.counter, None
     cache = "hit" if seen["cache_hits"] else "miss" if seen["cache_misses"] else "off"
-    timings[name] = {"lower_s": t1 - t0, "compile_s": t2 - t1, "cache": cache, "store": "off"}
-    if store is not None:
-        timings[name]["store"] = "miss"
-        # Only what XLA compiled here: an executable JAX loaded from its own cache serializes
-        # without some of its functions (jaxlib 0.10.2 on a CPU: "Function ... not found"
-        # when the copy runs), so it is left to a run that compiles it.
-        if cache != "hit":
-            store.save(key, compiled)
+    timings[name].update(compile_s=time.perf_counter() - t0, cache=cache, store="off")
+    return compiled
+
+
+def compile_async(lowered, name: str, timings: dict, pool) -> concurrent.futures.Future:
+    """XLA's compile of `lowered` on a thread of `pool` (it releases the GIL, so programs
+    compile side by side on a multi-core CPU); timings[name] gets compile_s and cache
+    ("hit", "miss" or "off": JAX's persistent cache) when it is done."""
+    return pool.submit(_compile, lowered, name, timings)
+
+
+def keep(store: ProgramStore | None, name: str, args, compiled, timings: dict) -> None:
+    """Put program `name`, just compiled for `args`, into `store` (timings[name]["store"]
+    "miss"); nothing for one loaded from the store or without a store."""
+    if store is None or timings[name].get("store") == "hit" or _device(args) is None:
+        return
+    timings[name]["store"] = "miss"
+    # Only what XLA compiled here: an executable JAX loaded from its own cache serializes
+    # without some of its functions (jaxlib 0.10.2 on a CPU: "Function ... not found" when
+    # the copy runs), so it is left to a run that compiles it.
+    if timings[name]["cache"] != "hit":
+        store.save(store.key(name, args), compiled)
+
+
+def compile_program(jitted, timings: dict, name: str, *args, store: ProgramStore | None = None):
+    """`jitted` for `args` (ahead of time: the compiled program never retraces), from
+    `store` when it holds it, else lowered and compiled here and kept there;
+    timings[name] = {lower_s, compile_s, cache: "hit", "miss" or "off" (JAX's cache, or the
+    store's when it holds the program), store: "hit", "miss" or "off"}."""
+    compiled = load(store, name, args, timings)
+    if compiled is None:
+        compiled = _compile(lower(jitted, name, args, timings), name, timings)
+        keep(store, name, args, compiled, timings)
     return compiled
 
 
