@@ -1,0 +1,85 @@
+"""The docs stay true: every Python block of README.md and docs/*.md runs as written (each
+in a fresh interpreter), every relative link and image resolves, and the table of what
+recompiles is the config dataclasses'."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import seeding
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+TRAINING = ROOT / "docs" / "training.md"
+PAGES = [README, *sorted((ROOT / "docs").glob("*.md"))]
+BLOCKS = [
+    (page.relative_to(ROOT).as_posix(), block)
+    for page in PAGES
+    for block in re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)
+]
+# [text](target) and ![alt](target), the target without a #fragment; code spans left out.
+LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
+
+
+def test_readme_is_short_and_has_examples():
+    assert len(README.read_text().splitlines()) <= 300
+    assert sum(name == "README.md" for name, _ in BLOCKS) >= 3
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_relative_links_and_images_resolve(page):
+    text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)
+    text = re.sub(r"`[^`]*`", "", text)
+    missing = []
+    for target in LINK.findall(text):
+        if re.match(r"[a-z]+:", target) or target.startswith("#"):
+            continue  # a web address or a heading on the same page
+        if not (page.parent / target.split("#")[0]).exists():
+            missing.append(target)
+    assert not missing, f"{page.name}: {missing}"
+
+
+def _shifted(block: str) -> str:
+    """The block with its seeds and keys shifted by RLCART_TEST_SEED (tests/seeding.py)."""
+    block = re.sub(
+        r"jax\.random\.key\((\d+)\)", lambda m: f"jax.random.key({seeding.seed(int(m[1]))})", block
+    )
+    return re.sub(r"\bseed=(\d+)\b", lambda m: f"seed={seeding.seed(int(m[1]))}", block)
+
+
+@pytest.mark.parametrize(
+    "index", range(len(BLOCKS)), ids=[f"{name}-{k}" for k, (name, _) in enumerate(BLOCKS)]
+)
+def test_python_block_runs(index):
+    name, block = BLOCKS[index]
+    result = subprocess.run(
+        [sys.executable, "-c", _shifted(block)], capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0, f"{name}: {result.stderr[-3000:]}"
+
+
+def test_training_page_lists_each_agents_data_and_static_fields():
+    """docs/training.md's table of what recompiles is the config dataclasses' (data_fields)."""
+    import dataclasses
+
+    import agents  # noqa: F401  (registers the built-in agents)
+    from agents.base import get_agent
+    from agents.hparams import data_fields
+
+    rows = dict(
+        (m[1], (m[2], m[3]))
+        for m in re.finditer(
+            r"^\| `(\w+)` \| (`.*?`) \| (`.*?`) \|$",
+            (ROOT / "docs" / "training.md").read_text(),
+            re.M,
+        )
+    )
+    names = lambda cell: re.findall(r"`(\w+)`", cell)
+    for agent in ("apg", "ppo", "shac"):
+        cls = get_agent(agent).config_cls
+        data, static = rows[agent]
+        assert names(data) == list(data_fields(cls)), agent
+        others = [f.name for f in dataclasses.fields(cls) if f.name not in data_fields(cls)]
+        assert names(static) == others, agent
