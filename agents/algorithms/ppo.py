@@ -9,7 +9,6 @@ Unlike PureJaxRL it bootstraps truncated episodes from the value of `info["final
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import math
 from typing import NamedTuple
 
@@ -125,9 +124,9 @@ def ppo_loss(
 def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, total_steps: int) -> Agent:
     """PPO with a Categorical head for discrete tasks and a tanh-squashed Gaussian
     (distrax) for continuous ones."""
-    # distrax loads now, while the run is set up, rather than inside the first trace: the
-    # `agents` package does not import it, so that other agents' runs never pay for it.
-    importlib.import_module("distrax")
+    # distrax loads at the first trace of the policy (agents.networks.action_distribution),
+    # not here: a run whose programs all come from the program store never imports it (it
+    # takes about 1 s, TensorFlow Probability's JAX substrate).
     num_envs, num_actions = venv.num_envs, venv.env.num_actions
     batch_size = check_minibatches(num_envs, "num_steps", config.num_steps, config.num_minibatches)
     num_updates = max(1, math.ceil(total_steps / batch_size))  # as the driver counts them
