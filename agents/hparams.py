@@ -208,3 +208,45 @@ def _cast(hint, value, key):
         name = getattr(hint, "__name__", str(hint))
         kind = f"a finite {name}" if hint in (int, float) else f"a {name}"
         raise ValueError(f"{key}={value!r} is invalid; expected {kind}") from None
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Each field's one-line description: the comment after it in the class's source, or
+    the comment lines just above it."""
+    import inspect
+    import re
+
+    docs, above = {}, []
+    for line in inspect.getsource(cls).splitlines():
+        stripped = line.strip()
+        if stripped.startswith("#"):
+            above.append(stripped.lstrip("# "))
+            continue
+        field = re.match(r"(\w+): [^=]+=.*?(?:#\s*(.*))?$", stripped)
+        if field and field[1] in {f.name for f in dataclasses.fields(cls)}:
+            docs[field[1]] = field[2] or " ".join(above)
+        above = []
+    return docs
+
+
+def key_table(cls: type, prefix: str = "", kind=None, keys=None, shown=None) -> str:
+    """A markdown table of the dataclass config's fields: key (`prefix` + name, or
+    `keys[name]`), default (or `shown[name]`), what it accepts, whether it is data or
+    static (`kind(name)` when given), and its description (`field_docs`)."""
+    hints, docs = typing.get_type_hints(cls), field_docs(cls)
+    kind = kind or (lambda name: "data" if is_data(cls, name) else "static")
+    keys, shown = keys or {}, shown or {}
+    rows = ["| key | default | accepts | kind | what it is |", "|---|---|---|---|---|"]
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        accepts = f.metadata.get(_META)
+        words = accepts.describe(hints[f.name]) if accepts else _type_name(hints[f.name])
+        key = keys.get(f.name, prefix + f.name)
+        value = shown.get(f.name, f"`{default!r}`")
+        cells = (f"`{key}`", value, words, kind(f.name), docs.get(f.name, ""))
+        rows.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
+def _type_name(hint) -> str:
+    return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")

@@ -1,6 +1,6 @@
 """The docs stay true: every Python block of README.md and docs/*.md runs as written (each
-in a fresh interpreter), every relative link and image resolves, and the table of what
-recompiles is the config dataclasses'."""
+in a fresh interpreter), every relative link and image resolves, and docs/training.md's
+tables of every key are the config dataclasses' (agents.training.programs.key_tables)."""
 
 import re
 import subprocess
@@ -60,26 +60,14 @@ def test_python_block_runs(index):
     assert result.returncode == 0, f"{name}: {result.stderr[-3000:]}"
 
 
-def test_training_page_lists_each_agents_data_and_static_fields():
-    """docs/training.md's table of what recompiles is the config dataclasses' (data_fields)."""
-    import dataclasses
-
+def test_training_page_has_every_key_as_the_dataclasses_declare_it():
+    """docs/training.md's key tables are agents.training.programs.key_tables()'s output."""
     import agents  # noqa: F401  (registers the built-in agents)
-    from agents.base import get_agent
-    from agents.hparams import data_fields
+    from agents.training.programs import key_tables
 
-    rows = dict(
-        (m[1], (m[2], m[3]))
-        for m in re.finditer(
-            r"^\| `(\w+)` \| (`.*?`) \| (`.*?`) \|$",
-            (ROOT / "docs" / "training.md").read_text(),
-            re.M,
-        )
+    text = TRAINING.read_text()
+    found = re.search(r"<!-- key tables: .*? -->\n(.*?)<!-- end of key tables -->", text, re.S)
+    assert found, "docs/training.md has no key tables"
+    assert found[1] == key_tables(), (
+        "docs/training.md's key tables are stale: paste agents.training.programs.key_tables()"
     )
-    names = lambda cell: re.findall(r"`(\w+)`", cell)
-    for agent in ("apg", "ppo", "shac"):
-        cls = get_agent(agent).config_cls
-        data, static = rows[agent]
-        assert names(data) == list(data_fields(cls)), agent
-        others = [f.name for f in dataclasses.fields(cls) if f.name not in data_fields(cls)]
-        assert names(static) == others, agent

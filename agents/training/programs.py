@@ -41,7 +41,7 @@ from pathlib import Path
 import jax
 from jax.experimental import serialize_executable
 
-from agents.hparams import data_fields
+from agents.hparams import data_fields, key_table
 from rlcart import native
 from rlcart.folders import private_file_exists, private_folder
 from rlcart.params import STATIC_FIELDS
@@ -166,6 +166,38 @@ def static_config(config, spec, agent_config) -> str:
     }
     cls = spec.config_cls
     return repr((spec.name, f"{cls.__module__}.{cls.__qualname__}", blanked, agent))
+
+
+# train.py's key for each TrainConfig field that the env and sweep groups fill.
+_KEYS = {
+    "env": "env",
+    "env_overrides": "env.overrides.<field>",
+    "randomize": "env.randomize.<field>",
+    "sweep": "sweep.agent.<field>",
+}
+_KINDS = {
+    "seed": "data (the programs' keys)",
+    "env_overrides": "data (a float leaf); static (integrator, substeps, max_steps)",
+    "randomize": "data (the ranges); static (which fields)",
+    "sweep": "data (the values); static (which fields, how many values)",
+}
+
+
+def key_tables() -> str:
+    """docs/training.md's tables of every key train.py takes: the run's (TrainConfig) and
+    each built-in agent's, with defaults, what each accepts, and whether it enters the
+    programs as data, shapes them (static) or steers only the host's loop."""
+    from agents.base import get_agent
+    from agents.training.config import TrainConfig
+
+    def run_kind(name: str) -> str:
+        return _KINDS.get(name, "host only" if name in _LOOP_FIELDS else "static")
+
+    shown = {"cache_dir": "`$XDG_CACHE_HOME/rlcart/jax` (`~/.cache/rlcart/jax`)"}
+    parts = ["### The run\n", key_table(TrainConfig, kind=run_kind, keys=_KEYS, shown=shown)]
+    for name in ("apg", "ppo", "shac"):
+        parts += [f"\n### `agent={name}`\n", key_table(get_agent(name).config_cls, "agent.")]
+    return "\n".join(parts)
 
 
 def _source_digest() -> str:
