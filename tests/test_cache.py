@@ -18,8 +18,8 @@ import seeding
 from agents.hparams import data_fields
 from agents.training.cli import compose_config
 from agents.training.config import TrainConfig, default_cache_dir, parse_config
-from agents.training.driver import Trainer
 from agents.training.programs import ProgramStore, static_config
+from agents.training.trainer import Trainer
 
 BASE = (
     "agent=apg",

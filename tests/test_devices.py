@@ -89,7 +89,8 @@ TRAIN_SCRIPT = seeding.PRELUDE + textwrap.dedent(
     from agents.training import checkpoint
     from agents.training.cli import compose_config
     from agents.training.config import parse_config
-    from agents.training.driver import Trainer, run
+    from agents.training.driver import run
+    from agents.training.trainer import Trainer
     assert jax.device_count() == 4
 
     def cfg(*overrides):

@@ -13,7 +13,7 @@ from test_training import _cfg
 
 from agents.networks import MLP
 from agents.training.config import parse_config
-from agents.training.driver import Trainer
+from agents.training.trainer import Trainer
 from rlcart.linalg import unbatched
 
 

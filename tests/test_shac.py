@@ -25,7 +25,8 @@ from agents.algorithms.shac import (
 from agents.training import checkpoint
 from agents.training.cli import compose_config
 from agents.training.config import parse_config
-from agents.training.driver import Trainer, run
+from agents.training.driver import run
+from agents.training.trainer import Trainer
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 

@@ -15,8 +15,9 @@ from agents.base import get_agent
 from agents.training import checkpoint
 from agents.training.cli import compose_config
 from agents.training.config import parse_config
-from agents.training.driver import Trainer, run
+from agents.training.driver import run
 from agents.training.saved_run import evaluate_run
+from agents.training.trainer import Trainer
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 

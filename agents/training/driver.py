@@ -1,405 +1,39 @@
-"""The training driver: jitted chunks of updates, evaluation, tracking and checkpoints.
+"""The training loop: `train` runs a `Trainer`'s compiled chunks (agents.training.trainer),
+and between them writes TensorBoard scalars, evaluates (agents.training.records),
+checkpoints and shows progress; `run` is what train.py calls.
 
 `log_every` updates are fused into one jitted `lax.scan` chunk, compiled ahead of time
-once; `num_seeds` independent seeds run in one jit with `jax.vmap`. Between chunks the
-host writes TensorBoard scalars, evaluates, checkpoints and shows progress; each of those
-jobs is one function or class below, and `train` is the loop that calls them. Nothing here
-depends on which agent is trained.
+once; `num_seeds` independent seeds run in one jit with `jax.vmap`. Nothing here depends
+on which agent is trained.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
 import contextlib
-import dataclasses
-import functools
-import hashlib
 import json
 import math
-import os
-import signal
-import threading
 import time
-import uuid
 from pathlib import Path
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
-from jax.sharding import NamedSharding, PartitionSpec
 from tqdm import tqdm
 
-import rlcart
 from agents.base import AgentSpec, get_agent, registered_agents
-from agents.hparams import data_fields, defaults, require
-from agents.training import checkpoint, evaluation, rundir
-from agents.training import programs as programs_lib
+from agents.hparams import defaults, require
+from agents.training import checkpoint, rundir
 from agents.training.config import (
     TrainConfig,
-    check_devices,
     parse_config,
     use_compilation_cache,
 )
-from agents.training.programs import ProgramStore, compile_program, static_config
+from agents.training.progress import Progress, process_age
+from agents.training.records import Evaluations
+from agents.training.signals import Signals
 from agents.training.tracking import Tracker
+from agents.training.trainer import Trainer, policy_checksum
 from agents.training.watchdog import Watchdog
-
-
-def _first_seed(tree):
-    return jax.tree.map(lambda x: x[0], tree)
-
-
-class Trainer:
-    """Builds the agent and its compiled functions for one configuration.
-
-    Every compiled function works on a leading axis of `num_members` training members: each
-    combination of the swept values (config.sweep) times each of the `num_seeds` seeds, the
-    seed varying fastest. Member m trains combination m // num_seeds with seed
-    `seed + m % num_seeds`; without a sweep the members are the seeds."""
-
-    def __init__(self, config: TrainConfig, spec: AgentSpec, agent_config):
-        self.config = config
-        env, self.env_params = rlcart.make(config.env, **dict(config.env_overrides))
-        self.task = env.task
-        for metric, _ in self.task.solved:
-            require(
-                metric in evaluation.EVAL_METRICS,
-                f"task {self.task.name!r}: solved metric",
-                metric,
-                f"one of {', '.join(evaluation.EVAL_METRICS)}",
-            )
-        self.device_count = check_devices(config)
-        # The env batch is split across the devices (rlcart.VecEnv's shard_map); parameters
-        # and optimiser state stay replicated: they are small, and every device needs all
-        # of them for its envs' forward and backward passes. XLA reduces the gradients and
-        # metrics (means over envs) across devices inside the jitted update.
-        self.venv = rlcart.VecEnv(env, config.num_envs, config.devices)
-        self.eval_venv = rlcart.VecEnv(env, config.eval_envs, config.devices)
-        # Domain randomisation: each training env keeps its own physics, drawn once from the
-        # ranges (checked here, on the host); evaluation uses the nominal parameters.
-        self.train_params = self.env_params
-        if config.randomize:
-            key = jax.random.key(config.seed + 0x0D0)
-            self.train_params = rlcart.randomize(
-                key, self.env_params, dict(config.randomize), config.num_envs
-            )
-        self.spec = spec
-        self.combinations = config.combinations()
-        # (combination, seed) of each member, the seed varying fastest.
-        self.members = [
-            (combination, config.seed + k)
-            for combination in self.combinations
-            for k in range(config.num_seeds)
-        ]
-        self.num_members = len(self.members)
-        self.agent_config = dataclasses.replace(agent_config, **self.combinations[0])
-        self.swept = tuple(name for name, _ in config.sweep)
-        self.data = self._data()
-        # The factory (and its config checks) runs before anything is compiled. With a
-        # sweep, this is member 0's agent: its steps_per_update, act and policy_params
-        # (which no float field changes) serve every member. Inside the programs the agent
-        # is built again from `data`.
-        self.agent = self._build(self.agent_config, self.train_params)
-        self.steps_per_update = self.agent.steps_per_update
-        self.num_updates = max(1, math.ceil(config.total_steps / self.steps_per_update))
-        self.num_chunks = math.ceil(self.num_updates / config.log_every)
-
-    def member_dirs(self, run_dir: Path) -> list[Path]:
-        """Each member's TensorBoard folder: tensorboard/ (one seed) or tensorboard/seed_k/;
-        with a sweep, the same under sweep/<combination>/ (a run directory of its own for
-        plot.py, beside its summary.json)."""
-        seeds = self.config.num_seeds
-
-        def seed_dirs(base: Path) -> list[Path]:
-            return [base] if seeds == 1 else [base / f"seed_{k}" for k in range(seeds)]
-
-        if not self.config.sweep:
-            return seed_dirs(Path(run_dir) / "tensorboard")
-        return [
-            folder
-            for combination in self.combinations
-            for folder in seed_dirs(self.combination_dir(run_dir, combination) / "tensorboard")
-        ]
-
-    def combination_dir(self, run_dir: Path, combination: dict[str, float]) -> Path:
-        return Path(run_dir) / "sweep" / self.combination_name(combination)
-
-    def _data(self) -> dict:
-        """The run's numbers that enter every program as runtime values, not constants, so
-        that a run changing only them compiles nothing new: {"agent": the agent config's
-        data fields (agents.hparams.data_fields; a swept one [num_members], the others
-        scalars), "env": the nominal EnvParams (evaluation), "train": the training envs'
-        (per env when randomised)}. The seeds enter as the programs' keys. With several
-        devices, each is replicated on every device of the env mesh."""
-        values = {}
-        for name in data_fields(self.spec.config_cls):
-            if name in self.swept and self.num_members > 1:
-                values[name] = jnp.asarray([combination[name] for combination, _ in self.members])
-            else:
-                values[name] = jnp.asarray(getattr(self.agent_config, name))
-        env, train = (jax.tree.map(jnp.asarray, p) for p in (self.env_params, self.train_params))
-        data = {"agent": values, "env": env, "train": train}
-        if self.device_count > 1:
-            replicated = NamedSharding(rlcart.vec.env_mesh(self.device_count), PartitionSpec())
-            data = jax.device_put(data, replicated)
-        return data
-
-    def _build(self, agent_config, train_params):
-        return self.spec.factory(agent_config, self.venv, train_params, self.config.total_steps)
-
-    def _agent(self, values: dict, data: dict):
-        """The agent of a config whose data fields take `values` (runtime values inside a
-        program), training on data["train"]."""
-        return self._build(dataclasses.replace(self.agent_config, **values), data["train"])
-
-    def seed_keys(self):
-        return jax.vmap(jax.random.key)(jnp.asarray([seed for _, seed in self.members]))
-
-    @staticmethod
-    def combination_name(combination: dict[str, float]) -> str:
-        """'learning_rate=0.003,lr_decay=0.99': a combination's folder and run name."""
-        return ",".join(f"{name}={value:g}" for name, value in combination.items())
-
-    def _per_seed(self, fn):
-        """fn(agent, data, *args) over one member -> (data, *args) over a leading
-        [num_members] axis of args (vmap if > 1), each member's agent built from its own
-        data values (a sweep's vary)."""
-
-        def member(values, data, *args):
-            return fn(self._agent(values, data), data, *args)
-
-        if self.num_members == 1:
-            return lambda data, *args: jax.tree.map(
-                lambda x: x[None], member(data["agent"], data, *_first_seed(args))
-            )
-        axes = {name: 0 if name in self.swept else None for name in self.data["agent"]}
-
-        def batched(data, *args):
-            in_axes = (axes, None) + (0,) * len(args)
-            return jax.vmap(member, in_axes=in_axes)(data["agent"], data, *args)
-
-        return batched
-
-    def _member0(self, data: dict):
-        """Member 0's agent inside a program (diagnostics and videos follow seed 0)."""
-        values = {k: v[0] if k in self.swept and v.ndim else v for k, v in data["agent"].items()}
-        return self._agent(values, data)
-
-    def init_fn(self):
-        """jitted (data, seed_keys [num_members]) -> the initial state."""
-        return jax.jit(self._per_seed(lambda agent, data, key: agent.init(key)))
-
-    def chunk_fn(self, shardings=None):
-        """jitted (data, state) -> (state, metrics) over `log_every` updates; with `shardings`
-        (the initial state's), the state keeps them from chunk to chunk (the env batch split
-        across devices, the rest replicated)."""
-
-        def chunk(agent, data, state):
-            del data
-            return jax.lax.scan(
-                lambda s, _: agent.update(s), state, None, length=self.config.log_every
-            )
-
-        if shardings is None:
-            return jax.jit(self._per_seed(chunk))
-        data_shardings = jax.tree.map(lambda leaf: leaf.sharding, self.data)
-        return jax.jit(
-            self._per_seed(chunk),
-            in_shardings=(data_shardings, shardings),
-            out_shardings=(shardings, None),
-        )
-
-    def _evaluate(self, agent, data, state, key):
-        params = agent.policy_params(state)
-        return evaluation.evaluate(self.eval_venv, data["env"], agent.act, params, key)
-
-    def eval_fn(self):
-        """jitted (data, state, keys [num_members]) -> {metric: [num_members]}
-        (evaluation.evaluate)."""
-        return jax.jit(self._per_seed(self._evaluate))
-
-    def chunk_eval_fn(self):
-        """jitted (data, state, seed_keys [num_members], chunk) -> {metric: [num_members]}: the
-        evaluation after `chunk`, each member's key derived from its own seed inside the
-        program (so a seed evaluates the same alone or among others)."""
-
-        def run(agent, data, state, seed_key, chunk):
-            key = jax.random.fold_in(jax.random.fold_in(seed_key, 0xE7A1), chunk)
-            return self._evaluate(agent, data, state, key)
-
-        per_seed = self._per_seed(run)
-        return jax.jit(
-            lambda data, state, seed_keys, chunk: per_seed(
-                data, state, seed_keys, jnp.full(seed_keys.shape, chunk)
-            )
-        )
-
-    def diagnostics_fn(self):
-        """jitted (data, state, seed_keys, chunk) -> {tag: value} gradient diagnostics of
-        seed 0's policy after `chunk`."""
-
-        def run(data, state, seed_keys, chunk):
-            key = jax.random.fold_in(seed_keys[0], chunk)
-            agent = self._member0(data)
-            return evaluation.diagnostics(
-                self.eval_venv,
-                data["env"],
-                agent.act,
-                _first_seed(agent.policy_params(state)),
-                key,
-                self.config.diagnose_horizons,
-            )
-
-        return jax.jit(run)
-
-    def record_fn(self):
-        """jitted (data, policy_params, key) -> (states [T + 1], forces [T], length) of one
-        deterministic episode of seed 0's policy (evaluation.record_episode)."""
-
-        def run(data, policy_params, key):
-            act = self._member0(data).act
-            return evaluation.record_episode(self.venv.env, data["env"], act, policy_params, key)
-
-        return jax.jit(run)
-
-    def open_store(self) -> ProgramStore | None:
-        """The program store of config.cache_dir for this run's static config (None: off)."""
-        static = static_config(self.config, self.spec, self.agent_config)
-        return ProgramStore.open(self.config.cache_dir, self.spec, static)
-
-    def compile(self, seed_keys, timings: dict, store: ProgramStore | None = None):
-        """(initial state, chunk, evaluate), compiled ahead of time for the state's shapes and
-        shardings (the env batch split across devices), or loaded from `store`; they cannot
-        recompile. The three are lowered here, one after the other, and compiled side by
-        side on threads (XLA's compile of one program keeps one core busy). Each program's
-        lowering and compile times and cache outcomes go into `timings`."""
-        data, index = self.data, jnp.int32(0)
-        try:
-            with concurrent.futures.ThreadPoolExecutor(3, "xla-compile") as pool:
-                state, built = self._programs(data, seed_keys, index, timings, store, pool)
-        except jax.errors.ConcretizationTypeError as err:
-            name = self.spec.config_cls.__name__
-            raise ValueError(
-                f"agent {self.spec.name!r} reads one of its data fields "
-                f"({', '.join(data_fields(self.spec.config_cls))}) in Python to decide what to "
-                f"build, which a runtime value cannot answer: declare that field "
-                f"hp(..., static=True) in {name} (agents.hparams)"
-            ) from err
-        for name, args in (
-            ("init", (data, seed_keys)),
-            ("chunk", (data, state)),
-            ("evaluate", (data, state, seed_keys, index)),
-        ):
-            programs_lib.keep(store, name, args, built[name], timings)
-        chunk, evaluate = built["chunk"], built["evaluate"]
-        return state, functools.partial(chunk, data), functools.partial(evaluate, data)
-
-    def _programs(self, data, seed_keys, index, timings, store, pool):
-        """(initial state, {name: compiled}): each program from `store`, or lowered here and
-        compiled on `pool`, the chunk and the evaluation lowered for the state's shapes
-        (jax.eval_shape) while the init compiles."""
-        found = {"init": programs_lib.load(store, "init", (data, seed_keys), timings)}
-        state = None
-        if found["init"] is not None:
-            state = found["init"](data, seed_keys)
-            found["chunk"] = programs_lib.load(store, "chunk", (data, state), timings)
-            args = (data, state, seed_keys, index)
-            found["evaluate"] = programs_lib.load(store, "evaluate", args, timings)
-            if None not in found.values():
-                return state, found
-            abstract, shardings = state, None  # the store holds programs on one device
-        else:
-            init_fn = self.init_fn()
-            lowered = programs_lib.lower(init_fn, "init", (data, seed_keys), timings)
-            found["init"] = programs_lib.compile_async(lowered, "init", timings, pool)
-            abstract, shardings = jax.eval_shape(init_fn, data, seed_keys), None
-            if self.device_count > 1:  # the chunk keeps the state's shardings: the init's
-                shardings = found["init"].result().output_shardings
-                abstract = jax.tree.map(
-                    lambda a, s: jax.ShapeDtypeStruct(
-                        a.shape, a.dtype, sharding=s, weak_type=a.weak_type
-                    ),
-                    abstract,
-                    shardings,
-                )
-        if found.get("chunk") is None:
-            chunk_fn = self.chunk_fn(shardings)
-            lowered = programs_lib.lower(chunk_fn, "chunk", (data, abstract), timings)
-            found["chunk"] = programs_lib.compile_async(lowered, "chunk", timings, pool)
-        if found.get("evaluate") is None:
-            args = (data, abstract, seed_keys, index)
-            lowered = programs_lib.lower(self.chunk_eval_fn(), "evaluate", args, timings)
-            found["evaluate"] = programs_lib.compile_async(lowered, "evaluate", timings, pool)
-        done = {
-            name: program.result() if isinstance(program, concurrent.futures.Future) else program
-            for name, program in found.items()
-        }
-        if state is None:
-            state = done["init"](data, seed_keys)
-        return state, done
-
-
-def policy_checksum(trainer: Trainer, state) -> str:
-    """sha256 of every seed's policy parameters: equal across processes of one run."""
-    digest = hashlib.sha256()
-    for leaf in jax.tree.leaves(jax.device_get(trainer.agent.policy_params(state))):
-        digest.update(np.ascontiguousarray(leaf).tobytes())
-    return digest.hexdigest()
-
-
-def process_age() -> float | None:
-    """Seconds since this process started (Linux's /proc/self/stat against the boot-time
-    clock, 10 ms resolution), or None where neither is available."""
-    try:
-        with open("/proc/self/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()  # after the command name
-        start_ticks = int(fields[19])  # the 22nd field: start time in clock ticks after boot
-        return time.clock_gettime(time.CLOCK_BOOTTIME) - start_ticks / os.sysconf("SC_CLK_TCK")
-    except (OSError, ValueError, IndexError, AttributeError):
-        return None
-
-
-@dataclasses.dataclass
-class Progress:
-    """What the host loop knows about the run so far."""
-
-    start: float  # perf_counter() at the start of this process's run
-    startup_s: float | None = None  # seconds from the process's start to `start`
-    first_chunk: int = 0  # the chunk this process starts at (after a resume: the next one)
-    env_steps: int = 0  # env steps per seed done so far
-    elapsed_before: float = 0.0  # wall-clock seconds of the runs this one resumes
-    last_chunk: int = -1
-    train_s: float = 0.0  # seconds inside the chunks, in this process
-    eval_s: float = 0.0  # seconds in evaluations (with diagnostics and videos), in this process
-    evaluations: int = 0
-    solved_at: dict | None = None  # when every member first met the task's bar
-    solved_combinations: list | None = None  # a sweep's: when each combination's seeds did
-    final_eval: dict | None = None
-    run_id: str = dataclasses.field(default_factory=lambda: uuid.uuid4().hex)
-    skipped_updates: int | None = None  # updates skipped for non-finite gradients (if counted)
-    checkpoint: str | None = None  # the last checkpoint this process wrote
-
-    def elapsed(self) -> float:
-        return time.perf_counter() - self.start + self.elapsed_before
-
-    def since_process_start(self) -> float | None:
-        """Seconds since this process started (imports and compiles included)."""
-        if self.startup_s is None:
-            return None
-        return self.startup_s + time.perf_counter() - self.start
-
-    def meta(self) -> dict:
-        """What a checkpoint records besides the state: where the run is, since when it was
-        solved, and which run it is (a resume continues the same run)."""
-        return {
-            "run_id": self.run_id,
-            "chunk": self.last_chunk,
-            "env_steps": self.env_steps,
-            "elapsed_s": self.elapsed(),
-            "solved": self.solved_at,
-            "solved_combinations": self.solved_combinations,
-        }
 
 
 def _restore(config: TrainConfig, ckpt_dir: Path, state, progress: Progress):
@@ -418,96 +52,6 @@ def _restore(config: TrainConfig, ckpt_dir: Path, state, progress: Progress):
     progress.solved_combinations = meta.get("solved_combinations")
     progress.run_id = meta.get("run_id") or progress.run_id
     return state
-
-
-class _Evaluations:
-    """After every `eval_every` chunks: the evaluation (TensorBoard eval/), the solved check,
-    and when asked a rollout video and gradient diagnostics."""
-
-    def __init__(
-        self, trainer: Trainer, evaluate, run_dir: Path, seed_keys, state, programs, store=None
-    ):
-        """Compiles (or loads from `store`) the diagnostics and video programs that
-        `trainer.config` asks for."""
-        self.trainer, self.evaluate, self.tracker = trainer, evaluate, None
-        self.run_dir, self.seed_keys = run_dir, seed_keys
-        config, key = trainer.config, seed_keys[0]
-        self.diagnose = self.record = self.video = None
-        data = trainer.data
-        if config.diagnose_horizons:
-            args = (data, state, seed_keys, jnp.int32(0))
-            compiled = compile_program(
-                trainer.diagnostics_fn(), programs, "diagnostics", *args, store=store
-            )
-            self.diagnose = functools.partial(compiled, data)
-        if config.video_every:
-            # Imported here, not at the top: rendering loads PIL, which only videos need.
-            from agents.training import video
-
-            self.video = video
-            policy = _first_seed(trainer.agent.policy_params(state))
-            args = (data, policy, key)
-            compiled = compile_program(
-                trainer.record_fn(), programs, "record_episode", *args, store=store
-            )
-            self.record = functools.partial(compiled, data)
-
-    def __call__(self, state, chunk: int, progress: Progress) -> None:
-        start = time.perf_counter()
-        self._evaluate(state, chunk, progress)
-        progress.eval_s += time.perf_counter() - start
-
-    def _evaluate(self, state, chunk: int, progress: Progress) -> None:
-        config, step = self.trainer.config, progress.env_steps
-        result = jax.device_get(self.evaluate(state, self.seed_keys, jnp.int32(chunk)))
-        self.tracker.scalars({k: v[:, None] for k, v in result.items()}, np.array([step]), "eval/")
-        progress.final_eval = result
-        progress.evaluations += 1
-        if config.video_every and progress.evaluations % config.video_every == 0:
-            self._log_rollout(state, step)
-        if self.diagnose is not None:
-            found = self.diagnose(state, self.seed_keys, jnp.int32(chunk))
-            for name, value in jax.device_get(found).items():
-                self.tracker.scalar_once(f"diagnostics/{name}", value, step)
-        solved = self.trainer.task.solved
-        if not solved:
-            return
-        # [combinations, seeds]: a combination is solved when all its seeds meet the bar.
-        seeds = config.num_seeds
-        met = np.ones((len(self.trainer.combinations), seeds), bool)
-        for metric, threshold in solved:
-            met &= np.asarray(result[metric]).reshape(-1, seeds) >= threshold
-        when = {
-            "wall_s": progress.elapsed(),
-            "process_s": progress.since_process_start(),
-            "env_steps": step,
-            "chunk": chunk,
-        }
-        if config.sweep:
-            found = progress.solved_combinations or [None] * len(met)
-            progress.solved_combinations = [
-                old if old is not None or not row.all() else when
-                for old, row in zip(found, met, strict=True)
-            ]
-        if progress.solved_at is None and met.all():
-            progress.solved_at = when
-
-    def final(self, state, chunk: int) -> dict:
-        """The evaluation of a run resumed after its last chunk (nothing left to train): the
-        one its last chunk had."""
-        return jax.device_get(self.evaluate(state, self.seed_keys, jnp.int32(chunk)))
-
-    def _log_rollout(self, state, step: int) -> None:
-        """Seed 0's deterministic episode: a 2 x 3 grid of full-size frames in TensorBoard
-        (eval/rollout) and a GIF in run_dir/videos/."""
-        policy = _first_seed(self.trainer.agent.policy_params(state))
-        states, forces, length = self.record(policy, jax.random.fold_in(self.seed_keys[0], step))
-        if not self.tracker.writers:  # not process 0: it recorded (a jitted call spans processes)
-            return
-        params = self.trainer.env_params
-        frames = self.video.episode_frames(params, states, forces, length)
-        self.tracker.image("eval/rollout", self.video.image_grid(frames), step)
-        self.video.write_video(frames, self.run_dir / "videos" / f"step_{step:012d}.gif", params)
 
 
 def _train_chunk(chunk, state, c: int, trainer: Trainer, progress: Progress, tracker, bar, watch):
@@ -566,30 +110,6 @@ def _summary(trainer: Trainer, spec: AgentSpec, progress: Progress, compile_s, s
     }
 
 
-class _Signals:
-    """SIGINT and SIGTERM while training: the first asks the loop to stop after the current
-    chunk (which then checkpoints and writes the summary); a second stops at once."""
-
-    def __init__(self):
-        self.received: signal.Signals | None = None
-        self._previous = {}
-
-    def __enter__(self) -> _Signals:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def _handle(self, signum, frame) -> None:
-        if self.received is not None:
-            raise KeyboardInterrupt
-        self.received = signal.Signals(signum)
-
-    def __exit__(self, *exc) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-
-
 def train(
     config: TrainConfig, spec: AgentSpec, agent_config, run_dir: Path, hparams: dict | None = None
 ) -> dict:
@@ -612,7 +132,7 @@ def train(
     watch_log = Path(run_dir) / "watchdog.log" if lead else None
     with (
         rundir.Lock(run_dir) if lead else contextlib.nullcontext(),
-        _Signals() as signals,
+        Signals() as signals,
         Watchdog(config.stall_warning_s, watch_log) as watch,
     ):
         rundir.claim(config, run_dir)
@@ -647,7 +167,7 @@ def _train(
     agent_config,
     run_dir: Path,
     hparams: dict | None,
-    signals: _Signals,
+    signals: Signals,
     watch: Watchdog,
 ) -> dict:
     progress = Progress(start=time.perf_counter(), startup_s=process_age())
@@ -659,7 +179,7 @@ def _train(
     with watch.waiting("compiling the programs and running the init (JAX's compile)"):
         store = trainer.open_store()
         state, chunk, evaluate = trainer.compile(seed_keys, programs, store)
-        evaluations = _Evaluations(trainer, evaluate, run_dir, seed_keys, state, programs, store)
+        evaluations = Evaluations(trainer, evaluate, run_dir, seed_keys, state, programs, store)
     compile_s = time.perf_counter() - compile_start
     ckpt_dir = run_dir / "checkpoints"
     state = _restore(config, ckpt_dir, state, progress)

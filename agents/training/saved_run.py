@@ -14,8 +14,8 @@ import numpy as np
 from agents.hparams import from_dict, hp, require
 from agents.training import checkpoint, rundir
 from agents.training.config import default_cache_dir, parse_config, use_compilation_cache
-from agents.training.driver import Trainer
 from agents.training.evaluation import balance_cost, lqr_act
+from agents.training.trainer import Trainer
 from agents.training.video import VIDEO_FORMATS, episode_frames, write_video
 from rlcart.adapters.mujoco import TARGETS, TASK
 
