@@ -27,7 +27,8 @@ from machine_info import machine, write_report
 from agents.training.plotting import load_curve
 
 ROOT = Path(__file__).resolve().parents[1]
-REFERENCE = -450.0  # energy pumping + LQR on swing-up's starts (REFERENCES.md)
+# Energy pumping (Astrom & Furuta, Automatica 2000) with an LQR catch, on swing-up's starts.
+REFERENCE = -450.0
 
 START = {
     "num_envs": 64,

@@ -115,8 +115,8 @@ if args.swingup:  # 4. MPC on swingup: 75-step (1.25 s) plans, 30 Adam steps per
 
     total, up = episode(vstate.env)
     print(
-        f"swing-up MPC: mean return {float(total.mean()):.0f} (REFERENCES.md: energy pumping "
-        f"+ LQR about -450, doing nothing about -1950); up for the last 40 steps in "
+        f"swing-up MPC: mean return {float(total.mean()):.0f} (energy pumping, Astrom & Furuta "
+        f"2000, + LQR about -450, doing nothing about -1950); up for the last 40 steps in "
         f"{float(up.mean()):.0%} of {swing_envs} starts"
     )
     results.update(swingup_return=float(total.mean()), swingup_up=float(up.mean()))

@@ -210,7 +210,8 @@ SWINGUP = register(
         sample_start=_swingup_start,
         obs_high=_swingup_high,
         success=_swingup_success,
-        # The energy-pumping + LQR reference scores about -450 (REFERENCES.md).
+        # The reference: energy pumping (Astrom & Furuta, Automatica 2000) with an LQR catch
+        # scores about -450 on these starts (a NumPy re-implementation); doing nothing -1950.
         solved=(("success", 0.95), ("return_mean", -450.0)),
     )
 )

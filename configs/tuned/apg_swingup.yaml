@@ -1,7 +1,8 @@
 # @package _global_
 # APG on swingup: 1,024 envs, 50-step windows, the step size x0.995 per update; the run ends
 # at the first evaluation that meets the bar (success >= 0.95, return >= -450; the
-# energy-pumping + LQR reference scores about -450, REFERENCES.md), within 20 M env steps.
+# energy pumping of Astrom & Furuta (Automatica 2000) with an LQR catch scores about -450),
+# within 20 M env steps.
 # Tuned on seeds 200-219 (bench/seeds.py reports seeds 0-9 and 1000-1009): 20 of 20
 # solved, between 4.1 M and 12.8 M env steps. With 100-step windows and a constant step
 # size, 2 of the first 8 seeds (202, 205) set the pole spinning within the first 1 M env
