@@ -190,6 +190,7 @@ def _train(
     # are purged, so that no step appears twice.
     purge = progress.env_steps + 1 if progress.first_chunk > 0 else None
     tracker = Tracker(trainer.member_dirs(run_dir), enabled=lead, purge_step=purge)
+    tracker.scalar_once("perf/compile_s", compile_s, progress.env_steps)
     evaluations.tracker = tracker
     bar = tqdm(
         total=trainer.num_updates * trainer.steps_per_update,
@@ -199,11 +200,8 @@ def _train(
         disable=not (config.progress and lead),
         dynamic_ncols=True,
     )
-    start_step = progress.env_steps
     for c in range(progress.first_chunk, trainer.num_chunks):
         state = _train_chunk(chunk, state, c, trainer, progress, tracker, bar, watch)
-        if c == progress.first_chunk:  # after it, so that tensorboardX's import overlapped it
-            tracker.scalar_once("perf/compile_s", compile_s, start_step)
         is_last = c == trainer.num_chunks - 1
         if (c + 1) % config.eval_every == 0 or is_last:
             with watch.waiting(f"the evaluation after chunk {c}"):

@@ -3,8 +3,8 @@ member (a seed, or a sweep's combination and seed).
 
 tensorboardX takes 0.3-0.7 s to import where google-cloud-storage is installed (as flax's
 orbax brings it), which it imports for gs:// logs. So it is imported on a thread from the
-moment this module is, and the writers are made at the first write: a run's imports, its
-compiles and its first chunk (XLA computes without the GIL) go on meanwhile.
+moment this module is, while the run's other imports, its set-up and its compiles go on;
+a Tracker waits for it.
 """
 
 from __future__ import annotations
@@ -20,7 +20,10 @@ def _import_tensorboardx() -> None:
     importlib.import_module("tensorboardX")
 
 
-_IMPORTING = threading.Thread(target=_import_tensorboardx, name="import-tensorboardX", daemon=True)
+# Not a daemon: a process that ends early (a refused run directory, a bad key) waits for the
+# import at exit instead of killing the thread inside a C extension's import (glibc aborts:
+# "FATAL: exception not rethrown", status -6).
+_IMPORTING = threading.Thread(target=_import_tensorboardx, name="import-tensorboardX")
 _IMPORTING.start()
 
 
@@ -37,20 +40,10 @@ class Tracker:
     def __init__(self, dirs: list[Path], enabled: bool = True, purge_step: int | None = None):
         """`dirs`: each member's event folder. `purge_step`: TensorBoard drops the events at
         and after it already in the log (a resumed run's, logged after its checkpoint by
-        the process that was stopped). The writers (and their folders) are made at the
-        first write."""
+        the process that was stopped)."""
         self._dirs = list(dirs) if enabled else []
-        self._purge_step = purge_step
-        self._writers = None
-
-    @property
-    def writers(self) -> list:
-        if self._writers is None and not self._dirs:
-            self._writers = []
-        if self._writers is None:
-            writer = _tensorboardx().SummaryWriter
-            self._writers = [writer(str(d), purge_step=self._purge_step) for d in self._dirs]
-        return self._writers
+        writer = _tensorboardx().SummaryWriter if self._dirs else None
+        self.writers = [writer(str(d), purge_step=purge_step) for d in self._dirs]
 
     def scalars(self, metrics: dict[str, np.ndarray], steps: np.ndarray, prefix: str = ""):
         """metrics: name -> [members, len(steps)] values, written at `steps`."""
