@@ -62,13 +62,16 @@ def _compiler() -> str | None:
     return os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++")
 
 
-def _cpu_tag() -> str:
-    """The CPU (-march=native builds are per CPU): /proc/cpuinfo's model name and flags."""
+def cpu_tag() -> str:
+    """The CPU that code compiled for this host (-march=native, XLA's) depends on: the
+    model name and instruction-set flags of /proc/cpuinfo (x86), or the CPU part and
+    features (Arm), each distinct line once, in the file's order."""
     try:
         lines = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
         lines = []
-    tag = [line for line in lines if line.startswith(("model name", "flags"))][:2]
+    wanted = ("model name", "flags", "CPU part", "Features")
+    tag = dict.fromkeys(line for line in lines if line.split(":")[0].strip() in wanted)
     return "\n".join(tag) or platform.processor() or platform.machine()
 
 
@@ -76,7 +79,7 @@ def _library_name(compiler: str) -> str:
     """The library's file name, keyed by the source, jaxlib, the compiler, its flags and
     the CPU."""
     parts = [SOURCE.read_bytes(), jaxlib.__version__.encode(), compiler.encode()]
-    parts += [_cpu_tag().encode(), *(f.encode() for f in _FLAGS)]
+    parts += [cpu_tag().encode(), *(f.encode() for f in _FLAGS)]
     digest = hashlib.sha256(b"\0".join(parts)).hexdigest()[:16]
     return f"cartpole_step-{digest}.so"
 

@@ -1,6 +1,6 @@
 """The docs stay true: every Python block of README.md and docs/*.md runs as written (each
 in a fresh interpreter), every relative link and image resolves, and docs/training.md's
-tables of every key are the config dataclasses' (agents.training.programs.key_tables)."""
+tables of every key are the config dataclasses' (agents.training.config.key_tables)."""
 
 import re
 import subprocess
@@ -61,13 +61,13 @@ def test_python_block_runs(index):
 
 
 def test_training_page_has_every_key_as_the_dataclasses_declare_it():
-    """docs/training.md's key tables are agents.training.programs.key_tables()'s output."""
+    """docs/training.md's key tables are agents.training.config.key_tables()'s output."""
     import agents  # noqa: F401  (registers the built-in agents)
-    from agents.training.programs import key_tables
+    from agents.training.config import key_tables
 
     text = TRAINING.read_text()
     found = re.search(r"<!-- key tables: .*? -->\n(.*?)<!-- end of key tables -->", text, re.S)
     assert found, "docs/training.md has no key tables"
     assert found[1] == key_tables(), (
-        "docs/training.md's key tables are stale: paste agents.training.programs.key_tables()"
+        "docs/training.md's key tables are stale: paste agents.training.config.key_tables()"
     )

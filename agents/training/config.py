@@ -19,13 +19,25 @@ from jax.experimental.compilation_cache import compilation_cache
 
 import rlcart
 from agents.base import AgentSpec, get_agent
-from agents.hparams import data_fields, from_dict, hp, require
+from agents.hparams import data_fields, from_dict, hp, key_table, require
 from rlcart.folders import private_folder, user_cache_dir
 from rlcart.vec import device_count
 
 ENV_FIELDS = ("env", "env_overrides", "randomize")  # TrainConfig fields from the env group
 _NOT_TRAIN_KEYS = ("agent", "env", "sweep", "run_dir", "distributed", "hydra")
 _DISTRIBUTED_KEYS = ("enabled", "coordinator_address", "num_processes", "process_id")
+# Fields that change what the host does between programs, never a program.
+LOOP_FIELDS = (
+    "resume",
+    "overwrite",
+    "progress",
+    "stop_when_solved",
+    "checkpoint_every",
+    "eval_every",
+    "video_every",
+    "stall_warning_s",
+    "cache_dir",
+)
 
 
 def default_cache_dir() -> str:
@@ -243,3 +255,33 @@ def check_devices(config: TrainConfig) -> int:
             f"a multiple of the {count} devices of devices={config.devices!r}",
         )
     return count
+
+
+# train.py's key for each TrainConfig field that the env and sweep groups fill.
+_KEYS = {
+    "env": "env",
+    "env_overrides": "env.overrides.<field>",
+    "randomize": "env.randomize.<field>",
+    "sweep": "sweep.agent.<field>",
+}
+_KINDS = {
+    "seed": "data (the programs' keys)",
+    "env_overrides": "data (a float leaf); static (integrator, substeps, max_steps)",
+    "randomize": "data (the ranges); static (which fields)",
+    "sweep": "data (the values); static (which fields, how many values)",
+}
+
+
+def key_tables() -> str:
+    """docs/training.md's tables of every key train.py takes: the run's (TrainConfig) and
+    each built-in agent's, with defaults, what each accepts, and whether it enters the
+    programs as data, shapes them (static) or steers only the host's loop."""
+
+    def run_kind(name: str) -> str:
+        return _KINDS.get(name, "host only" if name in LOOP_FIELDS else "static")
+
+    shown = {"cache_dir": "`$XDG_CACHE_HOME/rlcart/jax` (`~/.cache/rlcart/jax`)"}
+    parts = ["### The run\n", key_table(TrainConfig, kind=run_kind, keys=_KEYS, shown=shown)]
+    for name in ("apg", "ppo", "shac"):
+        parts += [f"\n### `agent={name}`\n", key_table(get_agent(name).config_cls, "agent.")]
+    return "\n".join(parts)

@@ -30,7 +30,6 @@ import hashlib
 import io
 import os
 import pickle
-import platform
 import site
 import sys
 import threading
@@ -41,7 +40,8 @@ from pathlib import Path
 import jax
 from jax.experimental import serialize_executable
 
-from agents.hparams import data_fields, key_table
+from agents.hparams import data_fields
+from agents.training.config import LOOP_FIELDS
 from rlcart import native
 from rlcart.folders import private_file_exists, private_folder
 from rlcart.params import STATIC_FIELDS
@@ -52,18 +52,6 @@ except ImportError:  # moved: the store stays off rather than run a program with
     initialize_lapack = None
 
 _FORMAT = 1  # bumped when an entry's layout changes
-# Fields that change what the host does between programs, never a program.
-_LOOP_FIELDS = (
-    "resume",
-    "overwrite",
-    "progress",
-    "stop_when_solved",
-    "checkpoint_every",
-    "eval_every",
-    "video_every",
-    "stall_warning_s",
-    "cache_dir",
-)
 
 # Outcomes of JAX's persistent compilation cache, counted from jax.monitoring's events in
 # the thread that compiles (programs compile side by side, each on a thread of its own).
@@ -157,7 +145,7 @@ def static_config(config, spec, agent_config) -> str:
         env_overrides=tuple((k, v) for k, v in config.env_overrides if k in STATIC_FIELDS),
         randomize=tuple(name for name, _ in config.randomize),
         sweep=tuple((name, len(values)) for name, values in config.sweep),
-        **{name: None for name in _LOOP_FIELDS},
+        **{name: None for name in LOOP_FIELDS},
     )
     data = set(data_fields(spec.config_cls))
     agent = {
@@ -166,38 +154,6 @@ def static_config(config, spec, agent_config) -> str:
     }
     cls = spec.config_cls
     return repr((spec.name, f"{cls.__module__}.{cls.__qualname__}", blanked, agent))
-
-
-# train.py's key for each TrainConfig field that the env and sweep groups fill.
-_KEYS = {
-    "env": "env",
-    "env_overrides": "env.overrides.<field>",
-    "randomize": "env.randomize.<field>",
-    "sweep": "sweep.agent.<field>",
-}
-_KINDS = {
-    "seed": "data (the programs' keys)",
-    "env_overrides": "data (a float leaf); static (integrator, substeps, max_steps)",
-    "randomize": "data (the ranges); static (which fields)",
-    "sweep": "data (the values); static (which fields, how many values)",
-}
-
-
-def key_tables() -> str:
-    """docs/training.md's tables of every key train.py takes: the run's (TrainConfig) and
-    each built-in agent's, with defaults, what each accepts, and whether it enters the
-    programs as data, shapes them (static) or steers only the host's loop."""
-    from agents.base import get_agent
-    from agents.training.config import TrainConfig
-
-    def run_kind(name: str) -> str:
-        return _KINDS.get(name, "host only" if name in _LOOP_FIELDS else "static")
-
-    shown = {"cache_dir": "`$XDG_CACHE_HOME/rlcart/jax` (`~/.cache/rlcart/jax`)"}
-    parts = ["### The run\n", key_table(TrainConfig, kind=run_kind, keys=_KEYS, shown=shown)]
-    for name in ("apg", "ppo", "shac"):
-        parts += [f"\n### `agent={name}`\n", key_table(get_agent(name).config_cls, "agent.")]
-    return "\n".join(parts)
 
 
 def _source_digest() -> str:
@@ -232,16 +188,6 @@ def _installed_packages() -> list[str]:
     return sorted(names)
 
 
-def _cpu() -> str:
-    """The CPU's model and instruction-set flags (XLA compiles for the host CPU)."""
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return platform.processor() or platform.machine()
-    wanted = ("model name", "flags", "Features", "CPU part")
-    return repr(sorted({line for line in lines if line.split(":")[0].strip() in wanted}))
-
-
 def environment_digest() -> str:
     """sha256 of what a compiled program depends on besides its config and arguments: the
     project's source, the installed packages, Python, JAX's settings and XLA's flags, the
@@ -259,7 +205,7 @@ def environment_digest() -> str:
         flags,
         devices,
         jax.devices()[0].client.platform_version,
-        _cpu(),
+        native.cpu_tag(),
     )
     return hashlib.sha256(repr(parts).encode()).hexdigest()
 
@@ -289,8 +235,7 @@ def _prepare_runtime() -> None:
     LAPACK kernels (a QR in an orthogonal initialiser; without them the call is a null
     pointer, as jax.export's own call knows) and rlcart's native step."""
     initialize_lapack()
-    if os.environ.get("RLCART_NATIVE", "1") != "0":
-        native.available()
+    native.available()
 
 
 class ProgramStore:
