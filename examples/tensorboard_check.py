@@ -1,7 +1,7 @@
 """Look at rlcart's TensorBoard logs as a user does: train two small runs (APG on balance
-with a rollout image, PPO on balance with 2 seeds), serve them with TensorBoard and take
-screenshots of its Scalars, HParams and Images pages with headless Chromium (Debian's
-`chromium` package). A check to run by hand, not a CI step.
+with a rollout video at every evaluation, PPO on balance with 2 seeds), serve them with
+TensorBoard and take screenshots of its Scalars, HParams and Images pages with headless
+Chromium (Debian's `chromium` package). A check to run by hand, not a CI step.
 
     python examples/tensorboard_check.py [--out docs/media/tensorboard] [--port 6123]
 """
@@ -56,8 +56,13 @@ def main() -> None:
                     time.sleep(0.5)
             for page, fragment in PAGES.items():
                 shot = out / f"{page}.png"
+                # No background networking: this machine's network is closed, and Chromium's
+                # own connections (updates, sync) would be refused at every start.
+                quiet = ["--disable-quic", "--no-first-run", "--disable-background-networking"]
+                quiet += ["--disable-component-update", "--disable-sync"]
                 subprocess.run(
-                    [browser, "--headless", "--no-sandbox", "--disable-gpu"]
+                    [browser, "--headless", "--no-sandbox", "--disable-gpu", *quiet]
+                    + [f"--user-data-dir={Path(tmp) / 'chromium'}"]
                     + ["--window-size=1600,1000", "--virtual-time-budget=15000"]
                     + [f"--screenshot={shot.resolve()}", url + fragment],
                     check=True,

@@ -433,9 +433,22 @@ def test_evaluate_renders_the_trained_policy(apg_run):
         evaluate_run(run_dir, render=True, video_format="avi")
 
 
-def test_rollout_video_logged_every_video_every_evaluations(tmp_path):
+@pytest.mark.parametrize("encoder", ["moviepy", "none"])
+def test_rollout_video_logged_every_video_every_evaluations(tmp_path, monkeypatch, encoder):
+    """eval/rollout is a video (an animated GIF, at the env's real time, no more than
+    TENSORBOARD_MAX_FPS) of the recorded episode; where none can be encoded, a 2 x 3 grid
+    of frames. Either way a GIF of it goes to videos/."""
+    import io
+
+    from PIL import Image
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+    from agents.training import video
+
+    if encoder == "none":
+        monkeypatch.setattr(video, "tensorboard_video_possible", lambda: False)
+    else:
+        assert video.tensorboard_video_possible()  # moviepy is a dependency
     run(
         _cfg(
             "agent=apg",
@@ -451,13 +464,22 @@ def test_rollout_video_logged_every_video_every_evaluations(tmp_path):
     )
     acc = EventAccumulator(str(tmp_path / "tensorboard"), size_guidance={"images": 0})
     acc.Reload()
-    grids = acc.Images("eval/rollout")
-    assert [s.step for s in grids] == [320, 640]  # 4 evaluations, every 2nd one
-    assert grids[0].width == 3 * 480 and grids[0].height == 2 * 320  # 2 x 3 full frames
-    assert sorted(p.name for p in (tmp_path / "videos").glob("*.gif")) == [
-        "step_000000000320.gif",
-        "step_000000000640.gif",
-    ]
+    logged = acc.Images("eval/rollout")
+    assert [s.step for s in logged] == [320, 640]  # 4 evaluations, every 2nd one
+    gifs = sorted((tmp_path / "videos").glob("*.gif"))
+    assert [p.name for p in gifs] == ["step_000000000320.gif", "step_000000000640.gif"]
+    picture = Image.open(io.BytesIO(logged[-1].encoded_image_string))
+    if encoder == "none":
+        assert picture.format == "PNG" and picture.size == (3 * 480, 2 * 320)  # 2 x 3 frames
+        return
+    assert picture.format == "GIF" and picture.size == (480, 320)
+    # balance steps at 50 Hz: the run directory's GIF keeps every frame, TensorBoard's
+    # every second one (25 fps), each 40 ms.
+    with Image.open(gifs[-1]) as saved:
+        assert saved.info["duration"] == 20
+        frames = saved.n_frames
+    assert frames > 2 and picture.n_frames == math.ceil(frames / 2)
+    assert picture.info["duration"] == 40
 
 
 def test_train_py_imports_only_what_the_run_uses(tmp_path):

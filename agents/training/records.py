@@ -94,13 +94,17 @@ class Evaluations:
         return jax.device_get(self.evaluate(state, self.seed_keys, jnp.int32(chunk)))
 
     def _log_rollout(self, state, step: int) -> None:
-        """Seed 0's deterministic episode: a 2 x 3 grid of full-size frames in TensorBoard
-        (eval/rollout) and a GIF in run_dir/videos/."""
+        """Seed 0's deterministic episode: a video in TensorBoard (eval/rollout; a 2 x 3 grid
+        of frames instead where no video can be encoded) and a GIF in run_dir/videos/."""
         policy = first_seed(self.trainer.agent.policy_params(state))
         states, forces, length = self.record(policy, jax.random.fold_in(self.seed_keys[0], step))
         if not self.tracker.writers:  # not process 0: it recorded (a jitted call spans processes)
             return
-        params = self.trainer.env_params
-        frames = self.video.episode_frames(params, states, forces, length)
-        self.tracker.image("eval/rollout", self.video.image_grid(frames), step)
-        self.video.write_video(frames, self.run_dir / "videos" / f"step_{step:012d}.gif", params)
+        params, video = self.trainer.env_params, self.video
+        frames = video.episode_frames(params, states, forces, length)
+        if video.tensorboard_video_possible():
+            clip, fps = video.real_time(frames, params, video.TENSORBOARD_MAX_FPS)
+            self.tracker.video("eval/rollout", clip, fps, step)
+        else:
+            self.tracker.image("eval/rollout", video.image_grid(frames), step)
+        video.write_video(frames, self.run_dir / "videos" / f"step_{step:012d}.gif", params)

@@ -72,6 +72,13 @@ class Tracker:
         if self.writers:
             self.writers[0].add_image(tag, image, int(step), dataformats="HWC")
 
+    def video(self, tag: str, frames: np.ndarray, fps: float, step: int) -> None:
+        """uint8 frames [T, H, W, 3] as a video (an animated GIF in TensorBoard's Images
+        tab) in member 0's log; tensorboardX's add_video, which encodes it with moviepy."""
+        if self.writers:
+            clip = np.transpose(frames, (0, 3, 1, 2))[None]  # [1, T, 3, H, W]
+            self.writers[0].add_video(tag, clip, int(step), fps=fps)
+
     def flush(self) -> None:
         """Write every queued event to disk (before a checkpoint, so that a kill after it
         loses no event at or before the checkpoint's step)."""

@@ -2,12 +2,13 @@
 
 Episodes are recorded by `Trainer.record_fn` (agents.training.driver). Used by
 `evaluate.py render=true` (a GIF or MP4 per seed) and by training with
-`video_every` (an image strip in TensorBoard and a GIF in the run directory). Every process
+`video_every` (a video in TensorBoard, eval/rollout, and a GIF in the run directory). Every process
 of a multi-process run records (a jitted call spans them all); only the first renders.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from pathlib import Path
 
@@ -18,6 +19,9 @@ from rlcart.adapters.render import render, save_video, video_fps
 
 VIDEO_FORMATS = ("gif", "mp4")
 GIF_MAX_FPS = 50.0  # browsers slow GIF frames shorter than 20 ms; keep every k-th state
+# TensorBoard's eval/rollout: a GIF encoded by tensorboardX (add_video, through moviepy),
+# whose encoding takes about 20 ms per 480 x 320 frame here, so it keeps fewer frames.
+TENSORBOARD_MAX_FPS = 25.0
 
 
 def episode_frames(env_params, states, forces, length, width: int = 480, height: int = 320):
@@ -29,20 +33,33 @@ def episode_frames(env_params, states, forces, length, width: int = 480, height:
     return render(env_params, shown, force=force, width=width, height=height)
 
 
+def real_time(frames: np.ndarray, env_params, max_fps: float) -> tuple[np.ndarray, float]:
+    """(frames, fps) that play the episode at the env's real time: every k-th frame, k the
+    smallest that keeps fps <= max_fps."""
+    fps = video_fps(env_params)
+    stride = max(1, math.ceil(fps / max_fps))
+    return frames[::stride], fps / stride
+
+
 def write_video(frames: np.ndarray, path: Path, env_params) -> Path:
     """Save frames at the env's real time; a GIF keeps every k-th frame so that it plays at
     no more than GIF_MAX_FPS (still real time)."""
-    fps = video_fps(env_params)
-    if Path(path).suffix == ".gif" and fps > GIF_MAX_FPS:
-        stride = math.ceil(fps / GIF_MAX_FPS)
-        frames, fps = frames[::stride], fps / stride
+    if Path(path).suffix == ".gif":
+        frames, fps = real_time(frames, env_params, GIF_MAX_FPS)
+    else:
+        fps = video_fps(env_params)
     return save_video(frames, path, fps)
+
+
+def tensorboard_video_possible() -> bool:
+    """Whether tensorboardX can encode a video: its add_video needs moviepy."""
+    return importlib.util.find_spec("moviepy") is not None
 
 
 def image_grid(frames: np.ndarray, rows: int = 2, columns: int = 3) -> np.ndarray:
     """`rows * columns` full-size frames evenly spaced over the episode (each labelled with
-    its step by the renderer), row by row: uint8 [rows H, columns W, 3]. A grid rather than
-    a strip, so that TensorBoard's Images tab shows frames that can be read."""
+    its step by the renderer), row by row: uint8 [rows H, columns W, 3]: TensorBoard's
+    eval/rollout where no video can be encoded (no moviepy)."""
     count = rows * columns
     picks = np.linspace(0, len(frames) - 1, count).round().astype(int)
     chosen = frames[picks]

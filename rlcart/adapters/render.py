@@ -225,7 +225,7 @@ def _font(size: int):
 
 def _draw_labels(images: np.ndarray, labels: list[str]) -> None:
     """Write labels[i] at the top-left of images[i] [N, H, W, 3], in place."""
-    font_size = max(9, images.shape[1] // 26)
+    font_size = max(9, images.shape[1] // 20)  # readable where TensorBoard shrinks a frame
     strip = min(images.shape[1], 2 * font_size)  # only the top rows go through PIL
     font = _font(font_size)
     for image, label in zip(images, labels, strict=True):
