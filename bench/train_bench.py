@@ -16,8 +16,8 @@ quadratic cost as a ratio to LQR's on the same starts.
 PureJaxRL runs side by side when its checkout is given (`--purejaxrl MIRROR`, a git
 repository of luchris429/purejaxrl; `../shared/anchors/purejaxrl/run_pjrl.py` runs its
 unmodified `ppo.py` on gymnax's CartPole-v1, gymnax from the `bench` extra), interleaved
-with rlcart's PPO on cartpole_v1, one round per seed; otherwise its figure measured on this
-machine is quoted (REFERENCES.md: 4.9 s compile + 3.4 s run).
+with rlcart's PPO on cartpole_v1, one round per seed; otherwise the figures of the last
+report that ran it side by side are quoted, marked as not re-run.
 
     python bench/train_bench.py [--seeds 0 1 2] [--purejaxrl PATH]
     python bench/train_bench.py --runs --figure docs/media/balance_apg_vs_ppo.png
@@ -45,12 +45,24 @@ from agents.training.saved_run import evaluate_run
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN_PJRL = ROOT.parent / "shared" / "anchors" / "purejaxrl" / "run_pjrl.py"
-PUREJAXRL_QUOTED = {
-    "compile_s": 4.9,
-    "run_s": 3.4,
-    "total_s": 8.3,
-    "source": "REFERENCES.md (not re-run)",
-}
+
+
+def last_side_by_side(report: Path) -> dict | None:
+    """PureJaxRL's figures from the last report of this script that ran it side by side
+    (`report`, before this run overwrites it), marked as not re-run; None without one."""
+    try:
+        found = json.loads(report.read_text())
+    except (OSError, ValueError):
+        return None
+    anchor = found.get("purejaxrl") or {}
+    source = anchor.get("source", "")
+    if source == "run side by side":
+        cpu = found.get("machine", {}).get("processor", "another run's CPU")
+        source = f"not re-run: {report.name}'s side-by-side run on {cpu}"
+    elif not source.startswith("not re-run:"):  # else passed on as the last run quoted it
+        return None
+    return {"source": source, **{k: anchor[k] for k in ("compile_s", "run_s", "total_s")}}
+
 
 RUNS = {
     "apg_balance": ["agent=apg", "env=balance", "num_envs=4096"],
@@ -198,7 +210,7 @@ def main() -> None:
             **{k: _median(r[k] for r in purejaxrl) for k in ("compile_s", "run_s", "total_s")},
         }
         if purejaxrl
-        else PUREJAXRL_QUOTED
+        else last_side_by_side(Path(args.out))
     )
     ratios = _ratios(results, anchor)
     _print_table(results, anchor, ratios, len(args.seeds))
@@ -264,10 +276,12 @@ def _print_table(results, anchor, ratios, seeds):
             _fmt(r["cost_ratio_to_lqr"], ".1f"),
         )
         print(" | ".join(cells))
-    print(
-        f"PureJaxRL PPO, gymnax CartPole-v1 ({anchor['source']}): compile "
-        f"{anchor['compile_s']:.1f} s + run {anchor['run_s']:.1f} s = {anchor['total_s']:.1f} s"
-    )
+    if anchor:
+        print(
+            f"PureJaxRL PPO, gymnax CartPole-v1 ({anchor['source']}): compile "
+            f"{anchor['compile_s']:.1f} s + run {anchor['run_s']:.1f} s = "
+            f"{anchor['total_s']:.1f} s"
+        )
     for key, value in ratios.items():
         print(f"{key}: {value:.2f}")
 
@@ -284,7 +298,7 @@ def _ratios(results, anchor):
         )
     cartpole = results.get("ppo_cartpole_v1")
     for phase in ("cold", "warm"):
-        if cartpole and cartpole[f"{phase}_solved_s"]:
+        if anchor and cartpole and cartpole[f"{phase}_solved_s"]:
             out[f"cartpole_v1, {phase}: rlcart PPO time to 475 / PureJaxRL compile + run"] = (
                 cartpole[f"{phase}_solved_s"] / anchor["total_s"]
             )

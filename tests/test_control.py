@@ -1,5 +1,5 @@
-"""LQR and linearisation: against REFERENCES.md's figures, float64 finite differences,
-and closed-loop rollouts."""
+"""LQR and linearisation: against SciPy's Riccati solver and Gymnasium's equations, float64
+finite differences, and closed-loop rollouts."""
 
 import jax
 import jax.numpy as jnp
@@ -13,11 +13,19 @@ from rlcart.toolbox.control import linearize, lqr, solve_dare
 
 
 def test_gain_for_gymnasium_model(x64):
-    """REFERENCES.md: discrete LQR (Q = I, R = 1) gives K = [-0.91, -2.13, -30.6, -7.84]."""
+    """Discrete LQR (Q = I, R = 1) on Gymnasium's model (its 20 ms Euler step, linearised
+    about upright) gives K = [-0.91, -2.13, -30.6, -7.84], as SciPy's
+    solve_discrete_are on the same linearisation does."""
+    import scipy.linalg
+
     _, params = rlcart.make("cartpole_v1")
     controller = lqr(params)
     np.testing.assert_allclose(controller.gain[0], [-0.91, -2.13, -30.6, -7.84], rtol=6e-3)
     a, b = linearize(params)
+    a64, b64 = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    p_scipy = scipy.linalg.solve_discrete_are(a64, b64, np.eye(4), np.eye(1))
+    gain = np.linalg.solve(1 + b64.T @ p_scipy @ b64, b64.T @ p_scipy @ a64)
+    np.testing.assert_allclose(controller.gain, gain, rtol=1e-8, atol=1e-10)
     p = controller.cost_matrix
     residual = a.T @ p @ a - a.T @ p @ b @ jnp.linalg.solve(1 + b.T @ p @ b, b.T @ p @ a)
     np.testing.assert_allclose(residual + jnp.eye(4), p, atol=1e-9)  # the Riccati equation
@@ -25,13 +33,19 @@ def test_gain_for_gymnasium_model(x64):
 
 
 def test_unstable_eigenvalue_of_upright(x64):
-    """REFERENCES.md: about 3.97 1/s for Gymnasium's model, linearised about upright (the
+    """Gymnasium's equations linearised about upright: theta_acc = g theta / (l (4/3 - m_p /
+    M)) at no force, a rate of sqrt(9.8 / (0.5 (4/3 - 0.1 / 1.1))) = 3.97 1/s (the
     continuous-time rate: measured through an RK4 step of 0.1 ms; Gymnasium's own Euler step
     of 20 ms has log|lambda| / dt = log(1 + 0.02 * 3.97) / 0.02 = 3.82)."""
     _, params = rlcart.make("cartpole_v1")
+    total = params.cart_mass + params.pole_mass
+    expected = np.sqrt(
+        params.gravity / (params.pole_half_length * (4 / 3 - params.pole_mass / total))
+    )
+    assert abs(expected - 3.97) < 0.005, expected
     fine = params.replace(dt=1e-4, integrator="rk4")
     rate = np.log(np.abs(np.linalg.eigvals(linearize(fine)[0]))).max() / fine.dt
-    assert abs(rate - 3.97) < 0.01, rate
+    assert abs(rate - expected) < 0.01, (rate, expected)
     euler = np.log(np.abs(np.linalg.eigvals(linearize(params)[0]))).max() / params.dt
     np.testing.assert_allclose(euler, np.log(1 + 0.02 * rate) / 0.02, rtol=1e-3)
 
@@ -76,8 +90,8 @@ def test_lqr_cost_is_differentiable_in_physics(x64):
 
 @pytest.mark.parametrize("name", ["cartpole_v1", "balance"])
 def test_lqr_balances_every_start(name):
-    """REFERENCES.md: even sign(-K x) * 10 N scores 500/500 on CartPole-v1; the continuous
-    LQR force (clipped to force_max) keeps balance up for 500 steps too."""
+    """Even CartPole-v1's bang-bang force, sign(-K x) * 10 N, keeps every start up for all
+    500 steps; the continuous LQR force (clipped to force_max) keeps balance up too."""
     venv, params = rlcart.make_vec(name, 256)
     controller = lqr(params)
     _, state = venv.reset(seeding.key(0), params)

@@ -166,7 +166,7 @@ def _quoted_tolerance(quoted: str) -> float:
 def test_article_figure(dtype):
     """The article's printed Jacobian of one step with respect to the force.
 
-    REFERENCES.md quotes float32 output; its theta digits past the 7th are float32 rounding
+    The article prints float32 output; its theta digits past the 7th are float32 rounding
     (float64 gives -7.09706769e-05), so each figure is checked to the digits it quotes or to
     float32 accuracy, whichever is coarser, in both precisions.
     """

@@ -15,7 +15,8 @@ import seeding
 
 import rlcart
 
-# Discrete LQR gain for Gymnasium's model (Q = I, R = 1), u = -K x (REFERENCES.md).
+# Discrete LQR gain for Gymnasium's model (Q = I, R = 1), u = -K x (tests/test_control.py
+# checks it against SciPy's solve_discrete_are).
 LQR_K = np.array([-0.91, -2.13, -30.6, -7.84])
 STEPS_PER_POLICY = 10_000
 
