@@ -17,7 +17,14 @@ import numpy as np
 
 from rlcart.tasks import MUJOCO_CTRL_MAX, MUJOCO_GEAR
 
-__all__ = ["ENV_ID", "MUJOCO_CTRL_MAX", "MUJOCO_GEAR", "TARGETS", "TASK"]  # and the functions
+__all__ = [
+    "DOUBLE_ENV_ID",
+    "ENV_ID",
+    "MUJOCO_CTRL_MAX",
+    "MUJOCO_GEAR",
+    "TARGETS",
+    "TASK",
+]  # and the functions
 ENV_ID = "InvertedPendulum-v5"
 TASK = "inverted_pendulum_v5"  # the rlcart task that models it
 TARGETS = (ENV_ID,)  # what evaluate.py's transfer= accepts
@@ -77,6 +84,74 @@ def model_params(env=None) -> dict[str, float]:
         "dt": float(model.opt.timestep * frame_skip),
         "x_limit": float(model.jnt_range[slider, 1]),
     }
+
+
+DOUBLE_ENV_ID = "InvertedDoublePendulum-v5"
+
+
+def _inertia_about(model, body: int, axis: np.ndarray) -> float:
+    """A body's inertia about `axis` (world frame = body frame at q = 0) through its centre
+    of mass: body_inertia in the body_iquat frame, projected."""
+    import mujoco
+
+    rotation = np.zeros(9)
+    mujoco.mju_quat2Mat(rotation, model.body_iquat[body])
+    rotation = rotation.reshape(3, 3)
+    return float(axis @ (rotation @ np.diag(model.body_inertia[body]) @ rotation.T) @ axis)
+
+
+def double_pendulum_params(env=None):
+    """rlcart.systems.double_pendulum.DoublePendulumParams of the compiled MuJoCo model of
+    InvertedDoublePendulum-v5 (`env`, default a new one): masses, inertias about the hinges'
+    axis, centres of mass, the hinge and tip offsets, damping, gravity and timestep x
+    frame_skip. Raises ValueError where the model has something the rlcart model lacks."""
+    import mujoco
+
+    from rlcart.systems.double_pendulum import DoublePendulumParams
+
+    env = env or _gymnasium().make(DOUBLE_ENV_ID)
+    model, frame_skip = env.unwrapped.model, env.unwrapped.frame_skip
+
+    def index(kind, name):
+        return mujoco.mj_name2id(model, kind, name)
+
+    body = {n: index(mujoco.mjtObj.mjOBJ_BODY, n) for n in ("cart", "pole", "pole2")}
+    joint = {n: index(mujoco.mjtObj.mjOBJ_JOINT, n) for n in ("slider", "hinge", "hinge2")}
+    axis = model.jnt_axis[joint["hinge"]]
+    tip = model.site_pos[index(mujoco.mjtObj.mjOBJ_SITE, "tip")]
+    checks = {
+        "integrator": model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4,
+        "planar": model.opt.gravity[1] == 0 and np.allclose(axis, [0, 1, 0]),
+        "hinge2 axis": np.allclose(model.jnt_axis[joint["hinge2"]], axis),
+        "centres on the poles' axes": all(
+            model.body_ipos[body[n]][0] == 0 for n in ("pole", "pole2")
+        ),
+        "no armature or friction loss": not (
+            model.dof_armature.any() or model.dof_frictionloss.any()
+        ),
+    }
+    missing = [name for name, ok in checks.items() if not ok]
+    if missing:
+        raise ValueError(f"{DOUBLE_ENV_ID}'s model differs from rlcart's in: {', '.join(missing)}")
+    damping = [float(model.dof_damping[model.jnt_dofadr[joint[n]]]) for n in joint]
+    return DoublePendulumParams(
+        cart_mass=float(model.body_mass[body["cart"]]),
+        pole1_mass=float(model.body_mass[body["pole"]]),
+        pole2_mass=float(model.body_mass[body["pole2"]]),
+        pole1_inertia=_inertia_about(model, body["pole"], axis),
+        pole2_inertia=_inertia_about(model, body["pole2"], axis),
+        pole1_com=float(model.body_ipos[body["pole"]][2]),
+        pole2_com=float(model.body_ipos[body["pole2"]][2]),
+        pole1_length=float(model.body_pos[body["pole2"]][2]),
+        tip_length=float(tip[2]),
+        cart_damping=damping[0],
+        hinge1_damping=damping[1],
+        hinge2_damping=damping[2],
+        gravity=float(-model.opt.gravity[2]),
+        gravity_x=float(model.opt.gravity[0]),
+        dt=float(model.opt.timestep * frame_skip),
+        substeps=int(frame_skip),
+    )
 
 
 def to_rlcart(obs: np.ndarray) -> np.ndarray:

@@ -1,0 +1,197 @@
+"""Two poles on a cart: the model of MuJoCo's InvertedDoublePendulum-v5 (Gymnasium 1.4).
+
+Generalised coordinates as MuJoCo's qpos and qvel: q = [x, theta1, theta2], theta1 pole 1's
+angle from upright and theta2 pole 2's angle relative to pole 1 (both positive leaning
+towards +x), v = dq/dt. Pole 1 hinges on the cart; pole 2 hinges `pole1_length` up pole 1.
+Each pole is a rigid body: its mass, its centre of mass `pole*_com` from its own hinge, its
+inertia about that centre (about the hinges' axis). The equations are Lagrange's,
+
+    M(q) dv/dt = sum_i m_i J_i(q)^T (g - dJ_i/dt v) + m_cart g_x e_x - damping * v + force e_x
+
+with J_i the Jacobian of body i's centre of mass, M = sum_i (m_i J_i^T J_i + I_i j_i^T j_i)
+(j_i the body's angular-velocity row) and g = (gravity_x, -gravity): MuJoCo's gravity is
+(1e-5, 0, -9.81). `force` is the slider's force in newtons (MuJoCo: gear 500 times the
+action clipped to [-1, 1]). Every float field of `DoublePendulumParams` is a
+differentiable leaf; `integrator` and `substeps` are static. The defaults are MuJoCo's:
+5 RK4 steps of 0.01 s per env step (`adapters.mujoco.double_pendulum_params` reads them from
+the compiled model). MuJoCo's soft slider limit (|x| > 0.99) is not modelled.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from rlcart.systems.integrators import integrate
+
+
+def capsule(radius: float, length: float, density: float = 1000.0) -> tuple[float, float]:
+    """(mass, inertia about the centre across the axis) of a solid capsule: a cylinder of
+    `length` with a hemisphere at each end, as MuJoCo derives them from a geom
+    (inertiafromgeom). A hemisphere's inertia about its own centroid, 3 r / 8 from its flat
+    face, is 83/320 m r^2."""
+    cylinder = density * math.pi * radius**2 * length
+    cap = density * 2.0 / 3.0 * math.pi * radius**3
+    offset = length / 2 + 3 * radius / 8
+    inertia = cylinder * (3 * radius**2 + length**2) / 12
+    inertia += 2 * (83 / 320 * cap * radius**2 + cap * offset**2)
+    return cylinder + 2 * cap, inertia
+
+
+# MuJoCo's XML: poles are capsules of radius 0.045 and 0.6 m, the cart one of 0.1 and 0.2 m.
+POLE_MASS, POLE_INERTIA = capsule(0.045, 0.6)
+CART_MASS = capsule(0.1, 0.2)[0]
+
+
+@struct.dataclass
+class DoublePendulumParams:
+    """The double pendulum's constants (MuJoCo's InvertedDoublePendulum-v5 by default)."""
+
+    cart_mass: Any = CART_MASS
+    pole1_mass: Any = POLE_MASS
+    pole2_mass: Any = POLE_MASS
+    pole1_inertia: Any = POLE_INERTIA  # about the centre of mass, across the pole
+    pole2_inertia: Any = POLE_INERTIA
+    pole1_com: Any = 0.3  # m from the pole's own hinge to its centre of mass
+    pole2_com: Any = 0.3
+    pole1_length: Any = 0.6  # m from hinge 1 to hinge 2
+    tip_length: Any = 0.6  # m from hinge 2 to pole 2's tip
+    cart_damping: Any = 0.05  # N s/m on the slider
+    hinge1_damping: Any = 0.05  # N m s/rad on each hinge
+    hinge2_damping: Any = 0.05
+    gravity: Any = 9.81
+    gravity_x: Any = 1e-5  # MuJoCo's gravity has a component along the slider
+    dt: Any = 0.05  # s per env step
+    integrator: str = struct.field(pytree_node=False, default="rk4")
+    substeps: int = struct.field(pytree_node=False, default=5)
+
+
+@struct.dataclass
+class DoublePendulumState:
+    """q = [..., 3] positions [x, theta1, theta2], v = [..., 3] their velocities."""
+
+    q: jax.Array
+    v: jax.Array
+
+
+def _angles(q):
+    """sin and cos of the poles' absolute angles theta1 and theta1 + theta2."""
+    phi1, phi2 = q[..., 1], q[..., 1] + q[..., 2]
+    return jnp.sin(phi1), jnp.cos(phi1), jnp.sin(phi2), jnp.cos(phi2)
+
+
+def mass_matrix(params: DoublePendulumParams, q) -> jax.Array:
+    """M(q): [..., 3, 3], symmetric positive definite."""
+    m1, m2, c1, c2, length = (
+        params.pole1_mass,
+        params.pole2_mass,
+        params.pole1_com,
+        params.pole2_com,
+        params.pole1_length,
+    )
+    _, k1, _, k2 = _angles(q)
+    cos2 = jnp.cos(q[..., 2])
+    m_xx = jnp.zeros_like(k1) + params.cart_mass + m1 + m2
+    m_x1 = m1 * c1 * k1 + m2 * (length * k1 + c2 * k2)
+    m_x2 = m2 * c2 * k2
+    m_22 = jnp.zeros_like(k1) + m2 * c2**2 + params.pole2_inertia
+    m_12 = m_22 + m2 * length * c2 * cos2
+    m_11 = m1 * c1**2 + params.pole1_inertia + m2 * (length**2 + 2 * length * c2 * cos2) + m_22
+    rows = (
+        jnp.stack([m_xx, m_x1, m_x2], -1),
+        jnp.stack([m_x1, m_11, m_12], -1),
+        jnp.stack([m_x2, m_12, m_22], -1),
+    )
+    return jnp.stack(rows, -2)
+
+
+def generalized_forces(params: DoublePendulumParams, q, v, force) -> jax.Array:
+    """The right-hand side of M dv/dt = f: gravity, the velocity-product terms, damping and
+    the slider's force [..., 3]."""
+    m1, m2, c1, c2, length = (
+        params.pole1_mass,
+        params.pole2_mass,
+        params.pole1_com,
+        params.pole2_com,
+        params.pole1_length,
+    )
+    g_x, g_z = params.gravity_x, -params.gravity
+    s1, k1, s2, k2 = _angles(q)
+    w1_sq = v[..., 1] ** 2
+    w2_sq = (v[..., 1] + v[..., 2]) ** 2
+    # m_i (g - dJ_i/dt v): the centres' gravity minus their centripetal accelerations.
+    e1x = m1 * (g_x + c1 * s1 * w1_sq)
+    e1z = m1 * (g_z + c1 * k1 * w1_sq)
+    e2x = m2 * (g_x + length * s1 * w1_sq + c2 * s2 * w2_sq)
+    e2z = m2 * (g_z + length * k1 * w1_sq + c2 * k2 * w2_sq)
+    f_x = params.cart_mass * g_x + e1x + e2x + force - params.cart_damping * v[..., 0]
+    f_1 = (
+        c1 * (k1 * e1x - s1 * e1z)
+        + (length * k1 + c2 * k2) * e2x
+        - (length * s1 + c2 * s2) * e2z
+        - params.hinge1_damping * v[..., 1]
+    )
+    f_2 = c2 * (k2 * e2x - s2 * e2z) - params.hinge2_damping * v[..., 2]
+    return jnp.stack([f_x, f_1, f_2], -1)
+
+
+def _solve_symmetric3(m, f):
+    """m^-1 f for symmetric 3 x 3 matrices [..., 3, 3] by the adjugate (no LAPACK call)."""
+    a, b, c = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
+    d, e, k = m[..., 1, 1], m[..., 1, 2], m[..., 2, 2]
+    c00, c01, c02 = d * k - e * e, c * e - b * k, b * e - c * d
+    c11, c12, c22 = a * k - c * c, b * c - a * e, a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    f0, f1, f2 = f[..., 0], f[..., 1], f[..., 2]
+    out = (
+        c00 * f0 + c01 * f1 + c02 * f2,
+        c01 * f0 + c11 * f1 + c12 * f2,
+        c02 * f0 + c12 * f1 + c22 * f2,
+    )
+    return jnp.stack(out, -1) / det[..., None]
+
+
+def accelerations(params: DoublePendulumParams, q, v, force) -> jax.Array:
+    """dv/dt [..., 3] under `force` newtons on the slider; arrays broadcast together."""
+    force = jnp.asarray(force)
+    return _solve_symmetric3(mass_matrix(params, q), generalized_forces(params, q, v, force))
+
+
+def step(params: DoublePendulumParams, state: DoublePendulumState, force):
+    """The state after `params.dt` (`params.substeps` steps of `params.integrator`) under a
+    constant `force` newtons on the slider."""
+    q, v = integrate(
+        lambda q, v: accelerations(params, q, v, force),
+        state.q,
+        state.v,
+        params.dt,
+        params.substeps,
+        params.integrator,
+    )
+    return DoublePendulumState(q, v)
+
+
+def tip(params: DoublePendulumParams, q) -> tuple[jax.Array, jax.Array]:
+    """(x, z) of pole 2's tip (MuJoCo's `tip` site); z = pole1_length + tip_length upright."""
+    s1, k1, s2, k2 = _angles(q)
+    x = q[..., 0] + params.pole1_length * s1 + params.tip_length * s2
+    return x, params.pole1_length * k1 + params.tip_length * k2
+
+
+def energy(params: DoublePendulumParams, state: DoublePendulumState) -> jax.Array:
+    """Kinetic plus potential energy (J), the hinge of pole 1 at height 0; conserved with no
+    force and no damping."""
+    q, v = state.q, state.v
+    kinetic = 0.5 * jnp.einsum("...i,...ij,...j->...", v, mass_matrix(params, q), v)
+    s1, k1, s2, k2 = _angles(q)
+    c1, c2, length = params.pole1_com, params.pole2_com, params.pole1_length
+    x1, z1 = q[..., 0] + c1 * s1, c1 * k1
+    x2, z2 = q[..., 0] + length * s1 + c2 * s2, length * k1 + c2 * k2
+    m1, m2 = params.pole1_mass, params.pole2_mass
+    height = params.gravity * (m1 * z1 + m2 * z2)
+    along = params.gravity_x * (params.cart_mass * q[..., 0] + m1 * x1 + m2 * x2)
+    return kinetic + height - along

@@ -1,0 +1,180 @@
+"""The double pendulum on a cart (rlcart.systems.double_pendulum) against MuJoCo's
+InvertedDoublePendulum-v5 (Gymnasium, the `mujoco` extra) in float64: its constants, one
+step and an open loop from the same states under the same actions, the tip; and on its own:
+energy conservation, the integrators' orders, and float64 finite differences of a step in
+the state, the force and the constants."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import seeding
+from jax.test_util import check_grads
+
+from rlcart.systems import double_pendulum as dp
+
+mujoco = pytest.importorskip("mujoco")  # make test installs the extra: CI runs it all
+
+GEAR = 500.0  # MuJoCo's slider motor: force = 500 * clip(action, -1, 1)
+
+
+@pytest.fixture(scope="module")
+def mujoco_env():
+    from rlcart.adapters import mujoco as mj
+
+    env = mj._gymnasium().make(mj.DOUBLE_ENV_ID)
+    env.reset(seed=seeding.seed(0))
+    return env
+
+
+def _mujoco_step(env, q, v, action):
+    """MuJoCo's (qpos, qvel) one env step (frame_skip steps) after (q, v) under `action`,
+    and whether the slider's limit acted."""
+    base = env.unwrapped
+    base.set_state(np.asarray(q, np.float64), np.asarray(v, np.float64))
+    base.do_simulation(np.array([action]), base.frame_skip)
+    return base.data.qpos.copy(), base.data.qvel.copy(), bool(base.data.nefc)
+
+
+def _states(rng, n):
+    """Starts well inside the slider's range, poles anywhere, moving."""
+    q = np.stack([rng.uniform(-0.5, 0.5, n), rng.uniform(-np.pi, np.pi, n)], -1)
+    q = np.concatenate([q, rng.uniform(-np.pi, np.pi, (n, 1))], -1)
+    return q, rng.uniform(-2.0, 2.0, (n, 3))
+
+
+@pytest.fixture(scope="module")
+def jit_step():
+    return jax.jit(lambda params, state, force: dp.step(params, state, force))
+
+
+def test_constants_are_mujocos(mujoco_env):
+    from rlcart.adapters import mujoco as mj
+
+    read = mj.double_pendulum_params(mujoco_env)
+    default = dp.DoublePendulumParams()
+    for name in read.__dataclass_fields__:
+        ours, theirs = getattr(default, name), getattr(read, name)
+        if isinstance(ours, str | int):
+            assert ours == theirs, name
+        else:  # the capsule formulas against MuJoCo's own derivation from the geoms
+            assert ours == pytest.approx(theirs, rel=1e-10, abs=1e-15), name
+
+
+def test_one_step_matches_mujoco(mujoco_env, x64, jit_step):
+    """31 states x 5 actions (one beyond the actuator's range): one env step equal to
+    MuJoCo's to 1e-9 in float64 (away from the slider's limit, which no step here hits)."""
+    from rlcart.adapters import mujoco as mj
+
+    params = mj.double_pendulum_params(mujoco_env)
+    q0, v0 = _states(np.random.default_rng(seeding.seed(1)), 31)
+    worst = 0.0
+    for action in (-1.0, -0.3, 0.0, 0.7, 1.5):
+        force = GEAR * np.clip(action, -1.0, 1.0)
+        ours = jit_step(params, dp.DoublePendulumState(jnp.asarray(q0), jnp.asarray(v0)), force)
+        for k in range(len(q0)):
+            q, v, limited = _mujoco_step(mujoco_env, q0[k], v0[k], action)
+            assert not limited
+            worst = max(worst, np.abs(ours.q[k] - q).max(), np.abs(ours.v[k] - v).max())
+    assert worst <= 1e-9, worst
+
+
+def test_open_loop_matches_mujoco(mujoco_env, x64, jit_step):
+    """60 env steps (3 s) of random actions from near upright, the poles falling: every
+    state within 1e-8 of MuJoCo's while the cart stays off the slider's limit."""
+    from rlcart.adapters import mujoco as mj
+
+    params = mj.double_pendulum_params(mujoco_env)
+    rng = np.random.default_rng(seeding.seed(2))
+    q, v = rng.uniform(-0.1, 0.1, 3), 0.1 * rng.standard_normal(3)
+    ours = dp.DoublePendulumState(jnp.asarray(q), jnp.asarray(v))
+    steps = 0
+    for action in 0.05 * rng.uniform(-1, 1, 60):
+        q, v, limited = _mujoco_step(mujoco_env, q, v, action)
+        ours = jit_step(params, ours, GEAR * action)
+        if limited or abs(q[0]) > 0.95:
+            break
+        steps += 1
+        assert np.abs(ours.q - q).max() <= 1e-8 and np.abs(ours.v - v).max() <= 1e-8, steps
+    assert steps >= 40, steps  # most of the loop ran off the limit
+
+
+def test_tip_is_mujocos_site(mujoco_env, x64):
+    base = mujoco_env.unwrapped
+    params = dp.DoublePendulumParams()
+    q0, _ = _states(np.random.default_rng(seeding.seed(3)), 8)
+    for q in q0:
+        base.set_state(q, np.zeros(3))
+        mujoco.mj_forward(base.model, base.data)
+        x, z = dp.tip(params, jnp.asarray(q))
+        site = base.data.site_xpos[0]
+        np.testing.assert_allclose([x, z], [site[0], site[2]], atol=1e-12)
+    upright = dp.tip(params, jnp.zeros(3))
+    assert float(upright[1]) == pytest.approx(1.2)
+
+
+def test_energy_is_conserved_without_force_and_damping(x64):
+    """The mass matrix and the forces are derived separately; with no force and no damping
+    RK4 keeps their energy over 2 s of wild swinging to within its truncation error: below
+    1e-9 of it at 0.5 ms, and 16x (RK4's order) or more smaller than at 1 ms. Gravity along
+    the slider does work, which the energy counts as potential."""
+    q0, v0 = _states(np.random.default_rng(seeding.seed(4)), 16)
+    state = dp.DoublePendulumState(jnp.asarray(q0), jnp.asarray(v0))
+
+    @jax.jit
+    def drift(params):
+        def body(s, _):
+            return dp.step(params, s, 0.0), None
+
+        end, _ = jax.lax.scan(body, state, None, length=2000)
+        start = dp.energy(params, state)
+        return (jnp.abs(dp.energy(params, end) - start) / jnp.abs(start).max()).max()
+
+    for gravity_x in (0.0, 0.5):
+        params = dp.DoublePendulumParams(
+            cart_damping=0.0, hinge1_damping=0.0, hinge2_damping=0.0, gravity_x=gravity_x
+        )
+        coarse = float(drift(params.replace(dt=0.001, substeps=1)))
+        fine = float(drift(params.replace(dt=0.001, substeps=2)))
+        assert fine < 1e-9 and coarse / fine > 12, (gravity_x, coarse, fine)
+
+
+@pytest.mark.parametrize(("integrator", "order"), [("euler", 1), ("semi_implicit", 1), ("rk4", 4)])
+def test_integrators_have_their_order(x64, integrator, order):
+    """Halving the substep divides the error after 0.1 s (against RK4 at 1/64 of it) by
+    about 2^order."""
+    q0, v0 = _states(np.random.default_rng(seeding.seed(5)), 4)
+    state = dp.DoublePendulumState(jnp.asarray(q0), jnp.asarray(v0))
+    base = dp.DoublePendulumParams(dt=0.1)
+    exact = dp.step(base.replace(substeps=640), state, 100.0).q
+
+    def error(substeps):
+        params = base.replace(integrator=integrator, substeps=substeps)
+        return float(jnp.abs(dp.step(params, state, 100.0).q - exact).max())
+
+    ratio = error(10) / error(20)
+    assert 2**order * 0.8 < ratio < 2**order * 1.25, ratio
+
+
+def test_step_gradients_match_finite_differences(x64):
+    """d(next state)/d(state, force) and d/d(every constant), float64 central differences."""
+    q0, v0 = _states(np.random.default_rng(seeding.seed(6)), 1)
+    q, v = jnp.asarray(q0[0]), jnp.asarray(v0[0])
+    params = dp.DoublePendulumParams()
+
+    def next_state(q, v, force):
+        s = dp.step(params, dp.DoublePendulumState(q, v), force)
+        return jnp.concatenate([s.q, s.v])
+
+    check_grads(next_state, (q, v, 37.0), order=1, modes=("fwd", "rev"), eps=1e-6, rtol=1e-5)
+    leaves = {
+        name: jnp.asarray(float(getattr(params, name)))
+        for name, field in params.__dataclass_fields__.items()
+        if field.metadata.get("pytree_node", True)
+    }
+
+    def of_constants(leaves):
+        s = dp.step(params.replace(**leaves), dp.DoublePendulumState(q, v), 37.0)
+        return jnp.concatenate([s.q, s.v])
+
+    check_grads(of_constants, (leaves,), order=1, modes=("fwd", "rev"), eps=1e-6, rtol=1e-5)
