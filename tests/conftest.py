@@ -1,11 +1,17 @@
 """Shared fixtures. Float64 tests run inside `jax.enable_x64(True)`."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import jax
 import pytest
+
+# No test renders with MuJoCo's OpenGL: without a GL backend, `import mujoco` does not load
+# glfw, whose import runs a Python subprocess to read the library's version (in one CI run
+# that spawn failed with EFAULT inside an xdist worker at collection).
+os.environ.setdefault("MUJOCO_GL", "disable")
 
 
 @pytest.fixture
