@@ -119,7 +119,7 @@ def test_energy_is_conserved_without_force_and_damping(x64):
     1e-9 of it at 0.5 ms, and 16x (RK4's order) or more smaller than at 1 ms. Gravity along
     the slider does work, which the energy counts as potential."""
     q0, v0 = _states(np.random.default_rng(seeding.seed(4)), 16)
-    state = dp.DoublePendulumState(jnp.asarray(q0), jnp.asarray(v0))
+    state = dp.DoublePendulumState.at(q0, v0)
 
     @jax.jit
     def drift(params):
@@ -178,3 +178,40 @@ def test_step_gradients_match_finite_differences(x64):
         return jnp.concatenate([s.q, s.v])
 
     check_grads(of_constants, (leaves,), order=1, modes=("fwd", "rev"), eps=1e-6, rtol=1e-5)
+
+
+def test_observation_reward_and_termination_are_mujocos(mujoco_env, x64, jit_step):
+    """Gymnasium's step from the same states and actions: the same observation (9 values),
+    reward and termination, for poles near upright and fallen (away from the limit); the
+    tip at the positions MuJoCo's site stands at after its step (the last RK4 stage's)."""
+    from rlcart.adapters import mujoco as mj
+
+    base = mujoco_env.unwrapped
+    params = mj.double_pendulum_params(mujoco_env)
+    rng = np.random.default_rng(seeding.seed(7))
+    q0, v0 = _states(rng, 24)
+    q0[:12, 1:] *= 0.1  # half of them near upright, the rest anywhere
+    ended = 0
+    for k, action in enumerate(rng.uniform(-1.5, 1.5, len(q0))):
+        base.set_state(q0[k], v0[k])
+        obs, reward, term, _, _ = base.step(np.array([action]))
+        state = dp.DoublePendulumState(jnp.asarray(q0[k]), jnp.asarray(v0[k]))
+        nxt = jit_step(params, state, dp.force(action))
+        done = dp.terminated(params, nxt)
+        np.testing.assert_allclose(dp.observation(nxt), obs, atol=1e-9)
+        assert bool(done) == term
+        assert float(dp.reward(params, nxt, done)) == pytest.approx(reward, abs=1e-9)
+        site = base.data.site_xpos[0][[0, 2]]
+        np.testing.assert_allclose(dp.tip(params, nxt.sensed()), site, atol=1e-12)
+        assert np.abs(np.asarray(dp.tip(params, nxt.q)) - site).max() > 1e-9  # not the same
+        ended += term
+    assert 0 < ended < len(q0)  # both kinds of step were checked
+    upright = dp.DoublePendulumState(jnp.zeros(3), jnp.zeros(3))
+    assert float(dp.reward(params, upright, False)) == pytest.approx(9.36)
+
+
+def test_start_distribution_is_mujocos():
+    starts = jax.vmap(dp.sample_start)(jax.random.split(seeding.key(8), 4096))
+    q, v = np.asarray(starts.q), np.asarray(starts.v)
+    assert np.abs(q).max() <= 0.1 and abs(q.std() - 0.2 / np.sqrt(12)) < 0.002
+    assert abs(v.mean()) < 0.005 and abs(v.std() - 0.1) < 0.003

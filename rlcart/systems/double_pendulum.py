@@ -72,10 +72,26 @@ class DoublePendulumParams:
 
 @struct.dataclass
 class DoublePendulumState:
-    """q = [..., 3] positions [x, theta1, theta2], v = [..., 3] their velocities."""
+    """q = [..., 3] positions [x, theta1, theta2], v = [..., 3] their velocities.
+
+    `sensed_q`: the positions that MuJoCo's derived quantities (its sites, which Gymnasium's
+    reward and termination read) stand at after a step: those of the step's last evaluation
+    of the accelerations (for RK4 the last stage's), micrometres from q; None (q itself) for
+    a state that no step produced, as after MuJoCo's reset."""
 
     q: jax.Array
     v: jax.Array
+    sensed_q: jax.Array | None = None
+
+    @classmethod
+    def at(cls, q, v) -> DoublePendulumState:
+        """A state at rest in MuJoCo's sense (after a reset or set_state): sensed_q = q, so
+        that it has a step's tree structure (a lax.scan carry)."""
+        q = jnp.asarray(q)
+        return cls(q, jnp.asarray(v), q)
+
+    def sensed(self) -> jax.Array:
+        return self.q if self.sensed_q is None else self.sensed_q
 
 
 def _angles(q):
@@ -164,7 +180,7 @@ def accelerations(params: DoublePendulumParams, q, v, force) -> jax.Array:
 def step(params: DoublePendulumParams, state: DoublePendulumState, force):
     """The state after `params.dt` (`params.substeps` steps of `params.integrator`) under a
     constant `force` newtons on the slider."""
-    q, v = integrate(
+    q, v, sensed = integrate(
         lambda q, v: accelerations(params, q, v, force),
         state.q,
         state.v,
@@ -172,7 +188,7 @@ def step(params: DoublePendulumParams, state: DoublePendulumState, force):
         params.substeps,
         params.integrator,
     )
-    return DoublePendulumState(q, v)
+    return DoublePendulumState(q, v, sensed)
 
 
 def tip(params: DoublePendulumParams, q) -> tuple[jax.Array, jax.Array]:
@@ -195,3 +211,52 @@ def energy(params: DoublePendulumParams, state: DoublePendulumState) -> jax.Arra
     height = params.gravity * (m1 * z1 + m2 * z2)
     along = params.gravity_x * (params.cart_mass * q[..., 0] + m1 * x1 + m2 * x2)
     return kinetic + height - along
+
+
+# --- InvertedDoublePendulum-v5's task (Gymnasium 1.4) -------------------------------------
+
+OBS_SIZE = 9
+ALIVE_BONUS = 10.0
+RESET_NOISE = 0.1
+GEAR = 500.0  # the slider motor: force = GEAR * clip(action, -1, 1) newtons
+FALLEN_BELOW = 1.0  # m: the episode ends when the tip is at or below this height
+
+
+def force(action) -> jax.Array:
+    """The slider's force in newtons of an action (clipped to [-1, 1], as MuJoCo does)."""
+    return GEAR * jnp.clip(action, -1.0, 1.0)
+
+
+def observation(state: DoublePendulumState, constraint_force=0.0) -> jax.Array:
+    """[..., 9]: x, sin and cos of theta1 and theta2, the velocities clipped to [-10, 10],
+    and the slider limit's constraint force clipped to [-10, 10] (0 away from the limit)."""
+    q, v = state.q, state.v
+    limit = jnp.clip(jnp.zeros_like(q[..., 0]) + constraint_force, -10.0, 10.0)
+    parts = (q[..., :1], jnp.sin(q[..., 1:]), jnp.cos(q[..., 1:]), jnp.clip(v, -10.0, 10.0))
+    return jnp.concatenate([*parts, limit[..., None]], -1)
+
+
+def terminated(params: DoublePendulumParams, state: DoublePendulumState) -> jax.Array:
+    """The tip (at the sensed positions, as Gymnasium reads it) at or below FALLEN_BELOW;
+    upright it is at pole1_length + tip_length."""
+    return tip(params, state.sensed())[1] <= FALLEN_BELOW
+
+
+def reward(params: DoublePendulumParams, next_state: DoublePendulumState, done) -> jax.Array:
+    """ALIVE_BONUS unless the step ended the episode, minus the tip's distance penalty
+    0.01 x_tip^2 + (z_tip - 2)^2 and the hinges' velocity penalty 1e-3 w1^2 + 5e-3 w2^2
+    (unclipped; w2 relative to pole 1): at most 9.36 a step, upright and still. The tip at
+    the sensed positions, as Gymnasium reads it from MuJoCo's site."""
+    x_tip, z_tip = tip(params, next_state.sensed())
+    v = next_state.v
+    penalty = 0.01 * x_tip**2 + (z_tip - 2.0) ** 2 + 1e-3 * v[..., 1] ** 2 + 5e-3 * v[..., 2] ** 2
+    return jnp.where(done, 0.0, ALIVE_BONUS) - penalty
+
+
+def sample_start(key: jax.Array, dtype=None) -> DoublePendulumState:
+    """MuJoCo's reset: every joint's position U(-0.1, 0.1), every velocity 0.1 N(0, 1)."""
+    key_q, key_v = jax.random.split(key)
+    dtype = dtype or jnp.zeros(()).dtype
+    q = jax.random.uniform(key_q, (3,), dtype, -RESET_NOISE, RESET_NOISE)
+    v = RESET_NOISE * jax.random.normal(key_v, (3,), dtype)
+    return DoublePendulumState.at(q, v)

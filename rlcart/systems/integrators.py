@@ -17,13 +17,14 @@ INTEGRATORS = ("euler", "semi_implicit", "rk4")
 Accelerations = Callable[[jax.Array, jax.Array], jax.Array]
 
 
+# Each method returns (q, v, the positions of its last evaluation of the accelerations).
 def _euler(accel: Accelerations, q, v, h):
-    return q + h * v, v + h * accel(q, v)
+    return q + h * v, v + h * accel(q, v), q
 
 
 def _semi_implicit(accel: Accelerations, q, v, h):
-    v = v + h * accel(q, v)
-    return q + h * v, v
+    v_next = v + h * accel(q, v)
+    return q + h * v_next, v_next, q
 
 
 def _rk4(accel: Accelerations, q, v, h):
@@ -34,21 +35,25 @@ def _rk4(accel: Accelerations, q, v, h):
     k3q, k3v = v3, accel(q3, v3)
     q4, v4 = q + h * k3q, v + h * k3v
     k4q, k4v = v4, accel(q4, v4)
-    q = q + h * (k1q + 2 * k2q + 2 * k3q + k4q) / 6
-    v = v + h * (k1v + 2 * k2v + 2 * k3v + k4v) / 6
-    return q, v
+    q_next = q + h * (k1q + 2 * k2q + 2 * k3q + k4q) / 6
+    v_next = v + h * (k1v + 2 * k2v + 2 * k3v + k4v) / 6
+    return q_next, v_next, q4
 
 
 _METHODS = {"euler": _euler, "semi_implicit": _semi_implicit, "rk4": _rk4}
 
 
 def integrate(accel: Accelerations, q, v, dt, substeps: int, integrator: str):
-    """(q, v) after `dt` in `substeps` equal substeps of `integrator`, under accel(q, v)."""
+    """(q, v, q_eval) after `dt` in `substeps` equal substeps of `integrator`, under
+    accel(q, v); q_eval: the positions at which the accelerations were last evaluated
+    (where MuJoCo's derived quantities, e.g. site_xpos, stand after its step: for RK4 the
+    last stage's, q + h k3 of the last substep; for Euler the last substep's start)."""
     if integrator not in _METHODS:
         raise ValueError(
             f"integrator={integrator!r} is unknown; valid integrators are: {', '.join(INTEGRATORS)}"
         )
     method, h = _METHODS[integrator], dt / substeps
+    q_eval = q
     for _ in range(substeps):
-        q, v = method(accel, q, v, h)
-    return q, v
+        q, v, q_eval = method(accel, q, v, h)
+    return q, v, q_eval
