@@ -132,7 +132,11 @@ def test_energy_is_conserved_without_force_and_damping(x64):
 
     for gravity_x in (0.0, 0.5):
         params = dp.DoublePendulumParams(
-            cart_damping=0.0, hinge1_damping=0.0, hinge2_damping=0.0, gravity_x=gravity_x
+            cart_damping=0.0,
+            hinge1_damping=0.0,
+            hinge2_damping=0.0,
+            gravity_x=gravity_x,
+            x_limit=None,  # the soft limit dissipates
         )
         coarse = float(drift(params.replace(dt=0.001, substeps=1)))
         fine = float(drift(params.replace(dt=0.001, substeps=2)))
@@ -156,16 +160,22 @@ def test_integrators_have_their_order(x64, integrator, order):
     assert 2**order * 0.8 < ratio < 2**order * 1.25, ratio
 
 
-def test_step_gradients_match_finite_differences(x64):
-    """d(next state)/d(state, force) and d/d(every constant), float64 central differences."""
+@pytest.mark.parametrize("where", ["free", "against the limit"])
+def test_step_gradients_match_finite_differences(x64, where):
+    """d(next state)/d(state, force) and d/d(every constant), float64 central differences,
+    moving freely and pressed against the slider's soft limit."""
     q0, v0 = _states(np.random.default_rng(seeding.seed(6)), 1)
     q, v = jnp.asarray(q0[0]), jnp.asarray(v0[0])
+    if where != "free":
+        q, v = q.at[0].set(0.996), v.at[0].set(0.4)
     params = dp.DoublePendulumParams()
 
     def next_state(q, v, force):
         s = dp.step(params, dp.DoublePendulumState(q, v), force)
-        return jnp.concatenate([s.q, s.v])
+        return jnp.concatenate([s.q, s.v, s.limit_force[None]])
 
+    pressed = abs(float(next_state(q, v, 37.0)[-1]))
+    assert (pressed > 1.0) == (where != "free"), pressed
     check_grads(next_state, (q, v, 37.0), order=1, modes=("fwd", "rev"), eps=1e-6, rtol=1e-5)
     leaves = {
         name: jnp.asarray(float(getattr(params, name)))
@@ -175,7 +185,7 @@ def test_step_gradients_match_finite_differences(x64):
 
     def of_constants(leaves):
         s = dp.step(params.replace(**leaves), dp.DoublePendulumState(q, v), 37.0)
-        return jnp.concatenate([s.q, s.v])
+        return jnp.concatenate([s.q, s.v, s.limit_force[None]])
 
     check_grads(of_constants, (leaves,), order=1, modes=("fwd", "rev"), eps=1e-6, rtol=1e-5)
 
@@ -215,3 +225,31 @@ def test_start_distribution_is_mujocos():
     q, v = np.asarray(starts.q), np.asarray(starts.v)
     assert np.abs(q).max() <= 0.1 and abs(q.std() - 0.2 / np.sqrt(12)) < 0.002
     assert abs(v.mean()) < 0.005 and abs(v.std() - 0.1) < 0.003
+
+
+def test_one_step_at_the_slider_limit_matches_mujoco(mujoco_env, x64, jit_step):
+    """MuJoCo's soft limit (solref, solimp, margin): one env step from 40 states at and
+    beyond the slider's ends, moving into them and out, under pushes both ways: positions,
+    velocities and the limit's force (observation's last value, unclipped here) equal to
+    1e-9."""
+    from rlcart.adapters import mujoco as mj
+
+    params = mj.double_pendulum_params(mujoco_env)
+    base = mujoco_env.unwrapped
+    rng = np.random.default_rng(seeding.seed(9))
+    n = 40
+    side = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    q0 = np.stack([side * rng.uniform(0.97, 1.02, n), *rng.uniform(-0.5, 0.5, (2, n))], -1)
+    v0 = rng.uniform(-1.0, 1.0, (n, 3)) + np.stack([side, 0 * side, 0 * side], -1)
+    actions = side * rng.uniform(-1.0, 1.0, n)
+    state = dp.DoublePendulumState(jnp.asarray(q0), jnp.asarray(v0))
+    ours = jit_step(params, state, dp.force(jnp.asarray(actions)))
+    hits, worst = 0, 0.0
+    for k in range(n):
+        q, v, limited = _mujoco_step(mujoco_env, q0[k], v0[k], actions[k])
+        hits += limited
+        worst = max(worst, np.abs(ours.q[k] - q).max(), np.abs(ours.v[k] - v).max())
+        limit = base.data.qfrc_constraint[0]
+        assert float(ours.limit_force[k]) == pytest.approx(limit, abs=1e-6, rel=1e-9), k
+    assert hits > n // 2, hits  # most steps end against a limit
+    assert worst <= 1e-9, worst

@@ -103,8 +103,9 @@ def _inertia_about(model, body: int, axis: np.ndarray) -> float:
 def double_pendulum_params(env=None):
     """rlcart.systems.double_pendulum.DoublePendulumParams of the compiled MuJoCo model of
     InvertedDoublePendulum-v5 (`env`, default a new one): masses, inertias about the hinges'
-    axis, centres of mass, the hinge and tip offsets, damping, gravity and timestep x
-    frame_skip. Raises ValueError where the model has something the rlcart model lacks."""
+    axis, centres of mass, the hinge and tip offsets, damping, gravity, timestep x
+    frame_skip and the slider limit's range, margin, solref, solimp and invweight0. Raises
+    ValueError where the model has something the rlcart model lacks."""
     import mujoco
 
     from rlcart.systems.double_pendulum import DoublePendulumParams
@@ -129,11 +130,18 @@ def double_pendulum_params(env=None):
         "no armature or friction loss": not (
             model.dof_armature.any() or model.dof_frictionloss.any()
         ),
+        "a symmetric slider limit": bool(model.jnt_limited[joint["slider"]])
+        and model.jnt_range[joint["slider"]][0] == -model.jnt_range[joint["slider"]][1],
+        "no hinge limits": not (
+            model.jnt_limited[joint["hinge"]] or model.jnt_limited[joint["hinge2"]]
+        ),
     }
     missing = [name for name, ok in checks.items() if not ok]
     if missing:
         raise ValueError(f"{DOUBLE_ENV_ID}'s model differs from rlcart's in: {', '.join(missing)}")
     damping = [float(model.dof_damping[model.jnt_dofadr[joint[n]]]) for n in joint]
+    slider = joint["slider"]
+    solref, solimp = model.jnt_solref[slider], model.jnt_solimp[slider]
     return DoublePendulumParams(
         cart_mass=float(model.body_mass[body["cart"]]),
         pole1_mass=float(model.body_mass[body["pole"]]),
@@ -150,6 +158,16 @@ def double_pendulum_params(env=None):
         gravity=float(-model.opt.gravity[2]),
         gravity_x=float(model.opt.gravity[0]),
         dt=float(model.opt.timestep * frame_skip),
+        x_limit=float(model.jnt_range[slider][1]),
+        limit_margin=float(model.jnt_margin[slider]),
+        limit_timeconst=float(solref[0]),
+        limit_dampratio=float(solref[1]),
+        limit_d0=float(solimp[0]),
+        limit_dwidth=float(solimp[1]),
+        limit_width=float(solimp[2]),
+        limit_midpoint=float(solimp[3]),
+        limit_power=float(solimp[4]),
+        limit_invweight=float(model.dof_invweight0[model.jnt_dofadr[slider]]),
         substeps=int(frame_skip),
     )
 

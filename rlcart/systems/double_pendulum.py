@@ -14,7 +14,7 @@ with J_i the Jacobian of body i's centre of mass, M = sum_i (m_i J_i^T J_i + I_i
 action clipped to [-1, 1]). Every float field of `DoublePendulumParams` is a
 differentiable leaf; `integrator` and `substeps` are static. The defaults are MuJoCo's:
 5 RK4 steps of 0.01 s per env step (`adapters.mujoco.double_pendulum_params` reads them from
-the compiled model). MuJoCo's soft slider limit (|x| > 0.99) is not modelled.
+the compiled model), MuJoCo's soft slider limit (acting at |x| > 0.99) included.
 """
 
 from __future__ import annotations
@@ -66,6 +66,19 @@ class DoublePendulumParams:
     gravity: Any = 9.81
     gravity_x: Any = 1e-5  # MuJoCo's gravity has a component along the slider
     dt: Any = 0.05  # s per env step
+    # MuJoCo's soft slider limit (a joint limit at +-x_limit with `limit_margin`, solref
+    # (timeconst, dampratio), solimp (d0, dwidth, width, midpoint, power) and the slider's
+    # dof_invweight0); x_limit None: no limit.
+    x_limit: Any = 1.0
+    limit_margin: Any = 0.01
+    limit_timeconst: Any = 0.02
+    limit_dampratio: Any = 1.0
+    limit_d0: Any = 0.9
+    limit_dwidth: Any = 0.95
+    limit_width: Any = 0.001
+    limit_midpoint: Any = 0.5
+    limit_power: Any = 2.0
+    limit_invweight: Any = 0.08467261918769675
     integrator: str = struct.field(pytree_node=False, default="rk4")
     substeps: int = struct.field(pytree_node=False, default=5)
 
@@ -74,21 +87,23 @@ class DoublePendulumParams:
 class DoublePendulumState:
     """q = [..., 3] positions [x, theta1, theta2], v = [..., 3] their velocities.
 
-    `sensed_q`: the positions that MuJoCo's derived quantities (its sites, which Gymnasium's
-    reward and termination read) stand at after a step: those of the step's last evaluation
-    of the accelerations (for RK4 the last stage's), micrometres from q; None (q itself) for
-    a state that no step produced, as after MuJoCo's reset."""
+    `sensed_q` and `limit_force`: where MuJoCo's derived quantities stand after a step,
+    which Gymnasium's reward, termination and observation read: the positions of the
+    step's last evaluation of the accelerations (for RK4 the last stage's, micrometres from
+    q) and the slider limit's generalised force there (0 off the limit); None for a state
+    that no step produced (q itself, and 0)."""
 
     q: jax.Array
     v: jax.Array
     sensed_q: jax.Array | None = None
+    limit_force: jax.Array | None = None
 
     @classmethod
     def at(cls, q, v) -> DoublePendulumState:
-        """A state at rest in MuJoCo's sense (after a reset or set_state): sensed_q = q, so
-        that it has a step's tree structure (a lax.scan carry)."""
+        """A state as MuJoCo's reset or set_state leaves it, with every field set (so that
+        it has a step's tree structure, e.g. for a lax.scan carry)."""
         q = jnp.asarray(q)
-        return cls(q, jnp.asarray(v), q)
+        return cls(q, jnp.asarray(v), q, jnp.zeros_like(q[..., 0]))
 
     def sensed(self) -> jax.Array:
         return self.q if self.sensed_q is None else self.sensed_q
@@ -171,24 +186,69 @@ def _solve_symmetric3(m, f):
     return jnp.stack(out, -1) / det[..., None]
 
 
+def impedance(params: DoublePendulumParams, violation):
+    """MuJoCo's constraint impedance (solimp) for a violation `violation` <= 0: from d0 at
+    0 to dwidth at `limit_width` and beyond, through two power-law halves meeting at the
+    midpoint."""
+    x = jnp.minimum(jnp.abs(violation) / params.limit_width, 1.0)
+    power, mid = params.limit_power, params.limit_midpoint
+    low = x**power / mid ** (power - 1)
+    high = 1.0 - (1.0 - x) ** power / (1.0 - mid) ** (power - 1)
+    y = jnp.where(x >= 1.0, 1.0, jnp.where(x <= mid, low, high))
+    return params.limit_d0 + y * (params.limit_dwidth - params.limit_d0)
+
+
+def _limit(params: DoublePendulumParams, q, v, inverse, free):
+    """MuJoCo's soft slider limit: the constraint force's share of the accelerations and
+    its generalised force on the slider, given M^-1's first column `inverse` and the
+    unconstrained accelerations `free`. One scalar constraint, so MuJoCo's solver has it
+    in closed form: f = max(0, (a_ref - J a_free) / (J M^-1 J^T + R)), with a_ref = -b J v
+    - k imp r the reference acceleration of the violation r (solref) and R = (1 - imp) /
+    imp times the slider's invweight0 (solimp)."""
+    x = q[..., 0]
+    jac = jnp.where(x > 0, -1.0, 1.0)  # the nearer end: distance x_limit - |x|
+    violation = params.x_limit - jnp.abs(x) - params.limit_margin
+    imp = impedance(params, violation)
+    h = params.dt / params.substeps
+    timeconst = jnp.maximum(params.limit_timeconst, 2 * h)  # MuJoCo's refsafe
+    stiffness = 1.0 / (params.limit_dwidth**2 * timeconst**2 * params.limit_dampratio**2)
+    damping = 2.0 / (params.limit_dwidth * timeconst)
+    a_ref = -damping * jac * v[..., 0] - stiffness * imp * violation
+    regulariser = jnp.maximum((1.0 - imp) / imp * params.limit_invweight, 1e-15)
+    force = (a_ref - jac * free[..., 0]) / (inverse[..., 0] + regulariser)
+    force = jnp.where(violation < 0, jnp.maximum(force, 0.0), 0.0)
+    return jac[..., None] * force[..., None] * inverse, jac * force
+
+
+def _dynamics(params: DoublePendulumParams, q, v, force):
+    """(dv/dt, (q, the slider limit's generalised force))."""
+    m = mass_matrix(params, q)
+    free = _solve_symmetric3(m, generalized_forces(params, q, v, jnp.asarray(force)))
+    if params.x_limit is None:
+        return free, (q, jnp.zeros_like(q[..., 0]))
+    inverse = _solve_symmetric3(m, jnp.zeros_like(q).at[..., 0].set(1.0))  # M^-1 e_x
+    extra, limit_force = _limit(params, q, v, inverse, free)
+    return free + extra, (q, limit_force)
+
+
 def accelerations(params: DoublePendulumParams, q, v, force) -> jax.Array:
-    """dv/dt [..., 3] under `force` newtons on the slider; arrays broadcast together."""
-    force = jnp.asarray(force)
-    return _solve_symmetric3(mass_matrix(params, q), generalized_forces(params, q, v, force))
+    """dv/dt [..., 3] under `force` newtons on the slider (and the soft slider limit);
+    arrays broadcast together."""
+    return _dynamics(params, q, v, force)[0]
 
 
 def step(params: DoublePendulumParams, state: DoublePendulumState, force):
     """The state after `params.dt` (`params.substeps` steps of `params.integrator`) under a
     constant `force` newtons on the slider."""
-    q, v, sensed = integrate(
-        lambda q, v: accelerations(params, q, v, force),
+    q, v, (sensed, limit_force) = integrate(
+        lambda q, v: _dynamics(params, q, v, force),
         state.q,
         state.v,
         params.dt,
         params.substeps,
         params.integrator,
     )
-    return DoublePendulumState(q, v, sensed)
+    return DoublePendulumState(q, v, sensed, limit_force)
 
 
 def tip(params: DoublePendulumParams, q) -> tuple[jax.Array, jax.Array]:
@@ -227,11 +287,12 @@ def force(action) -> jax.Array:
     return GEAR * jnp.clip(action, -1.0, 1.0)
 
 
-def observation(state: DoublePendulumState, constraint_force=0.0) -> jax.Array:
+def observation(state: DoublePendulumState) -> jax.Array:
     """[..., 9]: x, sin and cos of theta1 and theta2, the velocities clipped to [-10, 10],
-    and the slider limit's constraint force clipped to [-10, 10] (0 away from the limit)."""
+    and the slider limit's generalised force clipped to [-10, 10] (0 away from the limit)."""
     q, v = state.q, state.v
-    limit = jnp.clip(jnp.zeros_like(q[..., 0]) + constraint_force, -10.0, 10.0)
+    force = 0.0 if state.limit_force is None else state.limit_force
+    limit = jnp.clip(jnp.zeros_like(q[..., 0]) + force, -10.0, 10.0)
     parts = (q[..., :1], jnp.sin(q[..., 1:]), jnp.cos(q[..., 1:]), jnp.clip(v, -10.0, 10.0))
     return jnp.concatenate([*parts, limit[..., None]], -1)
 
