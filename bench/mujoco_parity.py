@@ -9,7 +9,13 @@ same actions, in float64:
   are still inside what both model (|theta| <= 0.5 rad: the pole falls in about a second
   and MuJoCo's hinge stops it at 90 degrees; |x| < 0.9: the slider's limit);
 - each for the task as it is and with one of its MuJoCo terms taken out (no pole tilt, no
-  damping, Euler instead of RK4), to show what each term is worth.
+  damping, Euler instead of RK4), to show what each term is worth;
+- the same for the double pendulum (`rlcart.systems.double_pendulum` against
+  InvertedDoublePendulum-v5): one step away from the limit (|x| < 0.8) and at it (|x| in
+  [0.95, 1.02], moving into it), open loop from MuJoCo's resets under small random actions
+  (|a| <= 0.05) while the cart stays off the limit (the poles fall and swing), each as modelled,
+  in float32, and without one term (the slider's gravity component, damping, the capsules'
+  inertia (a thin rod's instead), the soft limit, RK4).
 
     python bench/mujoco_parity.py [--states 200] [--trajectories 20]
 """
@@ -28,9 +34,116 @@ jax.config.update("jax_enable_x64", True)
 
 import rlcart  # noqa: E402
 from rlcart.adapters import mujoco as mj  # noqa: E402
+from rlcart.systems import double_pendulum as dp  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 HORIZONS = (1, 5, 10, 20, 30)
+DOUBLE_HORIZONS = (1, 5, 10, 20, 40, 60)
+
+
+def _mujoco_double_step(base, q, v, actions):
+    """MuJoCo's (qpos, qvel) [N, 3] one env step after (q, v) [N, 3] under actions [N]."""
+    out_q, out_v = [], []
+    for qk, vk, a in zip(q, v, actions, strict=True):
+        base.set_state(qk, vk)
+        base.do_simulation(np.array([a]), base.frame_skip)
+        out_q.append(base.data.qpos.copy())
+        out_v.append(base.data.qvel.copy())
+    return np.stack(out_q), np.stack(out_v)
+
+
+def double_pendulum(states: int, trajectories: int) -> dict:
+    """The double pendulum's one-step and open-loop errors against MuJoCo (module doc)."""
+    env = mj._gymnasium().make(mj.DOUBLE_ENV_ID)
+    env.reset(seed=0)
+    base = env.unwrapped
+    nominal = mj.double_pendulum_params(env)
+    rod = nominal.pole1_mass * 0.6**2 / 12
+    variants = {
+        "as modelled": (nominal, jnp.float64),
+        "as modelled, float32": (nominal, jnp.float32),
+        "without slider gravity": (nominal.replace(gravity_x=0.0), jnp.float64),
+        "without damping": (
+            nominal.replace(cart_damping=0.0, hinge1_damping=0.0, hinge2_damping=0.0),
+            jnp.float64,
+        ),
+        "thin-rod inertia": (nominal.replace(pole1_inertia=rod, pole2_inertia=rod), jnp.float64),
+        "without the soft limit": (nominal.replace(x_limit=None), jnp.float64),
+        "euler instead of rk4": (nominal.replace(integrator="euler"), jnp.float64),
+    }
+    rng = np.random.default_rng(1)
+    n = states
+
+    def draw(x_low, x_high, into_limit):
+        side = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+        q = np.stack([side * rng.uniform(x_low, x_high, n), *rng.uniform(-0.5, 0.5, (2, n))], 1)
+        v = rng.uniform(-1, 1, (n, 3))
+        if into_limit:
+            v[:, 0] += side
+        return q, v
+
+    cases = {"away from the limit": draw(0.0, 0.8, False), "at the limit": draw(0.95, 1.02, True)}
+    actions = rng.uniform(-1, 1, n)
+    truth = {name: _mujoco_double_step(base, *c, actions) for name, c in cases.items()}
+    sequences = rng.uniform(-0.05, 0.05, (trajectories, max(DOUBLE_HORIZONS)))
+    starts = []
+    for k in range(trajectories):
+        base.reset(seed=k)
+        starts.append((base.data.qpos.copy(), base.data.qvel.copy()))
+    reference = [tuple(np.stack(x) for x in zip(*starts, strict=True))]
+    for t in range(max(DOUBLE_HORIZONS)):
+        reference.append(_mujoco_double_step(base, *reference[-1], sequences[:, t]))
+    # The poles fall within about a second (MuJoCo's episode would end); both models go
+    # on swinging them, so a trajectory counts while its cart stays off the limit.
+    inside = np.logical_and.accumulate([np.abs(q[:, 0]) < 0.95 for q, _ in reference], axis=0)
+    results = {}
+    for label, (params, dtype) in variants.items():
+        step = jax.jit(lambda s, u, params=params: dp.step(params, s, dp.force(u)))
+
+        def run(q, v, u, dtype=dtype, step=step):
+            s = dp.DoublePendulumState.at(jnp.asarray(q, dtype), jnp.asarray(v, dtype))
+            return step(s, jnp.asarray(u, dtype))
+
+        one = {}
+        for name, (q, v) in cases.items():
+            out = run(q, v, actions)
+            err = np.maximum(
+                np.abs(np.asarray(out.q, np.float64) - truth[name][0]).max(1),
+                np.abs(np.asarray(out.v, np.float64) - truth[name][1]).max(1),
+            )
+            one[name] = {"max": float(err.max()), "median": float(np.median(err))}
+        mine, drift = reference[0], {}
+        state = dp.DoublePendulumState.at(jnp.asarray(mine[0], dtype), jnp.asarray(mine[1], dtype))
+        for t in range(max(DOUBLE_HORIZONS)):
+            state = step(state, jnp.asarray(sequences[:, t], dtype))
+            if t + 1 in DOUBLE_HORIZONS:
+                q_ref, v_ref = reference[t + 1]
+                err = np.maximum(
+                    np.abs(np.asarray(state.q, np.float64) - q_ref).max(1),
+                    np.abs(np.asarray(state.v, np.float64) - v_ref).max(1),
+                )[inside[t + 1]]
+                drift[t + 1] = float(np.median(err)) if err.size else None
+        results[label] = {
+            "one_step": one,
+            "open_loop_median_max_error": drift,
+            "open_loop_trajectories_counted": {h: int(inside[h].sum()) for h in DOUBLE_HORIZONS},
+        }
+    print(f"\ndouble pendulum: one step from {n} states, open loop ({trajectories} trajectories)")
+    head = " ".join(f"{h:>8}" for h in DOUBLE_HORIZONS)
+    print(f"{'model':24} {'1 step, |x|<0.8':>16} {'1 step, at limit':>17}   open loop after {head}")
+    for label, r in results.items():
+        one = r["one_step"]
+        drift = " ".join(
+            f"{v:8.1e}" if v is not None else f"{'-':>8}"
+            for v in (r["open_loop_median_max_error"][h] for h in DOUBLE_HORIZONS)
+        )
+        print(
+            f"{label:24} {one['away from the limit']['max']:16.1e} "
+            f"{one['at the limit']['max']:17.1e}   {'':16}{drift}"
+        )
+    counted = results["as modelled"]["open_loop_trajectories_counted"]
+    print(f"trajectories still inside after {DOUBLE_HORIZONS} steps: {list(counted.values())}")
+    return results
 
 
 def main() -> None:
@@ -113,7 +226,9 @@ def main() -> None:
         )
     counted = results["inverted_pendulum_v5"]["open_loop_trajectories_counted"]
     print(f"trajectories still inside after {HORIZONS} steps: {list(counted.values())}")
-    write_report(ROOT / args.out, {"machine": machine(), "results": results})
+    double = double_pendulum(args.states, args.trajectories)
+    report = {"machine": machine(), "results": results, "inverted_double_pendulum_v5": double}
+    write_report(ROOT / args.out, report)
 
 
 if __name__ == "__main__":
