@@ -41,6 +41,24 @@ HORIZONS = (1, 5, 10, 20, 30)
 DOUBLE_HORIZONS = (1, 5, 10, 20, 40, 60)
 
 
+def _print_table(title: str, results: dict, horizons, nominal: str) -> None:
+    print(title)
+    head = " ".join(f"{h:>8}" for h in horizons)
+    print(f"{'model':24} {'1 step, |x|<0.8':>16} {'1 step, at limit':>17}   open loop after {head}")
+    for label, r in results.items():
+        one = r["one_step"]
+        drift = " ".join(
+            f"{v:8.1e}" if v is not None else f"{'-':>8}"
+            for v in (r["open_loop_median_max_error"][h] for h in horizons)
+        )
+        print(
+            f"{label:24} {one['away from the limit']['max']:16.1e} "
+            f"{one['at the limit']['max']:17.1e}   {'':16}{drift}"
+        )
+    counted = results[nominal]["open_loop_trajectories_counted"]
+    print(f"trajectories still inside after {horizons} steps: {list(counted.values())}")
+
+
 def _mujoco_double_step(base, q, v, actions):
     """MuJoCo's (qpos, qvel) [N, 3] one env step after (q, v) [N, 3] under actions [N]."""
     out_q, out_v = [], []
@@ -128,21 +146,8 @@ def double_pendulum(states: int, trajectories: int) -> dict:
             "open_loop_median_max_error": drift,
             "open_loop_trajectories_counted": {h: int(inside[h].sum()) for h in DOUBLE_HORIZONS},
         }
-    print(f"\ndouble pendulum: one step from {n} states, open loop ({trajectories} trajectories)")
-    head = " ".join(f"{h:>8}" for h in DOUBLE_HORIZONS)
-    print(f"{'model':24} {'1 step, |x|<0.8':>16} {'1 step, at limit':>17}   open loop after {head}")
-    for label, r in results.items():
-        one = r["one_step"]
-        drift = " ".join(
-            f"{v:8.1e}" if v is not None else f"{'-':>8}"
-            for v in (r["open_loop_median_max_error"][h] for h in DOUBLE_HORIZONS)
-        )
-        print(
-            f"{label:24} {one['away from the limit']['max']:16.1e} "
-            f"{one['at the limit']['max']:17.1e}   {'':16}{drift}"
-        )
-    counted = results["as modelled"]["open_loop_trajectories_counted"]
-    print(f"trajectories still inside after {DOUBLE_HORIZONS} steps: {list(counted.values())}")
+    title = f"\ndouble pendulum: one step from {n} states, open loop ({trajectories} trajectories)"
+    _print_table(title, results, DOUBLE_HORIZONS, "as modelled")
     return results
 
 
@@ -211,21 +216,12 @@ def main() -> None:
             "open_loop_median_max_error": drift,
             "open_loop_trajectories_counted": counted,
         }
-    print(f"one step from {n} states, and open loop ({args.trajectories} trajectories), float64")
-    head = " ".join(f"{h:>8}" for h in HORIZONS)
-    print(f"{'model':22} {'1 step, |x|<0.8':>16} {'1 step, at limit':>17}   open loop after {head}")
-    for label, r in results.items():
-        one = r["one_step"]
-        drift = " ".join(
-            f"{v:8.1e}" if v is not None else f"{'-':>8}"
-            for v in (r["open_loop_median_max_error"][h] for h in HORIZONS)
-        )
-        print(
-            f"{label:22} {one['away from the limit']['max']:16.1e} "
-            f"{one['at the limit']['max']:17.1e}   {'':16}{drift}"
-        )
-    counted = results["inverted_pendulum_v5"]["open_loop_trajectories_counted"]
-    print(f"trajectories still inside after {HORIZONS} steps: {list(counted.values())}")
+    _print_table(
+        f"one step from {n} states, and open loop ({args.trajectories} trajectories), float64",
+        results,
+        HORIZONS,
+        "inverted_pendulum_v5",
+    )
     double = double_pendulum(args.states, args.trajectories)
     report = {"machine": machine(), "results": results, "inverted_double_pendulum_v5": double}
     write_report(ROOT / args.out, report)

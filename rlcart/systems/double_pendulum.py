@@ -115,15 +115,20 @@ def _angles(q):
     return jnp.sin(phi1), jnp.cos(phi1), jnp.sin(phi2), jnp.cos(phi2)
 
 
-def mass_matrix(params: DoublePendulumParams, q) -> jax.Array:
-    """M(q): [..., 3, 3], symmetric positive definite."""
-    m1, m2, c1, c2, length = (
+def _links(params: DoublePendulumParams):
+    """The poles' masses, centres of mass and the hinges' distance."""
+    return (
         params.pole1_mass,
         params.pole2_mass,
         params.pole1_com,
         params.pole2_com,
         params.pole1_length,
     )
+
+
+def mass_matrix(params: DoublePendulumParams, q) -> jax.Array:
+    """M(q): [..., 3, 3], symmetric positive definite."""
+    m1, m2, c1, c2, length = _links(params)
     _, k1, _, k2 = _angles(q)
     cos2 = jnp.cos(q[..., 2])
     m_xx = jnp.zeros_like(k1) + params.cart_mass + m1 + m2
@@ -143,13 +148,7 @@ def mass_matrix(params: DoublePendulumParams, q) -> jax.Array:
 def generalized_forces(params: DoublePendulumParams, q, v, force) -> jax.Array:
     """The right-hand side of M dv/dt = f: gravity, the velocity-product terms, damping and
     the slider's force [..., 3]."""
-    m1, m2, c1, c2, length = (
-        params.pole1_mass,
-        params.pole2_mass,
-        params.pole1_com,
-        params.pole2_com,
-        params.pole1_length,
-    )
+    m1, m2, c1, c2, length = _links(params)
     g_x, g_z = params.gravity_x, -params.gravity
     s1, k1, s2, k2 = _angles(q)
     w1_sq = v[..., 1] ** 2
