@@ -253,3 +253,25 @@ def test_one_step_at_the_slider_limit_matches_mujoco(mujoco_env, x64, jit_step):
         assert float(ours.limit_force[k]) == pytest.approx(limit, abs=1e-6, rel=1e-9), k
     assert hits > n // 2, hits  # most steps end against a limit
     assert worst <= 1e-9, worst
+
+
+def test_lqr_of_the_model_balances_mujocos_env(mujoco_env, x64):
+    """A discrete LQR of rlcart's linearised double pendulum (Q = I, r = 1 per unit action)
+    balances Gymnasium's InvertedDoublePendulum-v5 itself: 5 of MuJoCo's resets, every
+    episode all 1,000 steps, a return within 1 of the 9,360 maximum."""
+    gain, _ = dp.lqr(dp.DoublePendulumParams())
+    a, b = dp.linearize(dp.DoublePendulumParams())
+    assert np.abs(np.linalg.eigvals(a)).max() > 1.5  # upright is unstable
+    assert np.abs(np.linalg.eigvals(a - b @ gain)).max() < 0.96  # and LQR makes it stable
+    gain = np.asarray(gain[0]) / dp.GEAR  # per unit of MuJoCo's action
+    for episode in range(5):
+        obs, _ = mujoco_env.reset(seed=seeding.seed(episode))
+        total, steps = 0.0, 0
+        for steps in range(1, 1001):  # noqa: B007 - the count is checked after the loop
+            angles = np.arctan2(obs[1:3], obs[3:5])
+            x = np.concatenate([obs[:1], angles, obs[5:8]])
+            obs, reward, terminated, truncated, _ = mujoco_env.step(np.clip(-gain @ x, -1, 1)[None])
+            total += reward
+            if terminated or truncated:
+                break
+        assert steps == 1000 and not terminated and total > 9359.0, (episode, steps, total)

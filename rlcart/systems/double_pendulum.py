@@ -250,6 +250,33 @@ def step(params: DoublePendulumParams, state: DoublePendulumState, force):
     return DoublePendulumState(q, v, sensed, limit_force)
 
 
+def state_vector(state: DoublePendulumState) -> jax.Array:
+    """[..., 6]: [x, theta1, theta2, x_dot, theta1_dot, theta2_dot]."""
+    return jnp.concatenate([state.q, state.v], -1)
+
+
+def linearize(params: DoublePendulumParams, state: DoublePendulumState | None = None, force=0.0):
+    """(A [6, 6], B [6, 1]) of one env step x' = A x + B u about (state, force): x the
+    `state_vector`, u newtons on the slider. Default: both poles upright, at rest."""
+    dtype = jnp.asarray(params.dt).dtype
+    x0 = jnp.zeros(6, dtype) if state is None else state_vector(state)
+
+    def one_step(x, u):
+        return state_vector(step(params, DoublePendulumState.at(x[:3], x[3:]), u[0]))
+
+    u0 = jnp.reshape(jnp.asarray(force, dtype), (1,))
+    return jax.jacfwd(one_step, argnums=0)(x0, u0), jax.jacfwd(one_step, argnums=1)(x0, u0)
+
+
+def lqr(params: DoublePendulumParams, q=None, r=None) -> tuple[jax.Array, jax.Array]:
+    """(K [1, 6], P [6, 6]): discrete LQR about upright, u = -K state_vector newtons, for
+    costs x'Qx + r u^2 (default Q = I and r = 1 / GEAR^2: a unit cost per unit action)."""
+    from rlcart.toolbox.control import lqr_gain
+
+    a, b = linearize(params)
+    return lqr_gain(a, b, q, 1.0 / GEAR**2 if r is None else r)
+
+
 def tip(params: DoublePendulumParams, q) -> tuple[jax.Array, jax.Array]:
     """(x, z) of pole 2's tip (MuJoCo's `tip` site); z = pole1_length + tip_length upright."""
     s1, k1, s2, k2 = _angles(q)

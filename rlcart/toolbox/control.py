@@ -70,11 +70,17 @@ class LQR(NamedTuple):
         return jnp.einsum("...i,ij,...j->...", x, self.cost_matrix, x)
 
 
+def lqr_gain(a, b, q=None, r=None) -> tuple[jax.Array, jax.Array]:
+    """(K [m, n], P [n, n]): the discrete LQR gain of x' = A x + B u (u = -K x) and its
+    cost-to-go matrix, for costs x'Qx + u'Ru (default Q = I, R = I)."""
+    n, m = b.shape
+    q = jnp.eye(n, dtype=a.dtype) if q is None else jnp.asarray(q, a.dtype)
+    r = jnp.eye(m, dtype=a.dtype) if r is None else jnp.atleast_2d(jnp.asarray(r, a.dtype))
+    p = solve_dare(a, b, q, r)
+    return jnp.linalg.solve(r + b.T @ p @ b, b.T @ p @ a), p
+
+
 def lqr(params: EnvParams, q=None, r=None) -> LQR:
     """Discrete LQR about upright for `params` (default Q = I, R = 1, u in newtons)."""
     a, b = linearize(params)
-    q = jnp.eye(4, dtype=a.dtype) if q is None else jnp.asarray(q, a.dtype)
-    r = jnp.eye(1, dtype=a.dtype) if r is None else jnp.atleast_2d(jnp.asarray(r, a.dtype))
-    p = solve_dare(a, b, q, r)
-    gain = jnp.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
-    return LQR(gain, p)
+    return LQR(*lqr_gain(a, b, q, r))
