@@ -59,20 +59,9 @@ def _print_table(title: str, results: dict, horizons, nominal: str) -> None:
     print(f"trajectories still inside after {horizons} steps: {list(counted.values())}")
 
 
-def _mujoco_double_step(base, q, v, actions):
-    """MuJoCo's (qpos, qvel) [N, 3] one env step after (q, v) [N, 3] under actions [N]."""
-    out_q, out_v = [], []
-    for qk, vk, a in zip(q, v, actions, strict=True):
-        base.set_state(qk, vk)
-        base.do_simulation(np.array([a]), base.frame_skip)
-        out_q.append(base.data.qpos.copy())
-        out_v.append(base.data.qvel.copy())
-    return np.stack(out_q), np.stack(out_v)
-
-
 def double_pendulum(states: int, trajectories: int) -> dict:
     """The double pendulum's one-step and open-loop errors against MuJoCo (module doc)."""
-    env = mj._gymnasium().make(mj.DOUBLE_ENV_ID)
+    env = mj.make_env(mj.DOUBLE_ENV_ID)
     env.reset(seed=0)
     base = env.unwrapped
     nominal = mj.double_pendulum_params(env)
@@ -102,7 +91,7 @@ def double_pendulum(states: int, trajectories: int) -> dict:
 
     cases = {"away from the limit": draw(0.0, 0.8, False), "at the limit": draw(0.95, 1.02, True)}
     actions = rng.uniform(-1, 1, n)
-    truth = {name: _mujoco_double_step(base, *c, actions) for name, c in cases.items()}
+    truth = {name: mj.double_step_from(env, *c, actions)[:2] for name, c in cases.items()}
     sequences = rng.uniform(-0.05, 0.05, (trajectories, max(DOUBLE_HORIZONS)))
     starts = []
     for k in range(trajectories):
@@ -110,7 +99,7 @@ def double_pendulum(states: int, trajectories: int) -> dict:
         starts.append((base.data.qpos.copy(), base.data.qvel.copy()))
     reference = [tuple(np.stack(x) for x in zip(*starts, strict=True))]
     for t in range(max(DOUBLE_HORIZONS)):
-        reference.append(_mujoco_double_step(base, *reference[-1], sequences[:, t]))
+        reference.append(mj.double_step_from(env, *reference[-1], sequences[:, t])[:2])
     # The poles fall within about a second (MuJoCo's episode would end); both models go
     # on swinging them, so a trajectory counts while its cart stays off the limit.
     inside = np.logical_and.accumulate([np.abs(q[:, 0]) < 0.95 for q, _ in reference], axis=0)

@@ -11,6 +11,7 @@ import pytest
 import seeding
 from jax.test_util import check_grads
 
+from rlcart.adapters import mujoco as mj
 from rlcart.systems import double_pendulum as dp
 
 mujoco = pytest.importorskip("mujoco")  # make test installs the extra: CI runs it all
@@ -20,20 +21,16 @@ GEAR = 500.0  # MuJoCo's slider motor: force = 500 * clip(action, -1, 1)
 
 @pytest.fixture(scope="module")
 def mujoco_env():
-    from rlcart.adapters import mujoco as mj
-
-    env = mj._gymnasium().make(mj.DOUBLE_ENV_ID)
+    env = mj.make_env(mj.DOUBLE_ENV_ID)
     env.reset(seed=seeding.seed(0))
     return env
 
 
 def _mujoco_step(env, q, v, action):
-    """MuJoCo's (qpos, qvel) one env step (frame_skip steps) after (q, v) under `action`,
-    and whether the slider's limit acted."""
-    base = env.unwrapped
-    base.set_state(np.asarray(q, np.float64), np.asarray(v, np.float64))
-    base.do_simulation(np.array([action]), base.frame_skip)
-    return base.data.qpos.copy(), base.data.qvel.copy(), bool(base.data.nefc)
+    """MuJoCo's (qpos, qvel) one env step after (q, v) under `action`, and whether the
+    slider's limit acted."""
+    q, v, _, limited = mj.double_step_from(env, [q], [v], [action])
+    return q[0], v[0], bool(limited[0])
 
 
 def _states(rng, n):
@@ -49,8 +46,6 @@ def jit_step():
 
 
 def test_constants_are_mujocos(mujoco_env):
-    from rlcart.adapters import mujoco as mj
-
     read = mj.double_pendulum_params(mujoco_env)
     default = dp.DoublePendulumParams()
     for name in read.__dataclass_fields__:
@@ -64,8 +59,6 @@ def test_constants_are_mujocos(mujoco_env):
 def test_one_step_matches_mujoco(mujoco_env, x64, jit_step):
     """31 states x 5 actions (one beyond the actuator's range): one env step equal to
     MuJoCo's to 1e-9 in float64 (away from the slider's limit, which no step here hits)."""
-    from rlcart.adapters import mujoco as mj
-
     params = mj.double_pendulum_params(mujoco_env)
     q0, v0 = _states(np.random.default_rng(seeding.seed(1)), 31)
     worst = 0.0
@@ -82,8 +75,6 @@ def test_one_step_matches_mujoco(mujoco_env, x64, jit_step):
 def test_open_loop_matches_mujoco(mujoco_env, x64, jit_step):
     """60 env steps (3 s) of random actions from near upright, the poles falling: every
     state within 1e-8 of MuJoCo's while the cart stays off the slider's limit."""
-    from rlcart.adapters import mujoco as mj
-
     params = mj.double_pendulum_params(mujoco_env)
     rng = np.random.default_rng(seeding.seed(2))
     q, v = rng.uniform(-0.1, 0.1, 3), 0.1 * rng.standard_normal(3)
@@ -194,8 +185,6 @@ def test_observation_reward_and_termination_are_mujocos(mujoco_env, x64, jit_ste
     """Gymnasium's step from the same states and actions: the same observation (9 values),
     reward and termination, for poles near upright and fallen (away from the limit); the
     tip at the positions MuJoCo's site stands at after its step (the last RK4 stage's)."""
-    from rlcart.adapters import mujoco as mj
-
     base = mujoco_env.unwrapped
     params = mj.double_pendulum_params(mujoco_env)
     rng = np.random.default_rng(seeding.seed(7))
@@ -232,10 +221,7 @@ def test_one_step_at_the_slider_limit_matches_mujoco(mujoco_env, x64, jit_step):
     beyond the slider's ends, moving into them and out, under pushes both ways: positions,
     velocities and the limit's force (observation's last value, unclipped here) equal to
     1e-9."""
-    from rlcart.adapters import mujoco as mj
-
     params = mj.double_pendulum_params(mujoco_env)
-    base = mujoco_env.unwrapped
     rng = np.random.default_rng(seeding.seed(9))
     n = 40
     side = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
@@ -245,12 +231,11 @@ def test_one_step_at_the_slider_limit_matches_mujoco(mujoco_env, x64, jit_step):
     state = dp.DoublePendulumState(jnp.asarray(q0), jnp.asarray(v0))
     ours = jit_step(params, state, dp.force(jnp.asarray(actions)))
     hits, worst = 0, 0.0
+    q, v, limit, limited = mj.double_step_from(mujoco_env, q0, v0, actions)
     for k in range(n):
-        q, v, limited = _mujoco_step(mujoco_env, q0[k], v0[k], actions[k])
-        hits += limited
-        worst = max(worst, np.abs(ours.q[k] - q).max(), np.abs(ours.v[k] - v).max())
-        limit = base.data.qfrc_constraint[0]
-        assert float(ours.limit_force[k]) == pytest.approx(limit, abs=1e-6, rel=1e-9), k
+        hits += limited[k]
+        worst = max(worst, np.abs(ours.q[k] - q[k]).max(), np.abs(ours.v[k] - v[k]).max())
+        assert float(ours.limit_force[k]) == pytest.approx(limit[k], abs=1e-6, rel=1e-9), k
     assert hits > n // 2, hits  # most steps end against a limit
     assert worst <= 1e-9, worst
 

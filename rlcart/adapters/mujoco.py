@@ -26,6 +26,7 @@ __all__ = [
     "TASK",
 ]  # and the functions
 ENV_ID = "InvertedPendulum-v5"
+DOUBLE_ENV_ID = "InvertedDoublePendulum-v5"  # rlcart.systems.double_pendulum models it
 TASK = "inverted_pendulum_v5"  # the rlcart task that models it
 TARGETS = (ENV_ID,)  # what evaluate.py's transfer= accepts
 
@@ -41,14 +42,25 @@ def _gymnasium():
     return gym
 
 
-def make_env(**kwargs):
-    """gymnasium.make("InvertedPendulum-v5", **kwargs)."""
-    return _gymnasium().make(ENV_ID, **kwargs)
+def make_env(env_id: str = ENV_ID, **kwargs):
+    """gymnasium.make(env_id, **kwargs): InvertedPendulum-v5, or DOUBLE_ENV_ID."""
+    return _gymnasium().make(env_id, **kwargs)
 
 
 def ctrl_max(env) -> float:
     """MuJoCo's largest action (3.0): rlcart's action 1."""
     return float(env.unwrapped.model.actuator_ctrlrange[0, 1])
+
+
+def _inertia_about(model, body: int, axis: np.ndarray) -> float:
+    """A body's inertia about `axis` (world frame = body frame at q = 0) through its centre
+    of mass: body_inertia in the body_iquat frame, projected."""
+    import mujoco
+
+    rotation = np.zeros(9)
+    mujoco.mju_quat2Mat(rotation, model.body_iquat[body])
+    rotation = rotation.reshape(3, 3)
+    return float(axis @ (rotation @ np.diag(model.body_inertia[body]) @ rotation.T) @ axis)
 
 
 def model_params(env=None) -> dict[str, float]:
@@ -65,18 +77,13 @@ def model_params(env=None) -> dict[str, float]:
     pole = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "pole")
     slider = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "slider")
     hinge = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "hinge")
-    rotation = np.zeros(9)
-    mujoco.mju_quat2Mat(rotation, model.body_iquat[pole])
-    rotation = rotation.reshape(3, 3)
-    inertia = rotation @ np.diag(model.body_inertia[pole]) @ rotation.T
-    axis = model.jnt_axis[hinge]
     com = model.body_ipos[pole]
     return {
         "gravity": float(-model.opt.gravity[2]),
         "cart_mass": float(model.body_mass[cart]),
         "pole_mass": float(model.body_mass[pole]),
         "pole_half_length": float(math.hypot(com[0], com[2])),
-        "pole_inertia": float(axis @ inertia @ axis),
+        "pole_inertia": _inertia_about(model, pole, model.jnt_axis[hinge]),
         "pole_tilt": float(math.atan2(com[0], com[2])),
         "cart_damping": float(model.dof_damping[model.jnt_dofadr[slider]]),
         "pole_friction": float(model.dof_damping[model.jnt_dofadr[hinge]]),
@@ -84,20 +91,6 @@ def model_params(env=None) -> dict[str, float]:
         "dt": float(model.opt.timestep * frame_skip),
         "x_limit": float(model.jnt_range[slider, 1]),
     }
-
-
-DOUBLE_ENV_ID = "InvertedDoublePendulum-v5"
-
-
-def _inertia_about(model, body: int, axis: np.ndarray) -> float:
-    """A body's inertia about `axis` (world frame = body frame at q = 0) through its centre
-    of mass: body_inertia in the body_iquat frame, projected."""
-    import mujoco
-
-    rotation = np.zeros(9)
-    mujoco.mju_quat2Mat(rotation, model.body_iquat[body])
-    rotation = rotation.reshape(3, 3)
-    return float(axis @ (rotation @ np.diag(model.body_inertia[body]) @ rotation.T) @ axis)
 
 
 def double_pendulum_params(env=None):
@@ -110,7 +103,7 @@ def double_pendulum_params(env=None):
 
     from rlcart.systems.double_pendulum import DoublePendulumParams
 
-    env = env or _gymnasium().make(DOUBLE_ENV_ID)
+    env = env or make_env(DOUBLE_ENV_ID)
     model, frame_skip = env.unwrapped.model, env.unwrapped.frame_skip
 
     def index(kind, name):
@@ -189,6 +182,20 @@ def step_from(env, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         obs, *_ = base.step(np.array([scale * action], np.float32))
         out.append(to_rlcart(obs))
     return np.stack(out)
+
+
+def double_step_from(env, q: np.ndarray, v: np.ndarray, actions: np.ndarray):
+    """MuJoCo's InvertedDoublePendulum-v5 one env step (frame_skip steps) from each (q, v)
+    [N, 3] (qpos, qvel) under actions [N]: (q, v [N, 3], the slider's constraint force [N],
+    whether its limit acted [N])."""
+    base, out = env.unwrapped, []
+    for qk, vk, action in zip(np.asarray(q), np.asarray(v), np.asarray(actions), strict=True):
+        base.set_state(np.asarray(qk, np.float64), np.asarray(vk, np.float64))
+        base.do_simulation(np.array([action]), base.frame_skip)
+        data = base.data
+        out.append((data.qpos.copy(), data.qvel.copy(), data.qfrc_constraint[0], data.nefc > 0))
+    q_next, v_next, limit, limited = zip(*out, strict=True)
+    return np.stack(q_next), np.stack(v_next), np.asarray(limit), np.asarray(limited)
 
 
 def model_step(params=None):

@@ -170,7 +170,8 @@ def generalized_forces(params: DoublePendulumParams, q, v, force) -> jax.Array:
 
 
 def _solve_symmetric3(m, f):
-    """m^-1 f for symmetric 3 x 3 matrices [..., 3, 3] by the adjugate (no LAPACK call)."""
+    """(m^-1 f, m^-1's first column) for symmetric 3 x 3 matrices [..., 3, 3], by the
+    adjugate (no LAPACK call)."""
     a, b, c = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
     d, e, k = m[..., 1, 1], m[..., 1, 2], m[..., 2, 2]
     c00, c01, c02 = d * k - e * e, c * e - b * k, b * e - c * d
@@ -182,7 +183,8 @@ def _solve_symmetric3(m, f):
         c01 * f0 + c11 * f1 + c12 * f2,
         c02 * f0 + c12 * f1 + c22 * f2,
     )
-    return jnp.stack(out, -1) / det[..., None]
+    column = jnp.stack((c00, c01, c02), -1)
+    return jnp.stack(out, -1) / det[..., None], column / det[..., None]
 
 
 def impedance(params: DoublePendulumParams, violation):
@@ -222,11 +224,10 @@ def _limit(params: DoublePendulumParams, q, v, inverse, free):
 def _dynamics(params: DoublePendulumParams, q, v, force):
     """(dv/dt, (q, the slider limit's generalised force))."""
     m = mass_matrix(params, q)
-    free = _solve_symmetric3(m, generalized_forces(params, q, v, jnp.asarray(force)))
+    free, inverse = _solve_symmetric3(m, generalized_forces(params, q, v, jnp.asarray(force)))
     if params.x_limit is None:
         return free, (q, jnp.zeros_like(q[..., 0]))
-    inverse = _solve_symmetric3(m, jnp.zeros_like(q).at[..., 0].set(1.0))  # M^-1 e_x
-    extra, limit_force = _limit(params, q, v, inverse, free)
+    extra, limit_force = _limit(params, q, v, inverse, free)  # inverse: M^-1 e_x
     return free + extra, (q, limit_force)
 
 
