@@ -90,11 +90,18 @@ def lower(jitted, name: str, args, timings: dict):
     return lowered
 
 
-def _compile(lowered, name: str, timings: dict):
+# XLA options for a program that runs once per process (the initial state): LLVM's
+# optimisation passes are most of its compile (about 1 s of 2 for PPO's init on a 2-core
+# CPU) and buy nothing for a few milliseconds of run time. The programs that run often keep
+# XLA's defaults.
+ONCE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+
+
+def _compile(lowered, name: str, timings: dict, options: dict | None = None):
     _EVENTS.counter = collections.Counter()
     t0 = time.perf_counter()
     try:
-        compiled = lowered.compile()
+        compiled = lowered.compile(options)
     finally:
         seen, _EVENTS.counter = _EVENTS.counter, None
     cache = "hit" if seen["cache_hits"] else "miss" if seen["cache_misses"] else "off"
@@ -102,11 +109,49 @@ def _compile(lowered, name: str, timings: dict):
     return compiled
 
 
-def compile_async(lowered, name: str, timings: dict, pool) -> concurrent.futures.Future:
-    """XLA's compile of `lowered` on a thread of `pool` (it releases the GIL, so programs
-    compile side by side on a multi-core CPU); timings[name] gets compile_s and cache
-    ("hit", "miss" or "off": JAX's persistent cache) when it is done."""
-    return pool.submit(_compile, lowered, name, timings)
+def compile_async(
+    lowered, name: str, timings: dict, pool, options: dict | None = None
+) -> concurrent.futures.Future:
+    """XLA's compile of `lowered` (with XLA `options`, e.g. ONCE) on a thread of `pool` (it
+    releases the GIL, so programs compile side by side on a multi-core CPU); timings[name]
+    gets compile_s and cache ("hit", "miss" or "off": JAX's persistent cache) when it is
+    done."""
+    return pool.submit(_compile, lowered, name, timings, options)
+
+
+def compile_after(
+    lowered, name: str, timings: dict, pool, first: concurrent.futures.Future
+) -> concurrent.futures.Future:
+    """compile_async of `lowered` once the compile of `first` is done: XLA's compile of one
+    program already keeps every core busy, so one compiled alongside it takes as long
+    overall and makes `first` later. Started after it, it compiles while `first` runs."""
+
+    def run():
+        concurrent.futures.wait([first])
+        return _compile(lowered, name, timings)
+
+    return pool.submit(run)
+
+
+class Pending:
+    """A program that may still be compiling on a thread (a Future of it, or it):
+    called, it waits for the compile once, hands the compiled program to `on_ready`, and
+    runs it."""
+
+    def __init__(self, program, on_ready=lambda compiled: None):
+        self._program, self._on_ready, self._ready = program, on_ready, False
+
+    def result(self):
+        """The compiled program (waiting for its compile)."""
+        if not self._ready:
+            if isinstance(self._program, concurrent.futures.Future):
+                self._program = self._program.result()
+            self._ready = True
+            self._on_ready(self._program)
+        return self._program
+
+    def __call__(self, *args):
+        return self.result()(*args)
 
 
 def keep(store: ProgramStore | None, name: str, args, compiled, timings: dict) -> None:

@@ -255,13 +255,15 @@ class Trainer:
     def compile(self, seed_keys, timings: dict, store: ProgramStore | None = None):
         """(initial state, chunk, evaluate), compiled ahead of time for the state's shapes and
         shardings (the env batch split across devices), or loaded from `store`; they cannot
-        recompile. The three are lowered here, one after the other, and compiled side by
-        side on threads (XLA's compile of one program keeps one core busy). Each program's
-        lowering and compile times and cache outcomes go into `timings`."""
+        recompile. The three are lowered here, one after the other, and compiled on threads:
+        the init beside the chunk's lowering, the evaluation after the chunk's compile, so
+        that it compiles while the first chunk runs (`evaluate` waits for it at its first
+        call). Each program's lowering and compile times and cache outcomes go into
+        `timings`."""
         data, index = self.data, jnp.int32(0)
+        pool = concurrent.futures.ThreadPoolExecutor(3, "xla-compile")
         try:
-            with concurrent.futures.ThreadPoolExecutor(3, "xla-compile") as pool:
-                state, built = self._programs(data, seed_keys, index, timings, store, pool)
+            state, built = self._programs(data, seed_keys, index, timings, store, pool)
         except jax.errors.ConcretizationTypeError as err:
             name = self.spec.config_cls.__name__
             raise ValueError(
@@ -270,14 +272,16 @@ class Trainer:
                 f"build, which a runtime value cannot answer: declare that field "
                 f"hp(..., static=True) in {name} (agents.hparams)"
             ) from err
-        for name, args in (
-            ("init", (data, seed_keys)),
-            ("chunk", (data, state)),
-            ("evaluate", (data, state, seed_keys, index)),
-        ):
-            programs_lib.keep(store, name, args, built[name], timings)
-        chunk, evaluate = built["chunk"], built["evaluate"]
-        return state, functools.partial(chunk, data), functools.partial(evaluate, data)
+        finally:
+            pool.shutdown(wait=False)  # the evaluation's compile may still run on it
+        programs_lib.keep(store, "init", (data, seed_keys), built["init"], timings)
+        programs_lib.keep(store, "chunk", (data, state), built["chunk"], timings)
+        eval_args = (data, state, seed_keys, index)
+        evaluate = programs_lib.Pending(
+            built["evaluate"],
+            lambda compiled: programs_lib.keep(store, "evaluate", eval_args, compiled, timings),
+        )
+        return state, functools.partial(built["chunk"], data), functools.partial(evaluate, data)
 
     def _programs(self, data, seed_keys, index, timings, store, pool):
         """(initial state, {name: compiled}): each program from `store`, or lowered here and
@@ -296,7 +300,9 @@ class Trainer:
         else:
             init_fn = self.init_fn()
             lowered = programs_lib.lower(init_fn, "init", (data, seed_keys), timings)
-            found["init"] = programs_lib.compile_async(lowered, "init", timings, pool)
+            found["init"] = programs_lib.compile_async(
+                lowered, "init", timings, pool, programs_lib.ONCE
+            )
             abstract, shardings = jax.eval_shape(init_fn, data, seed_keys), None
             if self.device_count > 1:  # the chunk keeps the state's shardings: the init's
                 shardings = found["init"].result().output_shardings
@@ -314,11 +320,19 @@ class Trainer:
         if found.get("evaluate") is None:
             args = (data, abstract, seed_keys, index)
             lowered = programs_lib.lower(self.chunk_eval_fn(), "evaluate", args, timings)
-            found["evaluate"] = programs_lib.compile_async(lowered, "evaluate", timings, pool)
+            chunk = found["chunk"]
+            if isinstance(chunk, concurrent.futures.Future):
+                found["evaluate"] = programs_lib.compile_after(
+                    lowered, "evaluate", timings, pool, chunk
+                )
+            else:
+                found["evaluate"] = programs_lib.compile_async(lowered, "evaluate", timings, pool)
         done = {
             name: program.result() if isinstance(program, concurrent.futures.Future) else program
             for name, program in found.items()
+            if name != "evaluate"
         }
+        done["evaluate"] = found["evaluate"]
         if state is None:
             state = done["init"](data, seed_keys)
         return state, done
