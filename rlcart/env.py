@@ -10,7 +10,8 @@ gymnax's name, `info["final_observation"]`). Nothing here
 applies `stop_gradient`: observation, reward and next state are differentiable in the
 action, the state and every physics parameter. A reset is a `jnp.where`, so no gradient
 flows from the new episode into the old one. A step whose next state is not finite, or
-beyond `DIVERGED_AT` in |x| + |x_dot| + |theta| + |theta_dot| (the integration diverged),
+beyond `DIVERGED_AT` in the system's size (the cart-pole's |x| + |x_dot| + |theta| +
+|theta_dot|: the integration diverged),
 counts as a termination, so the auto-reset replaces it.
 """
 
@@ -26,8 +27,9 @@ import numpy as np
 from flax import struct
 
 from rlcart import spaces
-from rlcart.params import EnvParams
+from rlcart.params import EnvParams, validate
 from rlcart.physics import CartPoleState, physics_step
+from rlcart.systems import System
 
 # |x| + |x_dot| + |theta| + |theta_dot| at which a state has diverged: far beyond any
 # cart-pole (metres, m/s, radians, rad/s), where float32 keeps no digit of the angle.
@@ -56,13 +58,29 @@ class EnvState:
         return CartPoleState(self.x, self.x_dot, self.theta, self.theta_dot)
 
 
+def _cartpole_size(state: EnvState) -> jax.Array:
+    return jnp.abs(state.x) + jnp.abs(state.x_dot) + jnp.abs(state.theta) + jnp.abs(state.theta_dot)
+
+
+# The cart-pole: Gymnasium's analytic model (rlcart.physics) with EnvParams.
+CARTPOLE = System(
+    name="cartpole",
+    params_cls=EnvParams,
+    state_cls=EnvState,
+    step=physics_step,
+    size=_cartpole_size,
+    validate=validate,
+)
+
+
 @dataclasses.dataclass(frozen=True)
 class Task:
     """What turns the physics into an RL problem. Every function is pure and per-env.
 
     Attributes:
       name: the registry name.
-      default_params: the task's `EnvParams`.
+      default_params: the task's parameters (its system's `params_cls`: `EnvParams` for
+        the cart-pole).
       num_actions: 0 for a continuous action in [-1, 1] (shape () or (1,)), else the
         number of discrete actions (shape ()).
       obs_size: length of the observation vector.
@@ -70,7 +88,8 @@ class Task:
       observation: (state) -> [obs_size] observation.
       reward: (params, state, force, next_state) -> scalar reward.
       terminated: (params, next_state) -> bool.
-      sample_start: (key, params) -> CartPoleState of scalars, the reset distribution.
+      sample_start: (key, params) -> the system's physical state (a CartPoleState for the
+        cart-pole) of one env, the reset distribution.
       obs_high: (params) -> [obs_size] floats, the symmetric bound of the observation that
         adapters give their observation space (inf where unbounded; params may be per env,
         the bound then covers every env); None: unbounded.
@@ -86,22 +105,25 @@ class Task:
         ("success", "return_mean" or "length_mean") is >= its threshold; () for never.
       compare_lqr: evaluations also report the policy's quadratic balance cost against
         LQR's (for tasks that balance about upright).
+      system: the mechanical system the task runs on (`rlcart.systems.System`; default
+        the cart-pole).
     """
 
     name: str
-    default_params: EnvParams
+    default_params: Any
     num_actions: int
     obs_size: int
     force: Callable[[EnvParams, Any], jax.Array]
     observation: Callable[[Any], jax.Array]
     reward: Callable[[EnvParams, Any, jax.Array, Any], jax.Array]
     terminated: Callable[[EnvParams, Any], jax.Array]
-    sample_start: Callable[[jax.Array, EnvParams], CartPoleState]
+    sample_start: Callable[[jax.Array, Any], Any]
     obs_high: Callable[[EnvParams], Sequence[float]] | None = None
     host_start: Callable[[np.random.Generator, EnvParams], np.ndarray] | None = None
     success: Callable[[EnvParams, Any], jax.Array] | None = None
     solved: tuple[tuple[str, float], ...] = ()
     compare_lqr: bool = False
+    system: System = CARTPOLE
 
 
 def _select(pred, on_true, on_false):
@@ -123,6 +145,10 @@ class Env:
     @property
     def name(self) -> str:
         return self.task.name
+
+    @property
+    def system(self) -> System:
+        return self.task.system
 
     @property
     def num_actions(self) -> int:
@@ -173,8 +199,11 @@ class Env:
     def check_params(self, params: EnvParams, batch_shape: tuple[int, ...] = ()) -> None:
         """Raise ValueError (at trace time, on the host) if a leaf of `params` is neither a
         scalar (shared) nor of shape `batch_shape` (one value per env)."""
-        if not isinstance(params, EnvParams):
-            raise ValueError(f"{self.name}: params is {type(params).__name__}; expected EnvParams")
+        expected = self.system.params_cls
+        if not isinstance(params, expected):
+            raise ValueError(
+                f"{self.name}: params is {type(params).__name__}; expected {expected.__name__}"
+            )
         accepted = [()] if batch_shape == () else [(), batch_shape]
         for name in dataclasses.fields(params):
             value = getattr(params, name.name)
@@ -200,7 +229,7 @@ class Env:
         None: the task's defaults (as gymnax's envs and wrappers pass it)."""
         params = self.default_params if params is None else params
         self.check_params(params)
-        state = EnvState.from_physics(self.task.sample_start(key, params))
+        state = self.system.state_cls.from_physics(self.task.sample_start(key, params))
         return self.observation(state), state
 
     def transition(self, state: EnvState, action, params: EnvParams | None = None):
@@ -209,20 +238,14 @@ class Env:
         self.check_action(action)
         self.check_params(params)
         force = self.force(action, params)
-        next_state = physics_step(params, state, force).replace(time=state.time + 1)
+        next_state = self.system.step(params, state, force).replace(time=state.time + 1)
         reward = self.task.reward(params, state, force, next_state)
         # A state that is not finite, or so large that no cart-pole reaches it (float32
         # then carries no digit of the angle), has diverged (too large a dt or force): it
         # ends its episode, so the auto-reset puts a fresh start in its place rather than
         # carrying NaN on. One sum, so the check costs nothing in the fused step; that
         # step's reward is left as computed.
-        size = (
-            jnp.abs(next_state.x)
-            + jnp.abs(next_state.x_dot)
-            + jnp.abs(next_state.theta)
-            + jnp.abs(next_state.theta_dot)
-        )
-        diverged = ~(size < DIVERGED_AT)  # NaN compares False: diverged
+        diverged = ~(self.system.size(next_state) < DIVERGED_AT)  # NaN compares False
         terminated = self.task.terminated(params, next_state) | diverged
         truncated = next_state.time >= params.max_steps
         return next_state, reward, terminated, truncated

@@ -7,13 +7,15 @@ from collections.abc import Mapping
 import jax
 import jax.numpy as jnp
 
-from rlcart.params import STATIC_FIELDS, EnvParams, check_field_names, validate
+from rlcart.params import EnvParams
+from rlcart.systems import system_of
 
 
-def _check_ranges(params: EnvParams, ranges: Mapping[str, tuple[float, float]]) -> None:
-    check_field_names(ranges, "randomized field")
+def _check_ranges(params, ranges: Mapping[str, tuple[float, float]]) -> None:
+    system = system_of(params)
+    system.check_field_names(ranges, "randomized field")
     for name, bounds in ranges.items():
-        if name in STATIC_FIELDS:
+        if name in system.static_fields:
             raise ValueError(
                 f"randomize: {name!r} is static (it fixes the computation's shape) and cannot "
                 "be randomized; randomize a float field instead"
@@ -27,7 +29,7 @@ def _check_ranges(params: EnvParams, ranges: Mapping[str, tuple[float, float]]) 
         if not low <= high:
             raise ValueError(f"randomize: range for {name!r} is [{low}, {high}]; need low <= high")
         for value in (low, high):  # the same checks as a single value of this field
-            validate(params.replace(**{name: value}))
+            system.validate(params.replace(**{name: value}))
 
 
 def randomize(
@@ -36,9 +38,10 @@ def randomize(
     ranges: Mapping[str, tuple[float, float]],
     num_envs: int,
 ) -> EnvParams:
-    """`params` with each field in `ranges` drawn per env from U(low, high).
+    """`params` (EnvParams, or another system's parameters) with each field in `ranges`
+    drawn per env from U(low, high).
 
-    Returns EnvParams in which every leaf has shape [num_envs]: the fields in `ranges`
+    Returns parameters in which every leaf has shape [num_envs]: the fields in `ranges`
     drawn, the others repeated. Quantities derived from the parameters (total mass, the
     rod's inertia when `pole_inertia` is None) are computed in the step, so they always
     follow. Use with `VecEnv` or `jax.vmap(env.step, in_axes=(0, 0, 0, 0))`.

@@ -2,7 +2,9 @@
 
 `balance` is the world and task of the article "Building a Differentiable Cart-Pole World
 in JAX"; `swingup` is DiffRL's cart-pole swing-up; `cartpole_v1` is Gymnasium's CartPole-v1;
-`inverted_pendulum_v5` models MuJoCo's cart-pole, Gymnasium's InvertedPendulum-v5.
+`inverted_pendulum_v5` models MuJoCo's cart-pole, Gymnasium's InvertedPendulum-v5;
+`inverted_double_pendulum_v5` is the double pendulum on a cart (`rlcart.systems.
+double_pendulum`), Gymnasium's InvertedDoublePendulum-v5.
 """
 
 from __future__ import annotations
@@ -15,8 +17,9 @@ import numpy as np
 
 from rlcart.env import Env, Task
 from rlcart.math import sincos
-from rlcart.params import EnvParams, make_params
+from rlcart.params import EnvParams
 from rlcart.physics import CartPoleState, state_vector
+from rlcart.systems import double_pendulum
 
 _REGISTRY: dict[str, Task] = {}
 
@@ -52,7 +55,7 @@ def make(name: str, params: EnvParams | None = None, **overrides) -> tuple[Env, 
     keyword overrides of `EnvParams` fields, validated on the host.
     """
     task = get_task(name)
-    return Env(task), make_params(params or task.default_params, **overrides)
+    return Env(task), task.system.make_params(params or task.default_params, **overrides)
 
 
 def uniform_start(key: jax.Array, low, high, params: EnvParams) -> CartPoleState:
@@ -332,5 +335,41 @@ INVERTED_PENDULUM_V5 = register(
         sample_start=_pendulum_start,
         obs_high=_pendulum_high,
         solved=(("success", 0.99),),
+    )
+)
+
+
+# --- inverted_double_pendulum_v5: Gymnasium's InvertedDoublePendulum-v5 (MuJoCo) -----------
+
+
+def _double_force(params, action):
+    del params
+    return double_pendulum.force(action)
+
+
+def _double_reward(params, state, force, next_state):
+    # Gymnasium's reward as it is, alive bonus included: returns compare with published ones.
+    del state, force
+    done = double_pendulum.terminated(params, next_state)
+    return double_pendulum.reward(params, next_state, done)
+
+
+def _double_start(key, params):
+    return double_pendulum.sample_start(key, jnp.result_type(params.dt))
+
+
+INVERTED_DOUBLE_PENDULUM_V5 = register(
+    Task(
+        name="inverted_double_pendulum_v5",
+        default_params=double_pendulum.DoublePendulumParams(),
+        num_actions=0,
+        obs_size=double_pendulum.OBS_SIZE,
+        force=_double_force,
+        observation=double_pendulum.observation,
+        reward=_double_reward,
+        terminated=double_pendulum.terminated,
+        sample_start=_double_start,
+        solved=(("return_mean", 9100.0),),  # Gymnasium's reward_threshold
+        system=double_pendulum.SYSTEM,
     )
 )

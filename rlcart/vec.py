@@ -52,7 +52,7 @@ from flax import struct
 from jax.sharding import Mesh, PartitionSpec
 
 from rlcart import native
-from rlcart.env import Env, EnvState, _select
+from rlcart.env import CARTPOLE, Env, EnvState, _select
 from rlcart.params import EnvParams
 from rlcart.physics import CartPoleState
 from rlcart.streams import COUNTER
@@ -67,8 +67,8 @@ class VecState:
     (its start number `starts_drawn - 1`), unused while `start_used` [N] is False;
     `env_keys` [N] are the per-env start-stream keys (`rlcart.streams.COUNTER`)."""
 
-    env: EnvState
-    start: CartPoleState
+    env: EnvState  # the system's env state (`Task.system.state_cls`)
+    start: CartPoleState  # its physical state
     start_used: jax.Array
     starts_drawn: jax.Array
     env_keys: jax.Array
@@ -186,7 +186,7 @@ class VecEnv:
         axes = (0,) * len(args) + (params_axes(params),)
         return jax.vmap(fn, in_axes=axes)(*args, params)
 
-    def _draw(self, env_keys, count, params) -> CartPoleState:
+    def _draw(self, env_keys, count, params):
         """Each env's start number `count` [n] from its own key."""
         keys = jax.vmap(jax.random.fold_in)(env_keys, count)
         return self._vmap(self.env.task.sample_start, params, keys)
@@ -195,7 +195,7 @@ class VecEnv:
         n = env_keys.shape[0]
         first = self._draw(env_keys, jnp.zeros(n, jnp.int32), params)
         state = VecState(
-            env=EnvState.from_physics(first),
+            env=self.env.system.state_cls.from_physics(first),
             start=self._draw(env_keys, jnp.ones(n, jnp.int32), params),
             start_used=jnp.zeros(n, bool),
             starts_drawn=jnp.full(n, 2, jnp.int32),
@@ -224,6 +224,7 @@ class VecEnv:
     def _native_applies(self, state: VecState, action_dtype, params) -> bool:
         return (
             self.native
+            and self.env.system is CARTPOLE
             and native.supports(self.env.task, params, state.env.x.dtype, action_dtype)
             and native.available()
         )
@@ -277,7 +278,7 @@ class VecEnv:
             buffers,
         )
         state = buffers.replace(
-            env=_select(done, EnvState.from_physics(buffers.start), next_state),
+            env=_select(done, self.env.system.state_cls.from_physics(buffers.start), next_state),
             start_used=buffers.start_used | done,
         )
         obs = self.observation(state.env)

@@ -32,7 +32,6 @@ from agents.hparams import defaults
 from agents.training import rundir
 from agents.training.config import ENV_FIELDS, TrainConfig
 from agents.training.rundir import Interrupted
-from rlcart.params import FIELD_NAMES, STATIC_FIELDS
 
 
 def store(name: str, config_cls: type) -> None:
@@ -58,12 +57,13 @@ def store_train_schemas() -> None:
     for name in registered_agents():
         node = {"name": name, **defaults(get_agent(name).config_cls)}
         store.store(group="agent", name=name, node=node)
-    # Every float field can be randomised per env: env.randomize.<field>=[low,high].
-    randomizable = dict.fromkeys(f for f in FIELD_NAMES if f not in STATIC_FIELDS)
-    # Every EnvParams field can be overridden (null: the task's value), so that
-    # env.overrides.pole_mass=0.2 and env.overrides={pole_mass:0.2} need no "+".
-    overridable = dict.fromkeys(FIELD_NAMES)
     for name in rlcart.registered():
+        system = rlcart.get_task(name).system
+        # Every float field can be randomised per env: env.randomize.<field>=[low,high].
+        randomizable = dict.fromkeys(f for f in system.field_names if f not in system.static_fields)
+        # Every parameter can be overridden (null: the task's value), so that
+        # env.overrides.pole_mass=0.2 and env.overrides={pole_mass:0.2} need no "+".
+        overridable = dict.fromkeys(system.field_names)
         node = {"name": name, "overrides": overridable, "randomize": randomizable}
         store.store(group="env", name=name, node=node)
 

@@ -40,11 +40,11 @@ from pathlib import Path
 import jax
 from jax.experimental import serialize_executable
 
+import rlcart
 from agents.hparams import data_fields
 from agents.training.config import LOOP_FIELDS
 from rlcart import native
 from rlcart.folders import private_file_exists, private_folder
-from rlcart.params import STATIC_FIELDS
 
 try:  # jaxlib's CPU LAPACK kernels, which JAX sets up while lowering a linear-algebra op
     from jax._src.lax.linalg import initialize_lapack
@@ -184,10 +184,11 @@ def static_config(config, spec, agent_config) -> str:
     that enter them as data (the seed, the agent's data fields, the physics overrides of
     EnvParams leaves, the randomisation ranges and swept values, whose names stay) and those
     that only steer the host's loop. A changed leaf's shape shows in the arguments."""
+    static = rlcart.get_task(config.env).system.static_fields
     blanked = dataclasses.replace(
         config,
         seed=0,
-        env_overrides=tuple((k, v) for k, v in config.env_overrides if k in STATIC_FIELDS),
+        env_overrides=tuple((k, v) for k, v in config.env_overrides if k in static),
         randomize=tuple(name for name, _ in config.randomize),
         sweep=tuple((name, len(values)) for name, values in config.sweep),
         **{name: None for name in LOOP_FIELDS},

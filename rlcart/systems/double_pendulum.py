@@ -19,14 +19,17 @@ the compiled model), MuJoCo's soft slider limit (acting at |x| > 0.99) included.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
-from rlcart.systems.integrators import integrate
+from rlcart.systems import System
+from rlcart.systems.integrators import INTEGRATORS, integrate
 
 
 def capsule(radius: float, length: float, density: float = 1000.0) -> tuple[float, float]:
@@ -81,6 +84,58 @@ class DoublePendulumParams:
     limit_invweight: Any = 0.08467261918769675
     integrator: str = struct.field(pytree_node=False, default="rk4")
     substeps: int = struct.field(pytree_node=False, default=5)
+    max_steps: int = struct.field(pytree_node=False, default=1000)  # Gymnasium's episode
+
+
+# Fields that must be strictly positive; every other float field must be >= 0 (gravity_x
+# and the limit's distance may take any sign).
+_POSITIVE = (
+    "cart_mass",
+    "pole1_mass",
+    "pole2_mass",
+    "pole1_length",
+    "tip_length",
+    "dt",
+    "limit_timeconst",
+    "limit_dampratio",
+    "limit_width",
+    "limit_power",
+    "limit_invweight",
+)
+_ANY_SIGN = ("gravity_x",)
+
+
+def validate(params: DoublePendulumParams) -> DoublePendulumParams:
+    """Check every concrete value of `params`; raise ValueError naming the bad field.
+    Tracers (inside jit, grad or vmap) are skipped."""
+    name = "DoublePendulumParams"
+    if params.integrator not in INTEGRATORS:
+        raise ValueError(
+            f"{name}.integrator={params.integrator!r} is unknown; "
+            f"valid integrators are: {', '.join(INTEGRATORS)}"
+        )
+    for field in ("substeps", "max_steps"):
+        value = getattr(params, field)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{name}.{field}={value!r} is invalid; expected an integer >= 1")
+    for field in dataclasses.fields(params):
+        if not field.metadata.get("pytree_node", True):
+            continue
+        value = getattr(params, field.name)
+        if isinstance(value, jax.core.Tracer) or (value is None and field.name == "x_limit"):
+            continue  # a traced value; or no slider limit
+        if value is None:
+            raise ValueError(f"{name}.{field.name}=None is invalid; expected a number")
+        if isinstance(value, str | bytes | bool | list | tuple | dict):
+            raise ValueError(f"{name}.{field.name}={value!r} is invalid; expected a number")
+        for v in map(float, np.asarray(value, dtype=np.float64).ravel()):
+            if not math.isfinite(v):
+                raise ValueError(f"{name}.{field.name}={v!r} is not finite")
+            if field.name in _POSITIVE and v <= 0:
+                raise ValueError(f"{name}.{field.name}={v!r} is invalid; expected a value > 0")
+            if field.name not in _POSITIVE + _ANY_SIGN and v < 0:
+                raise ValueError(f"{name}.{field.name}={v!r} is invalid; expected a value >= 0")
+    return params
 
 
 @struct.dataclass
@@ -199,21 +254,30 @@ def impedance(params: DoublePendulumParams, violation):
     return params.limit_d0 + y * (params.limit_dwidth - params.limit_d0)
 
 
-def _limit(params: DoublePendulumParams, q, v, inverse, free):
+def _limit_gains(params: DoublePendulumParams):
+    """(stiffness, damping) of the slider limit's reference acceleration (solref), with
+    MuJoCo's refsafe: the time constant at least twice the substep. Computed once per env
+    step, outside the integrator's loop: with MuJoCo's defaults the two are equal (0.02 s),
+    where max has no derivative, and the loop's forward mode would split the tie otherwise
+    than its reverse mode."""
+    h = params.dt / params.substeps
+    timeconst = jnp.maximum(params.limit_timeconst, 2 * h)
+    stiffness = 1.0 / (params.limit_dwidth**2 * timeconst**2 * params.limit_dampratio**2)
+    return stiffness, 2.0 / (params.limit_dwidth * timeconst)
+
+
+def _limit(params: DoublePendulumParams, gains, q, v, inverse, free):
     """MuJoCo's soft slider limit: the constraint force's share of the accelerations and
-    its generalised force on the slider, given M^-1's first column `inverse` and the
-    unconstrained accelerations `free`. One scalar constraint, so MuJoCo's solver has it
-    in closed form: f = max(0, (a_ref - J a_free) / (J M^-1 J^T + R)), with a_ref = -b J v
-    - k imp r the reference acceleration of the violation r (solref) and R = (1 - imp) /
-    imp times the slider's invweight0 (solimp)."""
+    its generalised force on the slider, given M^-1's first column `inverse`, the
+    unconstrained accelerations `free` and `_limit_gains`. One scalar constraint, so
+    MuJoCo's solver has it in closed form: f = max(0, (a_ref - J a_free) / (J M^-1 J^T +
+    R)), with a_ref = -b J v - k imp r the reference acceleration of the violation r
+    (solref) and R = (1 - imp) / imp times the slider's invweight0 (solimp)."""
     x = q[..., 0]
     jac = jnp.where(x > 0, -1.0, 1.0)  # the nearer end: distance x_limit - |x|
     violation = params.x_limit - jnp.abs(x) - params.limit_margin
     imp = impedance(params, violation)
-    h = params.dt / params.substeps
-    timeconst = jnp.maximum(params.limit_timeconst, 2 * h)  # MuJoCo's refsafe
-    stiffness = 1.0 / (params.limit_dwidth**2 * timeconst**2 * params.limit_dampratio**2)
-    damping = 2.0 / (params.limit_dwidth * timeconst)
+    stiffness, damping = gains
     a_ref = -damping * jac * v[..., 0] - stiffness * imp * violation
     regulariser = jnp.maximum((1.0 - imp) / imp * params.limit_invweight, 1e-15)
     force = (a_ref - jac * free[..., 0]) / (inverse[..., 0] + regulariser)
@@ -221,13 +285,14 @@ def _limit(params: DoublePendulumParams, q, v, inverse, free):
     return jac[..., None] * force[..., None] * inverse, jac * force
 
 
-def _dynamics(params: DoublePendulumParams, q, v, force):
-    """(dv/dt, (q, the slider limit's generalised force))."""
+def _dynamics(params: DoublePendulumParams, q, v, force, gains=None):
+    """(dv/dt, (q, the slider limit's generalised force)); `gains`: `_limit_gains`."""
     m = mass_matrix(params, q)
     free, inverse = _solve_symmetric3(m, generalized_forces(params, q, v, jnp.asarray(force)))
     if params.x_limit is None:
         return free, (q, jnp.zeros_like(q[..., 0]))
-    extra, limit_force = _limit(params, q, v, inverse, free)  # inverse: M^-1 e_x
+    gains = _limit_gains(params) if gains is None else gains
+    extra, limit_force = _limit(params, gains, q, v, inverse, free)  # inverse: M^-1 e_x
     return free + extra, (q, limit_force)
 
 
@@ -240,8 +305,9 @@ def accelerations(params: DoublePendulumParams, q, v, force) -> jax.Array:
 def step(params: DoublePendulumParams, state: DoublePendulumState, force):
     """The state after `params.dt` (`params.substeps` steps of `params.integrator`) under a
     constant `force` newtons on the slider."""
+    gains = None if params.x_limit is None else _limit_gains(params)
     q, v, (sensed, limit_force) = integrate(
-        lambda q, v: _dynamics(params, q, v, force),
+        lambda q, v: _dynamics(params, q, v, force, gains),
         state.q,
         state.v,
         params.dt,
@@ -348,3 +414,49 @@ def sample_start(key: jax.Array, dtype=None) -> DoublePendulumState:
     q = jax.random.uniform(key_q, (3,), dtype, -RESET_NOISE, RESET_NOISE)
     v = RESET_NOISE * jax.random.normal(key_v, (3,), dtype)
     return DoublePendulumState.at(q, v)
+
+
+# --- the env's state and the system -------------------------------------------------------
+
+
+@struct.dataclass
+class DoublePendulumEnvState:
+    """One env's state (or a batch: every field with the same leading shape): the physical
+    state's fields (`DoublePendulumState`) and `time`, the steps taken in the episode."""
+
+    q: jax.Array
+    v: jax.Array
+    sensed_q: jax.Array
+    limit_force: jax.Array
+    time: jax.Array
+
+    @classmethod
+    def from_physics(cls, s: DoublePendulumState, time=0) -> DoublePendulumEnvState:
+        full = DoublePendulumState.at(s.q, s.v) if s.sensed_q is None else s
+        force = jnp.zeros_like(full.q[..., 0]) if full.limit_force is None else full.limit_force
+        clock = jnp.zeros(jnp.shape(full.q)[:-1], jnp.int32) + time
+        return cls(full.q, full.v, full.sensed_q, force, clock)
+
+    def physics(self) -> DoublePendulumState:
+        return DoublePendulumState(self.q, self.v, self.sensed_q, self.limit_force)
+
+    def sensed(self) -> jax.Array:
+        return self.sensed_q
+
+
+def _env_step(params: DoublePendulumParams, state: DoublePendulumEnvState, force):
+    return DoublePendulumEnvState.from_physics(step(params, state.physics(), force), state.time)
+
+
+def _size(state: DoublePendulumEnvState) -> jax.Array:
+    return jnp.sum(jnp.abs(state.q), -1) + jnp.sum(jnp.abs(state.v), -1)
+
+
+SYSTEM = System(
+    name="double_pendulum",
+    params_cls=DoublePendulumParams,
+    state_cls=DoublePendulumEnvState,
+    step=_env_step,
+    size=_size,
+    validate=validate,
+)

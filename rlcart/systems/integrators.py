@@ -59,7 +59,9 @@ def integrate(accel: Accelerations, q, v, dt, substeps: int, integrator: str):
             f"integrator={integrator!r} is unknown; valid integrators are: {', '.join(INTEGRATORS)}"
         )
     method, h = _METHODS[integrator], dt / substeps
-    aux = None
-    for _ in range(substeps):
-        q, v, aux = method(accel, q, v, h)
+    q, v, aux = method(accel, q, v, h)
+    if substeps > 1:  # a loop, not an unrolled chain: one substep's code, compiled once
+        q, v, aux = jax.lax.fori_loop(
+            1, substeps, lambda _, carry: method(accel, carry[0], carry[1], h), (q, v, aux)
+        )
     return q, v, aux

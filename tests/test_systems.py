@@ -1,0 +1,131 @@
+"""The systems seam (rlcart.systems.System): the double pendulum as a task
+(`inverted_double_pendulum_v5`) through the same Env and VecEnv as the cart-pole, against
+Gymnasium's InvertedDoublePendulum-v5 step by step (float64), with its parameters checked by
+name, its episodes truncated at 1,000 steps, and the env step's derivatives checked against
+float64 finite differences."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import seeding
+from jax.test_util import check_grads
+
+import rlcart
+from rlcart.adapters import mujoco as mj
+from rlcart.systems import double_pendulum as dp
+from rlcart.systems import system_of
+
+mujoco = pytest.importorskip("mujoco")  # make test installs the extra: CI runs it all
+
+TASK = "inverted_double_pendulum_v5"
+
+
+@pytest.fixture(scope="module")
+def mujoco_env():
+    env = mj.make_env(mj.DOUBLE_ENV_ID)
+    env.reset(seed=seeding.seed(0))
+    return env
+
+
+def test_each_task_names_its_system():
+    assert rlcart.get_task(TASK).system is dp.SYSTEM
+    assert rlcart.get_task("balance").system is rlcart.env.CARTPOLE
+    assert system_of(dp.DoublePendulumParams()) is dp.SYSTEM
+    assert system_of(rlcart.EnvParams()) is rlcart.env.CARTPOLE
+    env, params = rlcart.make(TASK, pole1_mass=4.0)
+    assert isinstance(params, dp.DoublePendulumParams) and params.pole1_mass == 4.0
+    assert env.obs_size == 9 and env.num_actions == 0 and params.max_steps == 1000
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"pole_mass": 1.0}, "unknown DoublePendulumParams field 'pole_mass'; valid fields"),
+        ({"pole1_mass": -1.0}, "DoublePendulumParams.pole1_mass=-1.0 is invalid; expected a"),
+        ({"dt": float("nan")}, "DoublePendulumParams.dt=nan is not finite"),
+        ({"integrator": "leapfrog"}, "DoublePendulumParams.integrator='leapfrog' is unknown"),
+        ({"max_steps": 0}, "DoublePendulumParams.max_steps=0 is invalid"),
+        ({"hinge1_damping": -0.1}, "hinge1_damping=-0.1 is invalid; expected a value >= 0"),
+    ],
+)
+def test_bad_parameters_are_named(overrides, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(".", r"\.")):
+        rlcart.make(TASK, **overrides)
+
+
+def test_an_env_refuses_another_systems_params():
+    env, _ = rlcart.make(TASK)
+    with pytest.raises(ValueError, match="params is EnvParams; expected DoublePendulumParams"):
+        env.reset(jax.random.key(0), rlcart.EnvParams())
+
+
+def test_env_steps_as_gymnasium(mujoco_env, x64):
+    """From Gymnasium's own resets, rlcart's Env.transition under the same actions gives
+    Gymnasium's observation, reward and termination to 1e-9 at every step, until the
+    episode ends (under random pushes the poles fall within it)."""
+    base = mujoco_env.unwrapped
+    env, params = rlcart.make(TASK, mj.double_pendulum_params(mujoco_env))
+    transition = jax.jit(env.transition)
+    rng = np.random.default_rng(seeding.seed(21))
+    checked = ended = 0
+    for episode in range(5):
+        obs, _ = mujoco_env.reset(seed=seeding.seed(30 + episode))
+        q, v = base.data.qpos.copy(), base.data.qvel.copy()
+        state = dp.DoublePendulumEnvState.from_physics(dp.DoublePendulumState.at(q, v))
+        np.testing.assert_allclose(env.observation(state), obs, atol=1e-12)
+        for _ in range(200):
+            action = rng.uniform(-0.2, 0.2, 1)
+            obs, reward, term, trunc, _ = mujoco_env.step(action)
+            state, ours, done, cut = transition(state, jnp.asarray(action), params)
+            np.testing.assert_allclose(env.observation(state), obs, atol=1e-9)
+            assert float(ours) == pytest.approx(reward, abs=1e-9)
+            assert bool(done) == term and bool(cut) == trunc
+            checked += 1
+            if term:
+                ended += 1
+                break
+    assert ended >= 1 and checked > 20, (ended, checked)
+
+
+def test_vec_env_resets_and_truncates_at_1000_steps():
+    """Under the model's LQR every env balances, so each episode ends by truncation at
+    Gymnasium's 1,000 steps and auto-resets to a fresh start (clock back at 0)."""
+    venv, params = rlcart.make_vec(TASK, 4)
+    gain = jnp.asarray(dp.lqr(params)[0][0]) / dp.GEAR
+
+    def policy(obs):  # the state from the observation: x, angles, velocities
+        angles = jnp.arctan2(obs[:, 1:3], obs[:, 3:5])
+        x = jnp.concatenate([obs[:, :1], angles, obs[:, 5:8]], -1)
+        return jnp.clip(-x @ gain, -1.0, 1.0)
+
+    obs, state = venv.reset(jax.random.key(seeding.seed(22)), params)
+    obs, state, sums = jax.jit(venv.rollout, static_argnums=(0, 4))(
+        policy, obs, state, params, 1001
+    )
+    episodes = np.asarray(sums["episodes"])
+    assert episodes[:999].sum() == 0 and episodes[999] == 4  # all four truncated at once
+    assert np.all(np.asarray(state.env.time) == 1)
+    assert np.asarray(sums["reward"])[:999].min() > 4 * 9.0  # upright: about 9.36 each
+
+
+def test_env_step_gradients_match_finite_differences(x64):
+    """d(reward, next observation)/d(action, state, every float parameter) of one env step,
+    float64 central differences, with the poles leaning and the cart moving."""
+    env, params = rlcart.make(TASK)
+    state = dp.DoublePendulumEnvState.from_physics(
+        dp.DoublePendulumState.at(jnp.array([0.2, 0.1, -0.15]), jnp.array([0.5, -0.3, 0.4]))
+    )
+
+    def outcome(action, q, v, leaves):
+        start = state.replace(q=q, v=v, sensed_q=q)
+        nxt, reward, _, _ = env.transition(start, action, params.replace(**leaves))
+        return jnp.concatenate([reward[None], env.observation(nxt)])
+
+    leaves = {
+        name: jnp.asarray(float(getattr(params, name)))
+        for name in dp.SYSTEM.field_names
+        if name not in dp.SYSTEM.static_fields
+    }
+    args = (jnp.array([0.3]), state.q, state.v, leaves)
+    check_grads(outcome, args, order=1, modes=("fwd", "rev"), eps=1e-6, rtol=1e-5)
