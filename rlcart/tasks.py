@@ -369,7 +369,9 @@ INVERTED_DOUBLE_PENDULUM_V5 = register(
         reward=_double_reward,
         terminated=double_pendulum.terminated,
         sample_start=_double_start,
-        solved=(("return_mean", 9100.0),),  # Gymnasium's reward_threshold
+        # Gymnasium's reward_threshold, with 99% of the episodes lasting their 1,000 steps:
+        # a mean of 9,100 alone lets 3% of them fall (they then score it in MuJoCo too).
+        solved=(("return_mean", 9100.0), ("success", 0.99)),
         system=double_pendulum.SYSTEM,
     )
 )

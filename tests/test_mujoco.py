@@ -99,6 +99,9 @@ def test_transfer_refuses_a_run_of_another_task(tmp_path):
         evaluate_run(tmp_path, transfer="InvertedPendulum-v5")
     with pytest.raises(ValueError, match=r"evaluate.transfer='Hopper-v5' is invalid; expected"):
         evaluate_run(tmp_path, transfer="Hopper-v5")
+    double = r"InvertedDoublePendulum-v5 is modelled by env=inverted_double_pendulum_v5"
+    with pytest.raises(ValueError, match=double):
+        evaluate_run(tmp_path, transfer="InvertedDoublePendulum-v5")
 
 
 def test_sim2sim_example_identifies_trains_and_transfers(tmp_path):

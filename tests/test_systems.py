@@ -4,6 +4,8 @@ Gymnasium's InvertedDoublePendulum-v5 step by step (float64), with its parameter
 name, its episodes truncated at 1,000 steps, and the env step's derivatives checked against
 float64 finite differences."""
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -19,6 +21,7 @@ from rlcart.systems import system_of
 mujoco = pytest.importorskip("mujoco")  # make test installs the extra: CI runs it all
 
 TASK = "inverted_double_pendulum_v5"
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -129,3 +132,32 @@ def test_env_step_gradients_match_finite_differences(x64):
     }
     args = (jnp.array([0.3]), state.q, state.v, leaves)
     check_grads(outcome, args, order=1, modes=("fwd", "rev"), eps=1e-6, rtol=1e-5)
+
+
+def test_train_py_trains_the_second_system(tmp_path):
+    """The driver on the double pendulum: a few PPO updates with one of its parameters
+    overridden and one randomised, evaluated and checkpointed; a cart-pole field is
+    refused by name before anything is compiled."""
+    from hydra.errors import ConfigCompositionException
+
+    from agents.training.cli import compose_config
+    from agents.training.driver import run
+
+    args = (
+        "agent=ppo",
+        f"env={TASK}",
+        "progress=false",
+        seeding.seed_arg(),
+        "num_envs=8",
+        "agent.num_steps=16",
+        "total_steps=256",
+        "log_every=1",
+        "eval_envs=4",
+        "env.overrides.pole2_mass=4.0",
+        "env.randomize.hinge1_damping=[0.0,0.1]",
+    )
+    summary = run(compose_config(ROOT / "configs", *args), tmp_path / "run")
+    assert summary["env_steps"] == 256 and np.isfinite(summary["final_eval"]["return_mean"][0])
+    assert (tmp_path / "run" / "checkpoints").is_dir()
+    with pytest.raises(ConfigCompositionException, match="override 'env.overrides.pole_mass'"):
+        compose_config(ROOT / "configs", *args, "env.overrides.pole_mass=0.2")

@@ -17,7 +17,7 @@ from agents.training.config import default_cache_dir, parse_config, use_compilat
 from agents.training.evaluation import balance_cost, lqr_act
 from agents.training.trainer import Trainer
 from agents.training.video import VIDEO_FORMATS, episode_frames, write_video
-from rlcart.adapters.mujoco import TARGETS, TASK
+from rlcart.adapters.mujoco import TARGETS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,7 +31,8 @@ class EvaluateConfig:
     video_format: str = hp("gif", choices=VIDEO_FORMATS)  # gif or mp4 (H.264)
     cache_dir: str | None = default_cache_dir()  # JAX's persistent compilation cache; None: off
     # Run the policy in another simulator instead (transfer.json): "InvertedPendulum-v5"
-    # (MuJoCo, for runs of inverted_pendulum_v5), `episodes` episodes per seed.
+    # (MuJoCo, for runs of inverted_pendulum_v5) or "InvertedDoublePendulum-v5" (for runs
+    # of inverted_double_pendulum_v5), `episodes` episodes per seed.
     transfer: str | None = hp(None, choices=(None, *TARGETS))
     episodes: int = hp(100, ge=1)
 
@@ -129,17 +130,19 @@ def lqr_comparison(trainer: Trainer, state, key) -> dict:
 
 def transfer_run(trainer: Trainer, state, meta: dict, config: EvaluateConfig) -> dict:
     """Each member's deterministic policy run in `config.transfer`'s simulator (MuJoCo's
-    InvertedPendulum-v5 through Gymnasium: rlcart.adapters.mujoco.run_policy), `episodes`
+    InvertedPendulum-v5 or InvertedDoublePendulum-v5 through Gymnasium:
+    rlcart.adapters.mujoco.run_policy), `episodes`
     episodes from its reset distribution (Gymnasium seeds config.seed, config.seed + 1, ...):
     success (the fraction lasting its 1,000 steps) and return_mean (its own rewards) as
     lists over members, strict JSON."""
     from rlcart.adapters.mujoco import run_policy
 
+    task = TARGETS[config.transfer]
     require(
-        trainer.config.env == TASK,
+        trainer.config.env == task,
         "evaluate.transfer",
         config.transfer,
-        f"a target of the run's task; {config.transfer} is modelled by env={TASK}, and this "
+        f"a target of the run's task; {config.transfer} is modelled by env={task}, and this "
         f"run trained env={trainer.config.env}",
     )
     policies = trainer.agent.policy_params(state)
@@ -149,7 +152,10 @@ def transfer_run(trainer: Trainer, state, meta: dict, config: EvaluateConfig) ->
     for k in range(trainer.num_members):
         policy = jax.tree.map(lambda x, k=k: x[k], policies)
         found = run_policy(
-            lambda obs, policy=policy: act(policy, obs, key, True), config.episodes, config.seed
+            lambda obs, policy=policy: act(policy, obs, key, True),
+            config.episodes,
+            config.seed,
+            config.transfer,
         )
         results.append(found)
         print(f"member {k}: success {found['success']:.3f}, return {found['return_mean']:.1f}")

@@ -19,6 +19,7 @@ from rlcart.tasks import MUJOCO_CTRL_MAX, MUJOCO_GEAR
 
 __all__ = [
     "DOUBLE_ENV_ID",
+    "DOUBLE_TASK",
     "ENV_ID",
     "MUJOCO_CTRL_MAX",
     "MUJOCO_GEAR",
@@ -28,7 +29,10 @@ __all__ = [
 ENV_ID = "InvertedPendulum-v5"
 DOUBLE_ENV_ID = "InvertedDoublePendulum-v5"  # rlcart.systems.double_pendulum models it
 TASK = "inverted_pendulum_v5"  # the rlcart task that models it
-TARGETS = (ENV_ID,)  # what evaluate.py's transfer= accepts
+DOUBLE_TASK = "inverted_double_pendulum_v5"
+# What evaluate.py's transfer= accepts: MuJoCo's env id -> the rlcart task that models it
+# (its policies see the same observations and act in [-1, 1], MuJoCo's ctrlrange scaled).
+TARGETS = {ENV_ID: TASK, DOUBLE_ENV_ID: DOUBLE_TASK}
 
 
 def _gymnasium():
@@ -48,7 +52,8 @@ def make_env(env_id: str = ENV_ID, **kwargs):
 
 
 def ctrl_max(env) -> float:
-    """MuJoCo's largest action (3.0): rlcart's action 1."""
+    """MuJoCo's largest action (3.0 for InvertedPendulum-v5, 1.0 for the double
+    pendulum): rlcart's action 1."""
     return float(env.unwrapped.model.actuator_ctrlrange[0, 1])
 
 
@@ -249,13 +254,19 @@ def record(
     return states, forces, int((~kept).sum())
 
 
-def run_policy(act: Callable[[np.ndarray], np.ndarray], episodes: int = 100, seed: int = 0):
-    """Run `act(obs [episodes, 4] float32, MuJoCo's order) -> rlcart actions [episodes, 1] in
-    [-1, 1]` in MuJoCo through Gymnasium's vector API, one episode per env (seeds seed,
-    seed + 1, ...); {success (fraction lasting the time limit, 1,000 steps), return_mean,
-    return_std, length_mean, lengths, returns}, MuJoCo's own rewards."""
+def run_policy(
+    act: Callable[[np.ndarray], np.ndarray],
+    episodes: int = 100,
+    seed: int = 0,
+    env_id: str = ENV_ID,
+):
+    """Run `act(obs [episodes, obs_size] float32, MuJoCo's observation) -> rlcart actions
+    [episodes, 1] in [-1, 1]` in MuJoCo's `env_id` (a key of TARGETS) through Gymnasium's
+    vector API, one episode per env (seeds seed, seed + 1, ...); {success (fraction lasting
+    the time limit, 1,000 steps), return_mean, return_std, length_mean, lengths, returns},
+    MuJoCo's own rewards."""
     gym = _gymnasium()
-    envs = gym.make_vec(ENV_ID, num_envs=episodes, vectorization_mode="sync")
+    envs = gym.make_vec(env_id, num_envs=episodes, vectorization_mode="sync")
     scale = ctrl_max(envs.envs[0])
     obs, _ = envs.reset(seed=seed)
     alive = np.ones(episodes, bool)
