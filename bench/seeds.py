@@ -45,6 +45,7 @@ PAIRS = (
     ("shac", "balance"),
     ("shac", "swingup"),
     ("shac", "inverted_pendulum_v5"),
+    ("shac", "inverted_double_pendulum_v5"),
 )
 LABELS = {"apg": "APG", "ppo": "PPO", "shac": "SHAC"}
 
