@@ -19,7 +19,6 @@ import dataclasses
 from collections.abc import Callable
 from typing import Any
 
-
 _BY_PARAMS: dict[type, System] = {}
 
 
