@@ -12,11 +12,10 @@ import dataclasses
 import math
 from typing import Any
 
-import jax
-import numpy as np
 from flax import struct
 
-INTEGRATORS = ("euler", "semi_implicit", "rk4")
+from rlcart.systems import check_names, check_values
+from rlcart.systems.integrators import INTEGRATORS  # noqa: F401 - its name here too (rlcart.INTEGRATORS)
 
 # Fields that must be strictly positive, and fields that must be >= 0.
 _POSITIVE = ("cart_mass", "pole_mass", "pole_half_length", "dt", "x_limit", "theta_limit")
@@ -83,60 +82,18 @@ STATIC_FIELDS = tuple(
 
 def check_field_names(names, what: str = "EnvParams field") -> None:
     """Raise ValueError naming any name that is not an EnvParams field."""
-    unknown = sorted(set(names) - set(FIELD_NAMES))
-    if unknown:
-        raise ValueError(
-            f"unknown {what} {', '.join(repr(n) for n in unknown)}; "
-            f"valid fields are: {', '.join(FIELD_NAMES)}"
-        )
-
-
-def _concrete_floats(name: str, value) -> list[float] | None:
-    """The value's elements as floats, or None when it is a tracer (inside jit)."""
-    if value is None or isinstance(value, jax.core.Tracer):
-        return None
-    if isinstance(value, str | bytes | bool | list | tuple | dict):
-        raise ValueError(
-            f"EnvParams.{name}={value!r} is invalid; expected a number, or an array of one "
-            "value per env (jnp.asarray([...]))"
-        )
-    try:
-        return [float(v) for v in np.asarray(value, dtype=np.float64).ravel()]
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"EnvParams.{name} must be a number, got {value!r}") from err
+    check_names(names, FIELD_NAMES, what)
 
 
 def validate(params: EnvParams) -> EnvParams:
     """Check every concrete value of `params`; raise ValueError naming the bad field.
 
     Values that are tracers (inside `jit`, `grad` or `vmap`) are skipped: validation is for
-    the host, before anything is compiled.
+    the host, before anything is compiled. None is an absent term, for every field.
     """
-    if params.integrator not in INTEGRATORS:
-        raise ValueError(
-            f"EnvParams.integrator={params.integrator!r} is unknown; "
-            f"valid integrators are: {', '.join(INTEGRATORS)}"
-        )
-    for name, minimum in (("substeps", 1), ("max_steps", 1)):
-        value = getattr(params, name)
-        if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-            raise ValueError(
-                f"EnvParams.{name}={value!r} is invalid; expected an integer >= {minimum}"
-            )
-    for name in FIELD_NAMES:
-        if name in STATIC_FIELDS:
-            continue
-        values = _concrete_floats(name, getattr(params, name))
-        if values is None:
-            continue
-        for v in values:
-            if not math.isfinite(v):
-                raise ValueError(f"EnvParams.{name}={v!r} is not finite; expected a finite number")
-            if name in _POSITIVE and v <= 0:
-                raise ValueError(f"EnvParams.{name}={v!r} is invalid; expected a value > 0")
-            if name in _NON_NEGATIVE and v < 0:
-                raise ValueError(f"EnvParams.{name}={v!r} is invalid; expected a value >= 0")
-    return params
+    return check_values(
+        params, positive=_POSITIVE, non_negative=_NON_NEGATIVE, optional=FIELD_NAMES
+    )
 
 
 def make_params(base: EnvParams | None = None, **overrides) -> EnvParams:

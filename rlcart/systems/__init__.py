@@ -16,8 +16,14 @@ and a `System`.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Iterable
 from typing import Any
+
+import jax
+import numpy as np
+
+from rlcart.systems.integrators import INTEGRATORS
 
 _BY_PARAMS: dict[type, System] = {}
 
@@ -73,15 +79,67 @@ class System:
 
     def check_field_names(self, names, what: str | None = None) -> None:
         """Raise ValueError naming every name in `names` that is not a parameter."""
-        unknown = sorted(set(names) - set(self.field_names))
-        if unknown:
-            what = what or f"{self.params_cls.__name__} field"
-            raise ValueError(
-                f"unknown {what} {', '.join(repr(n) for n in unknown)}; "
-                f"valid fields are: {', '.join(self.field_names)}"
-            )
+        check_names(names, self.field_names, what or f"{self.params_cls.__name__} field")
 
     def make_params(self, base=None, **overrides):
         """`base` (default: the nominal constants) with keyword overrides, validated."""
         self.check_field_names(overrides)
         return self.validate((self.params_cls() if base is None else base).replace(**overrides))
+
+
+def check_names(names, fields: Iterable[str], what: str) -> None:
+    """Raise ValueError naming every name in `names` that is not in `fields`."""
+    fields = tuple(fields)
+    unknown = sorted(set(names) - set(fields))
+    if unknown:
+        raise ValueError(
+            f"unknown {what} {', '.join(repr(n) for n in unknown)}; "
+            f"valid fields are: {', '.join(fields)}"
+        )
+
+
+def _concrete_floats(prefix: str, value) -> list[float] | None:
+    """The value's elements as floats, or None when it is a tracer (inside jit)."""
+    if isinstance(value, jax.core.Tracer):
+        return None
+    if isinstance(value, str | bytes | bool | list | tuple | dict):
+        raise ValueError(
+            f"{prefix}={value!r} is invalid; expected a number, or an array of one "
+            "value per env (jnp.asarray([...]))"
+        )
+    try:
+        return [float(v) for v in np.asarray(value, dtype=np.float64).ravel()]
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{prefix} must be a number, got {value!r}") from err
+
+
+def check_values(params, *, positive=(), non_negative=(), optional=()):
+    """Check a system's parameters on the host, raising ValueError that names the field:
+    `integrator` one of INTEGRATORS, `substeps` and `max_steps` integers >= 1, every float
+    field finite, those in `positive` > 0 and in `non_negative` >= 0; None is accepted for
+    the fields in `optional` (an absent term) and refused for the others. Tracers (inside
+    jit, grad or vmap) are skipped. Returns `params`."""
+    cls = type(params).__name__
+    if params.integrator not in INTEGRATORS:
+        raise ValueError(
+            f"{cls}.integrator={params.integrator!r} is unknown; "
+            f"valid integrators are: {', '.join(INTEGRATORS)}"
+        )
+    for name in ("substeps", "max_steps"):
+        value = getattr(params, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{cls}.{name}={value!r} is invalid; expected an integer >= 1")
+    for field in dataclasses.fields(params):
+        name, value = field.name, getattr(params, field.name)
+        if not field.metadata.get("pytree_node", True) or (value is None and name in optional):
+            continue
+        if value is None:
+            raise ValueError(f"{cls}.{name}=None is invalid; expected a number")
+        for v in _concrete_floats(f"{cls}.{name}", value) or ():
+            if not math.isfinite(v):
+                raise ValueError(f"{cls}.{name}={v!r} is not finite; expected a finite number")
+            if name in positive and v <= 0:
+                raise ValueError(f"{cls}.{name}={v!r} is invalid; expected a value > 0")
+            if name in non_negative and v < 0:
+                raise ValueError(f"{cls}.{name}={v!r} is invalid; expected a value >= 0")
+    return params

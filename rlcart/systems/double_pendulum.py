@@ -25,11 +25,10 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
-from rlcart.systems import System
-from rlcart.systems.integrators import INTEGRATORS, integrate
+from rlcart.systems import System, check_values
+from rlcart.systems.integrators import integrate
 
 
 def capsule(radius: float, length: float, density: float = 1000.0) -> tuple[float, float]:
@@ -88,7 +87,7 @@ class DoublePendulumParams:
 
 
 # Fields that must be strictly positive; every other float field must be >= 0 (gravity_x
-# and the limit's distance may take any sign).
+# may take any sign); x_limit None is no slider limit.
 _POSITIVE = (
     "cart_mass",
     "pole1_mass",
@@ -102,40 +101,19 @@ _POSITIVE = (
     "limit_power",
     "limit_invweight",
 )
-_ANY_SIGN = ("gravity_x",)
+_NON_NEGATIVE = tuple(
+    f.name
+    for f in dataclasses.fields(DoublePendulumParams)
+    if f.metadata.get("pytree_node", True) and f.name not in (*_POSITIVE, "gravity_x")
+)
 
 
 def validate(params: DoublePendulumParams) -> DoublePendulumParams:
     """Check every concrete value of `params`; raise ValueError naming the bad field.
     Tracers (inside jit, grad or vmap) are skipped."""
-    name = "DoublePendulumParams"
-    if params.integrator not in INTEGRATORS:
-        raise ValueError(
-            f"{name}.integrator={params.integrator!r} is unknown; "
-            f"valid integrators are: {', '.join(INTEGRATORS)}"
-        )
-    for field in ("substeps", "max_steps"):
-        value = getattr(params, field)
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise ValueError(f"{name}.{field}={value!r} is invalid; expected an integer >= 1")
-    for field in dataclasses.fields(params):
-        if not field.metadata.get("pytree_node", True):
-            continue
-        value = getattr(params, field.name)
-        if isinstance(value, jax.core.Tracer) or (value is None and field.name == "x_limit"):
-            continue  # a traced value; or no slider limit
-        if value is None:
-            raise ValueError(f"{name}.{field.name}=None is invalid; expected a number")
-        if isinstance(value, str | bytes | bool | list | tuple | dict):
-            raise ValueError(f"{name}.{field.name}={value!r} is invalid; expected a number")
-        for v in map(float, np.asarray(value, dtype=np.float64).ravel()):
-            if not math.isfinite(v):
-                raise ValueError(f"{name}.{field.name}={v!r} is not finite")
-            if field.name in _POSITIVE and v <= 0:
-                raise ValueError(f"{name}.{field.name}={v!r} is invalid; expected a value > 0")
-            if field.name not in _POSITIVE + _ANY_SIGN and v < 0:
-                raise ValueError(f"{name}.{field.name}={v!r} is invalid; expected a value >= 0")
-    return params
+    return check_values(
+        params, positive=_POSITIVE, non_negative=_NON_NEGATIVE, optional=("x_limit",)
+    )
 
 
 @struct.dataclass
