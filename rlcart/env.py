@@ -28,7 +28,7 @@ from flax import struct
 
 from rlcart import spaces
 from rlcart.params import EnvParams, validate
-from rlcart.physics import CartPoleState, physics_step
+from rlcart.physics import CartPoleState, physics_step, state_vector
 from rlcart.systems import System
 
 # |x| + |x_dot| + |theta| + |theta_dot| at which a state has diverged: far beyond any
@@ -70,6 +70,8 @@ CARTPOLE = System(
     step=physics_step,
     size=_cartpole_size,
     validate=validate,
+    vector=state_vector,
+    from_vector=lambda x: CartPoleState(*jnp.moveaxis(x, -1, 0)),
 )
 
 

@@ -8,6 +8,7 @@ import pytest
 import seeding
 
 import rlcart
+from rlcart.systems import double_pendulum as dp
 from rlcart.toolbox.diagnostics import gradient_diagnostics
 
 
@@ -48,3 +49,42 @@ def test_bad_horizons(setup):
     venv, params = setup
     with pytest.raises(ValueError, match=r"horizons=\(0,\) is invalid"):
         gradient_diagnostics(venv, params, linear_policy, jnp.zeros(4), seeding.key(0), (0,))
+
+
+@pytest.fixture(scope="module")
+def double():
+    with jax.enable_x64(True):
+        # Euler, one substep: the seam is under test, not the integrator (a quicker compile).
+        venv, params = rlcart.make_vec(
+            "inverted_double_pendulum_v5", 8, integrator="euler", substeps=1
+        )
+        yield venv, params
+
+
+def state_policy(w, obs):
+    """a = tanh(w . state vector) on the double pendulum, the state read from the
+    observation (x, the hinges' sines and cosines, the velocities)."""
+    angles = jnp.arctan2(obs[:, 1:3], obs[:, 3:5])
+    return jnp.tanh(jnp.concatenate([obs[:, :1], angles, obs[:, 5:8]], 1) @ w)[:, None]
+
+
+def test_double_pendulum(double, x64):
+    """Through the systems seam: one step's Jacobian with no force is the linearisation's
+    A at each start; falling with no force the Jacobian grows a hundredfold in 3 s, and
+    under LQR it stays bounded."""
+    venv, params = double
+    # One program for both policies (compiled once; eagerly, each piece would compile).
+    diagnose = jax.jit(
+        lambda w: gradient_diagnostics(venv, params, state_policy, w, seeding.key(0), (1, 64))
+    )
+    fell = diagnose(jnp.zeros(6))
+    _, vstate = venv.reset(seeding.key(0), params)
+    starts = dp.DoublePendulumState.at(vstate.env.q, vstate.env.v)
+    a = jax.vmap(lambda s: dp.linearize(params, s)[0])(starts)
+    expected = np.mean(np.linalg.norm(np.asarray(a), ord=2, axis=(1, 2)))
+    np.testing.assert_allclose(fell[1]["jacobian_norm"], expected, rtol=1e-9)
+    assert fell[64]["jacobian_norm"] > 100 * fell[1]["jacobian_norm"]
+    w = -dp.lqr(params)[0][0] / dp.GEAR
+    held = diagnose(w)
+    assert held[64]["jacobian_norm"] < 10
+    assert all(np.isfinite(float(v)) for m in held.values() for v in m.values())

@@ -52,6 +52,9 @@ class System:
       size: (env_state) -> the sum of the coordinates' and velocities' magnitudes, which
         says when an integration has diverged (`rlcart.env.DIVERGED_AT`).
       validate: (params) -> params, raising ValueError that names a bad field.
+      vector: (env_state) -> [..., n] its coordinates and velocities (the state vector of
+        the system's LQR and linearisation).
+      from_vector: (x [..., n]) -> the physical state (`state_cls.from_physics` takes it).
     """
 
     name: str
@@ -60,6 +63,8 @@ class System:
     step: Callable[[Any, Any, Any], Any]
     size: Callable[[Any], Any]
     validate: Callable[[Any], Any]
+    vector: Callable[[Any], Any]
+    from_vector: Callable[[Any], Any]
 
     def __post_init__(self):
         _BY_PARAMS[self.params_cls] = self

@@ -437,4 +437,6 @@ SYSTEM = System(
     step=_env_step,
     size=_size,
     validate=validate,
+    vector=state_vector,
+    from_vector=lambda x: DoublePendulumState.at(x[..., :3], x[..., 3:]),
 )
