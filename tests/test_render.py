@@ -6,6 +6,7 @@ import math
 import warnings
 
 import imageio.v3 as iio
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -253,3 +254,61 @@ def test_bad_input_raises_clear_errors(clip, tmp_path):
         render(params, _state(np.zeros(3), np.zeros(3)), force=np.zeros(4))
     with pytest.raises(ValueError, match="integer step counts"):
         render(params, _state(0.0, 0.0), time=1.5)
+
+
+# --- the double pendulum ------------------------------------------------------------------
+
+
+def _double_points(cam, params, x, theta1, theta2):
+    """World (x, y) of the pivot, the hinge between the poles and pole 2's tip (MuJoCo's
+    convention: theta2 is relative to pole 1, both 0 upright, > 0 leaning to +x)."""
+    pivot = np.array([x, cam.cart_height])
+    hinge = pivot + params.pole1_length * np.array([np.sin(theta1), np.cos(theta1)])
+    phi = theta1 + theta2
+    return pivot, hinge, hinge + params.tip_length * np.array([np.sin(phi), np.cos(phi)])
+
+
+def _double_state(x, theta1, theta2):
+    q = jnp.stack(jnp.broadcast_arrays(*map(jnp.asarray, (x, theta1, theta2))), -1)
+    return rlcart.systems.double_pendulum.DoublePendulumState.at(q, jnp.zeros_like(q))
+
+
+def test_double_pendulum_geometry():
+    params = _params("inverted_double_pendulum_v5")
+    cam = camera(params, W, H)
+    for x in (-params.x_limit, params.x_limit):  # the whole pendulum is in the picture
+        for t1 in np.linspace(0, 2 * np.pi, 9):
+            for t2 in np.linspace(0, 2 * np.pi, 9):
+                for point in _double_points(cam, params, x, t1, t2):
+                    row, col = cam.pixel_index(*point)
+                    assert 0 <= row < H and 0 <= col < W, (x, t1, t2, point)
+    for x, t1, t2 in ((0.0, 0.0, 0.0), (0.5, 0.3, -0.8), (-0.7, -1.0, 2.0), (0.2, math.pi, 0.5)):
+        image = render(params, _double_state(x, t1, t2), width=W, height=H)
+        _, hinge, tip = _double_points(cam, params, x, t1, t2)
+        direction = (tip - hinge) / np.linalg.norm(tip - hinge)
+        beyond = tip + direction * (cam.pole_radius + 2.0) / cam.scale
+        assert _colour_at(image, *cam.pixel_index(*tip)) == POLE, (x, t1, t2)
+        assert _colour_at(image, *cam.pixel_index(*(hinge + tip) / 2)) == POLE, (x, t1, t2)
+        assert _colour_at(image, *cam.pixel_index(*beyond)) != POLE, (x, t1, t2)
+    right = render(params, _double_state(0.0, 0.3, 0.4), width=W, height=H)
+    left = render(params, _double_state(0.0, -0.3, -0.4), width=W, height=H)
+    np.testing.assert_array_equal(right[:, ::-1], left)
+
+
+def test_double_pendulum_episode_renders_as_a_batch():
+    venv, params = rlcart.make_vec("inverted_double_pendulum_v5", 3)
+    _, state = venv.reset(seeding.key(0), params)
+    frames = render(params, state.env, force=jnp.array([0.0, 250.0, -500.0]), width=VW, height=VH)
+    assert frames.shape == (3, VH, VW, 3) and frames.dtype == np.uint8
+    single = render(
+        params, jax.tree.map(lambda leaf: leaf[1], state.env), force=250.0, width=VW, height=VH
+    )
+    np.testing.assert_array_equal(frames[1], single)
+    assert np.any(np.all(frames[2] == FORCE, axis=-1))
+    with pytest.raises(ValueError, match=r"state.q has shape \(3, 2\); expected \[\.\.\., 3\]"):
+        render(
+            params,
+            rlcart.systems.double_pendulum.DoublePendulumState.at(
+                jnp.zeros((3, 2)), jnp.zeros((3, 2))
+            ),
+        )

@@ -1,4 +1,5 @@
-"""Rendering: RGB frames of cart-pole states, with no display and no GPU, and video files.
+"""Rendering: RGB frames of cart-pole and double-pendulum states, with no display and no
+GPU, and video files.
 
     frames = render(params, states, force=forces)  # states [T] -> [T, H, W, 3] uint8
     save_video(frames, "episode.mp4", fps=video_fps(params))
@@ -10,6 +11,10 @@ about the pivot at the top-centre of the cart, (x, cart_height), and its tip is 
 pivot + 2 * pole_half_length * (sin(theta), cos(theta)): theta = 0 is upright and
 theta > 0 leans to +x. `Camera` maps world to pixel coordinates; `camera(params, ...)`
 chooses one that shows the whole track and the pole in every direction, hanging down too.
+The double pendulum (`rlcart.systems.double_pendulum`) is drawn the same way with its
+second pole from the first one's tip, at the absolute angle theta1 + theta2 and
+`tip_length` long; its slider limit is `x_limit` (none drawn when it is None) and its
+force arrow is scaled by the motor's gear.
 
 Shapes are drawn on the pixel grid with jax.numpy, vectorised over frames in chunks of a
 fixed size, so each (height, width) compiles twice at most (one frame, and a chunk) whatever
@@ -31,6 +36,7 @@ from flax import struct
 from PIL import Image, ImageDraw, ImageFont
 
 from rlcart.params import EnvParams
+from rlcart.systems import double_pendulum, system_of
 
 BACKGROUND = (255, 255, 255)
 TRACK = (90, 90, 90)
@@ -84,14 +90,23 @@ def _max_leaf(value) -> float:
     return float(np.max(np.asarray(value, np.float64)))
 
 
-def camera(params: EnvParams, width: int = 600, height: int = 400) -> Camera:
-    """The camera that fits the track (|x| <= x_limit, plus a margin) and a pole of length
-    2 * pole_half_length at any angle from a cart anywhere on it, centred: world x = 0 is
-    the middle column. Per-env params ([N] leaves) use their largest x_limit and pole.
+def _reach(params) -> tuple[float, float]:
+    """(track, pole): the largest |x| a cart reaches (its limit, or 1 m with none) and the
+    poles' whole length, over per-env values."""
+    sizes = _GEOMETRY[system_of(params).name][0](params)
+    limit = _max_leaf(sizes["x_limit"][0])
+    pole = _max_leaf(sizes["pole_length"][0]) + _max_leaf(sizes["pole2_length"][0])
+    return (limit if math.isfinite(limit) else 1.0), pole
+
+
+def camera(params, width: int = 600, height: int = 400) -> Camera:
+    """The camera that fits the track (|x| <= x_limit, plus a margin) and the poles (the
+    cart-pole's 2 * pole_half_length, the double pendulum's two) at any angle from a cart
+    anywhere on it, centred: world x = 0 is the middle column. Per-env params ([N] leaves)
+    use their largest x_limit and poles.
     """
     _check_size(width, height)
-    track = _max_leaf(params.x_limit)
-    pole = 2.0 * _max_leaf(params.pole_half_length)
+    track, pole = _reach(params)
     size = track + pole  # the world's extent from the centre, in metres
     cart_width, cart_height = 0.12 * size, 0.072 * size  # Gymnasium's 5:3 cart
     margin = 0.05 * size
@@ -129,7 +144,9 @@ class _Frame:
     x: jax.Array
     theta: jax.Array
     force: jax.Array  # newtons; 0 draws no arrow
-    pole_half_length: jax.Array
+    pole_length: jax.Array  # metres, pivot to tip
+    theta2: jax.Array  # the second pole's absolute angle (a double pendulum)
+    pole2_length: jax.Array  # metres; 0: no second pole
     force_max: jax.Array
     x_limit: jax.Array
 
@@ -166,8 +183,11 @@ def _draw_frame(cam: Camera, frame: _Frame) -> jax.Array:
     cart_top = cam.row0 - cam.scale * cam.cart_height
     limit_cols = jnp.abs(jnp.abs(col - cam.col0) - cam.scale * frame.x_limit)
     pivot = (cart_col, cart_top)
-    pole = 2.0 * cam.scale * frame.pole_half_length
+    pole = cam.scale * frame.pole_length
     tip = (cart_col + pole * jnp.sin(frame.theta), cart_top - pole * jnp.cos(frame.theta))
+    pole2 = cam.scale * frame.pole2_length
+    tip2 = (tip[0] + pole2 * jnp.sin(frame.theta2), tip[1] - pole2 * jnp.cos(frame.theta2))
+    has_second = frame.pole2_length > 0
     layers = [  # later layers are drawn over earlier ones
         ((row >= cam.row0) & (row <= cam.row0 + cam.stroke), TRACK),
         ((limit_cols <= cam.stroke) & (row >= cart_top) & (row <= cam.row0), LIMIT),
@@ -179,7 +199,9 @@ def _draw_frame(cam: Camera, frame: _Frame) -> jax.Array:
         ),
         (_arrow(cam, col, row, frame), FORCE),
         (_capsule(col, row, pivot, tip, cam.pole_radius), POLE),
+        (has_second & _capsule(col, row, tip, tip2, cam.pole_radius), POLE),
         ((col - pivot[0]) ** 2 + (row - pivot[1]) ** 2 <= cam.pole_radius**2, AXLE),
+        (has_second & ((col - tip[0]) ** 2 + (row - tip[1]) ** 2 <= cam.pole_radius**2), AXLE),
     ]
     image = jnp.broadcast_to(jnp.asarray(BACKGROUND, jnp.uint8), (cam.height, cam.width, 3))
     for mask, colour in layers:
@@ -249,20 +271,69 @@ def _broadcast(value, batch_shape, name: str) -> np.ndarray:
         ) from err
 
 
-def _frames(params: EnvParams, state, force, batch_shape) -> _Frame:
-    """The flat [N] float32 per-frame inputs of a state of `batch_shape`."""
+# What a frame draws of each system: its sizes (params) and its pose (a state), each a
+# _Frame field -> (value, the name an error gives it); the pose also gives the batch shape.
+
+
+def _cartpole_sizes(params: EnvParams) -> dict:
+    return {
+        "pole_length": (2.0 * np.asarray(params.pole_half_length), "params.pole_half_length"),
+        "pole2_length": (0.0, "no second pole"),
+        "force_max": (params.force_max, "params.force_max"),
+        "x_limit": (params.x_limit, "params.x_limit"),
+    }
+
+
+def _cartpole_pose(state) -> tuple[tuple, dict]:
+    batch_shape = np.shape(state.x)
+    if np.shape(state.theta) != batch_shape:
+        raise ValueError(
+            f"render: state.x has shape {batch_shape} but state.theta has shape "
+            f"{np.shape(state.theta)}; every field must have the same batch shape"
+        )
+    pose = {"x": (state.x, "state.x"), "theta": (state.theta, "state.theta")}
+    return batch_shape, pose | {"theta2": (0.0, "no second pole")}
+
+
+def _double_sizes(params) -> dict:
+    limit = np.inf if params.x_limit is None else params.x_limit
+    return {
+        "pole_length": (params.pole1_length, "params.pole1_length"),
+        "pole2_length": (params.tip_length, "params.tip_length"),
+        "force_max": (double_pendulum.GEAR, "the gear"),
+        "x_limit": (limit, "params.x_limit"),
+    }
+
+
+def _double_pose(state) -> tuple[tuple, dict]:
+    q = np.asarray(state.q)
+    if q.ndim == 0 or q.shape[-1] != 3:
+        raise ValueError(
+            f"render: a double pendulum's state.q has shape {q.shape}; expected [..., 3] "
+            "(x, theta1, theta2)"
+        )
+    return q.shape[:-1], {
+        "x": (q[..., 0], "state.q[..., 0]"),
+        "theta": (q[..., 1], "state.q[..., 1]"),
+        "theta2": (q[..., 1] + q[..., 2], "state.q"),
+    }
+
+
+_GEOMETRY = {
+    "cartpole": (_cartpole_sizes, _cartpole_pose),
+    "double_pendulum": (_double_sizes, _double_pose),
+}
+
+
+def _frames(force, batch_shape, fields: dict) -> _Frame:
+    """The flat [N] float32 per-frame inputs of a state of `batch_shape`; `fields`: the
+    sizes and the pose."""
 
     def flat(value, name):
         return _broadcast(value, batch_shape, name).astype(np.float32).ravel()
 
-    return _Frame(
-        x=flat(state.x, "state.x"),
-        theta=flat(state.theta, "state.theta"),
-        force=flat(0.0 if force is None else force, "force"),
-        pole_half_length=flat(params.pole_half_length, "params.pole_half_length"),
-        force_max=flat(params.force_max, "params.force_max"),
-        x_limit=flat(params.x_limit, "params.x_limit"),
-    )
+    drawn = {field: flat(value, name) for field, (value, name) in fields.items()}
+    return _Frame(force=flat(0.0 if force is None else force, "force"), **drawn)
 
 
 def _labels(params: EnvParams, state, force, time, batch_shape) -> list[str] | None:
@@ -300,9 +371,11 @@ def render(
         against the batch (e.g. [B] from `rlcart.randomize` with states [T, B]).
       state: an `EnvState` or `CartPoleState` (anything with x and theta) whose fields share
         a leading batch shape: scalars give [H, W, 3], [T] gives [T, H, W, 3], [T, B] gives
-        [T, B, H, W, 3].
+        [T, B, H, W, 3]. For a double pendulum (`DoublePendulumParams`), its env state or
+        physical state, `q` [*batch, 3].
       force: newtons applied, broadcasting to the batch shape, drawn as an arrow from the
-        cart of length proportional to force / params.force_max; None draws none.
+        cart of length proportional to force / params.force_max (a double pendulum's:
+        its gear); None draws none.
       time: integer step counts, broadcasting to the batch shape, shown with the time in
         seconds (step * params.dt) and the force; None uses `state.time` if the state has
         one, else draws no label.
@@ -310,13 +383,9 @@ def render(
         its world -> pixel mapping.
     """
     cam = camera(params, width, height)
-    batch_shape = np.shape(state.x)
-    if np.shape(state.theta) != batch_shape:
-        raise ValueError(
-            f"render: state.x has shape {batch_shape} but state.theta has shape "
-            f"{np.shape(state.theta)}; every field must have the same batch shape"
-        )
-    images = _draw_all(cam, _frames(params, state, force, batch_shape))
+    sizes, pose = _GEOMETRY[system_of(params).name]
+    batch_shape, fields = pose(state)
+    images = _draw_all(cam, _frames(force, batch_shape, fields | sizes(params)))
     labels = _labels(params, state, force, time, batch_shape)
     if labels is not None:
         _draw_labels(images, labels)
