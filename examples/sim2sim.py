@@ -248,6 +248,7 @@ def main() -> None:
                 "rlcart_success": summary["final_eval"]["success"][0],
                 "mujoco_success": transfer["success"][0],
                 "mujoco_return_mean": transfer["return_mean"][0],
+                "mujoco_max_abs_x": transfer["max_abs_x"][0],
                 "episodes": transfer_episodes,
             }
             report["runs"][label] = row

@@ -110,7 +110,8 @@ def test_sim2sim_example_identifies_trains_and_transfers(tmp_path):
     and the APG policy trained in rlcart on the identified constants balancing MuJoCo for
     1,000 steps through evaluate.py's transfer= (transfer.json). Over five seeds: every
     constant within 0.45%, the held-out error 1e-4 to 1.2e-3 times the wrong model's, and
-    20 of 20 MuJoCo episodes balanced (the bound is 18)."""
+    20 of 20 MuJoCo episodes balanced (the bound is 18), never reaching the slider's
+    limit."""
     result = subprocess.run(
         [
             sys.executable,
@@ -133,4 +134,5 @@ def test_sim2sim_example_identifies_trains_and_transfers(tmp_path):
     assert prediction["identified"] < 0.1 * prediction["wrong"]
     run = report["runs"]["identified (APG)"]
     assert run["mujoco_success"] >= 0.9 and run["mujoco_return_mean"] >= 900.0, run
+    assert 0.0 < run["mujoco_max_abs_x"] < 0.99, run  # the slider's limit never engages
     assert (tmp_path / "mujoco_trajectories.png").stat().st_size > 10_000

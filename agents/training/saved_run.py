@@ -133,8 +133,9 @@ def transfer_run(trainer: Trainer, state, meta: dict, config: EvaluateConfig) ->
     InvertedPendulum-v5 or InvertedDoublePendulum-v5 through Gymnasium:
     rlcart.adapters.mujoco.run_policy), `episodes`
     episodes from its reset distribution (Gymnasium seeds config.seed, config.seed + 1, ...):
-    success (the fraction lasting its 1,000 steps) and return_mean (its own rewards) as
-    lists over members, strict JSON."""
+    success (the fraction lasting its 1,000 steps), return_mean (its own rewards) and
+    max_abs_x (the largest |cart position| of any episode: whether the policy reaches the
+    slider's limit, |x| = 1) as lists over members, strict JSON."""
     from rlcart.adapters.mujoco import run_policy
 
     task = TARGETS[config.transfer]
@@ -158,7 +159,10 @@ def transfer_run(trainer: Trainer, state, meta: dict, config: EvaluateConfig) ->
             config.transfer,
         )
         results.append(found)
-        print(f"member {k}: success {found['success']:.3f}, return {found['return_mean']:.1f}")
+        print(
+            f"member {k}: success {found['success']:.3f}, return {found['return_mean']:.1f}, "
+            f"largest |x| {found['max_abs_x_max']:.3f} m"
+        )
     out = {
         "target": config.transfer,
         "checkpoint": meta["checkpoint"],
@@ -170,5 +174,6 @@ def transfer_run(trainer: Trainer, state, meta: dict, config: EvaluateConfig) ->
             k: [r[k] for r in results]
             for k in ("success", "return_mean", "return_std", "length_mean")
         },
+        "max_abs_x": [r["max_abs_x_max"] for r in results],
     }
     return rundir.strict_report(out)

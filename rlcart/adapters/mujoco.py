@@ -263,8 +263,10 @@ def run_policy(
     """Run `act(obs [episodes, obs_size] float32, MuJoCo's observation) -> rlcart actions
     [episodes, 1] in [-1, 1]` in MuJoCo's `env_id` (a key of TARGETS) through Gymnasium's
     vector API, one episode per env (seeds seed, seed + 1, ...); {success (fraction lasting
-    the time limit, 1,000 steps), return_mean, return_std, length_mean, lengths, returns},
-    MuJoCo's own rewards."""
+    the time limit, 1,000 steps), return_mean, return_std, length_mean, lengths, returns,
+    max_abs_x (each episode's largest |cart position|, m: whether it reached the slider's
+    limit, |x| = 1 with MuJoCo's soft constraint from 0.99 on the double pendulum) and
+    max_abs_x_max}, MuJoCo's own rewards."""
     gym = _gymnasium()
     envs = gym.make_vec(env_id, num_envs=episodes, vectorization_mode="sync")
     scale = ctrl_max(envs.envs[0])
@@ -272,9 +274,11 @@ def run_policy(
     alive = np.ones(episodes, bool)
     success = np.zeros(episodes, bool)
     returns, lengths = np.zeros(episodes), np.zeros(episodes, int)
+    reach = np.abs(obs[:, 0]).astype(np.float64)  # observation 0 is the cart's position
     while alive.any():
         action = np.asarray(act(obs.astype(np.float32)), np.float32).reshape(episodes, 1)
         obs, reward, term, trunc, _ = envs.step(scale * np.clip(action, -1.0, 1.0))
+        reach = np.where(alive, np.maximum(reach, np.abs(obs[:, 0])), reach)
         returns += np.where(alive, reward, 0.0)
         lengths += alive
         success |= alive & trunc & ~term
@@ -287,4 +291,6 @@ def run_policy(
         "length_mean": float(lengths.mean()),
         "lengths": lengths.tolist(),
         "returns": returns.tolist(),
+        "max_abs_x": reach.tolist(),
+        "max_abs_x_max": float(reach.max()),
     }
