@@ -601,3 +601,42 @@ def test_vector_bad_input(cartpole_vec, call, message):
 def test_vector_num_envs_is_checked():
     with pytest.raises(ValueError, match=r"num_envs=0 is invalid; expected an integer >= 1"):
         GymVectorEnv(0)
+
+
+# --- the double pendulum ------------------------------------------------------------------
+
+
+def test_double_pendulum_ids_step_as_the_env():
+    """rlcart/InvertedDoublePendulum-v5, single and vector, steps as rlcart's Env does from
+    the same state (its whole env state round-trips through the adapter), truncates itself
+    and renders."""
+    env = gymnasium.make("rlcart/InvertedDoublePendulum-v5", render_mode="rgb_array")
+    base = env.unwrapped
+    obs, _ = env.reset(seed=seeding.seed(0))
+    assert obs.shape == (9,) and env.action_space.shape == (1,)
+    assert env.metadata["render_fps"] == pytest.approx(20)
+    rng = np.random.default_rng(seeding.seed(1))
+    for _ in range(20):
+        before = base.state
+        action = rng.uniform(-1, 1, (1,)).astype(np.float32)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        state, expected, term, _ = base.env.transition(before, jnp.asarray(action), base.params)
+        np.testing.assert_allclose(obs, base.env.observation(state), rtol=1e-5, atol=1e-5)
+        assert reward == pytest.approx(float(expected), rel=1e-5)
+        assert terminated == bool(term) and not truncated
+        for field in ("q", "v", "sensed_q", "limit_force", "time"):
+            np.testing.assert_allclose(
+                getattr(base.state, field), getattr(state, field), rtol=1e-5, atol=1e-5
+            )
+        if terminated:
+            break
+    assert env.render().shape == (400, 600, 3)
+    envs = gymnasium.make_vec("rlcart/InvertedDoublePendulum-v5", num_envs=3, max_steps=4)
+    obs, _ = envs.reset(seed=seeding.seed(2))
+    assert obs.shape == (3, 9)
+    for _ in range(4):
+        obs, reward, terminated, truncated, _ = envs.step(np.zeros((3, 1), np.float32))
+    assert truncated.all() and not terminated.any()
+    obs, reward, terminated, truncated, _ = envs.step(np.zeros((3, 1), np.float32))
+    assert (reward == 0).all() and not (terminated | truncated).any()  # the next episode starts
+    assert (np.asarray(envs.unwrapped.state.time) == 0).all()

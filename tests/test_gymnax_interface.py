@@ -19,7 +19,9 @@ from rlcart.spaces import _classes
 Discrete, Box = _classes()  # gymnax's own where it is installed (the bench extra)
 
 
-@pytest.mark.parametrize("name", ["cartpole_v1", "balance", "swingup"])
+@pytest.mark.parametrize(
+    "name", ["cartpole_v1", "balance", "swingup", "inverted_double_pendulum_v5"]
+)
 def test_spaces_and_default_params(name):
     env, params = rlcart.make(name)
     assert env.default_params == env.task.default_params

@@ -10,6 +10,10 @@
 | `rlcart/CartPole-v1` | `cartpole_v1` | Discrete(2)               | x, x_dot, theta, theta_dot |
 | `rlcart/Balance-v0`  | `balance`     | Box(-1, 1, (1,), float32) | x, x_dot, theta, theta_dot |
 | `rlcart/SwingUp-v0`  | `swingup`     | Box(-1, 1, (1,), float32) | x, x_dot, sin, cos, theta_dot |
+| `rlcart/InvertedDoublePendulum-v5` | `inverted_double_pendulum_v5` | Box | 9 |
+
+The double pendulum's action is Box(-1, 1, (1,), float32) (times the gear, 500 N) and its
+observation MuJoCo's 9: x, the hinges' sines and cosines, the velocities, the limit force.
 
 Importing this module registers the ids (`register_gymnasium_envs`, idempotent), and so
 does `import rlcart` when gymnasium is already imported. Gymnasium's module syntax,
@@ -34,6 +38,8 @@ no `max_episode_steps`: change the length with `max_steps=...`.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
@@ -48,7 +54,6 @@ from gymnasium.vector.utils import batch_space
 
 from rlcart.env import Env, EnvState, Task
 from rlcart.params import EnvParams
-from rlcart.physics import state_vector
 from rlcart.spaces import observation_high
 from rlcart.tasks import get_task, make
 
@@ -56,6 +61,7 @@ ENV_IDS: dict[str, str] = {
     "rlcart/CartPole-v1": "cartpole_v1",
     "rlcart/Balance-v0": "balance",
     "rlcart/SwingUp-v0": "swingup",
+    "rlcart/InvertedDoublePendulum-v5": "inverted_double_pendulum_v5",
 }
 RENDER_MODES = ("rgb_array",)
 _SEED_LIMIT = 2**32
@@ -143,19 +149,45 @@ def _unflatten_params(values: jax.Array, treedef: Any) -> EnvParams:
     return jax.tree.unflatten(treedef, [values[i] for i in range(values.shape[-1])])
 
 
-def _env_state(x: jax.Array, time: jax.Array) -> EnvState:
-    """EnvState from [..., 4] physical states and [...] step counts."""
-    return EnvState(x[..., 0], x[..., 1], x[..., 2], x[..., 3], time)
+@dataclasses.dataclass(frozen=True)
+class _Packing:
+    """A task's env state as ([..., k] floats, [...] step counts): the fields other than
+    `time`, each flattened per env, in the state class's field order (the cart-pole's is
+    its state vector [x, x_dot, theta, theta_dot], as a `host_start` draws it)."""
+
+    state_cls: type
+    fields: tuple[tuple[str, tuple[int, ...]], ...]  # (name, one env's shape)
+
+    @classmethod
+    def of(cls, env: Env) -> _Packing:
+        _, one = jax.eval_shape(env.reset, jax.random.key(0), env.task.default_params)
+        names = [f.name for f in dataclasses.fields(one) if f.name != "time"]
+        return cls(type(one), tuple((name, getattr(one, name).shape) for name in names))
+
+    def pack(self, state) -> jax.Array:
+        batch = jnp.shape(state.time)
+        parts = [jnp.reshape(getattr(state, name), batch + (-1,)) for name, _ in self.fields]
+        return jnp.concatenate(parts, axis=-1)
+
+    def unpack(self, x: jax.Array, time: jax.Array):
+        out, start = {}, 0
+        for name, shape in self.fields:
+            size = math.prod(shape)
+            out[name] = x[..., start : start + size].reshape(x.shape[:-1] + shape)
+            start += size
+        return self.state_cls(**out, time=time)
 
 
 class _SingleFns(NamedTuple):
-    start: Callable  # (x [4], values [k]) -> obs [obs_size]
-    reset: Callable  # (key, values) -> (obs, x [4], time)
+    packing: _Packing
+    start: Callable  # (x, values [k]) -> obs [obs_size]; x: the packed state (_Packing)
+    reset: Callable  # (key, values) -> (obs, x, time)
     # (x, time, action, values) -> (x, time, [obs..., reward, terminated, truncated, force])
     step: Callable
 
 
 class _VecFns(NamedTuple):
+    packing: _Packing
     reset: Callable  # (key_data [N, ...], episodes [N], values) -> (obs [N, obs], _VecState)
     # (state, actions, values) -> (state, [N, obs, final obs, reward, term, trunc, force])
     step: Callable
@@ -163,7 +195,7 @@ class _VecFns(NamedTuple):
     # envs in `restart` start their next episode instead of stepping (reward 0, not done)
     # and the others step with no reset (DISABLED: restart all False).
     step_next: Callable
-    observe: Callable  # (x [N, 4], time [N]) -> obs [N, obs]
+    observe: Callable  # (x [N, k], time [N]) -> obs [N, obs]
 
 
 _CACHE: dict[tuple, tuple[Task, NamedTuple]] = {}
@@ -180,28 +212,33 @@ def _cached(build: Callable[[Env, Any], NamedTuple], env: Env, treedef: Any) -> 
 
 
 def _single_fns(env: Env, treedef: Any) -> _SingleFns:
+    packing = _Packing.of(env)
+
     def start(x, values):
         del values
-        return env.observation(_env_state(x, jnp.int32(0)))
+        return env.observation(packing.unpack(x, jnp.int32(0)))
 
     def reset(key, values):
         obs, state = env.reset(key, _unflatten_params(values, treedef))
-        return obs, state_vector(state), state.time
+        return obs, packing.pack(state), state.time
 
     def step(x, time, action, values):
         params = _unflatten_params(values, treedef)
-        state, reward, terminated, truncated = env.transition(_env_state(x, time), action, params)
+        state, reward, terminated, truncated = env.transition(
+            packing.unpack(x, time), action, params
+        )
         force = env.force(action, params)
         obs = env.observation(state)
         rest = jnp.stack([reward, terminated, truncated, force]).astype(obs.dtype)
-        return state_vector(state), state.time, jnp.concatenate([obs, rest])
+        return packing.pack(state), state.time, jnp.concatenate([obs, rest])
 
-    return _SingleFns(jax.jit(start), jax.jit(reset), jax.jit(step))
+    return _SingleFns(packing, jax.jit(start), jax.jit(reset), jax.jit(step))
 
 
 @struct.dataclass
 class _VecState:
-    """N envs: `x` [N, 4] physical states, `time` [N] steps into the episode; `key_data`
+    """N envs: `x` [N, k] their packed states (`packing`), `time` [N] steps into the
+    episode; `key_data`
     [N, ...] uint32, the raw data of one PRNG key per env (a typed key array costs a
     Python-side check on every call); `episodes` [N] int32, the current episode's number in
     each env's stream (episode k starts from fold_in(key[i], k))."""
@@ -210,13 +247,17 @@ class _VecState:
     time: jax.Array
     key_data: jax.Array
     episodes: jax.Array
+    packing: _Packing = struct.field(pytree_node=False)
 
     @property
-    def env(self) -> EnvState:
-        return _env_state(self.x, self.time)
+    def env(self):
+        """The N envs' env state (the task's system's class)."""
+        return self.packing.unpack(self.x, self.time)
 
 
 def _vec_fns(env: Env, treedef: Any) -> _VecFns:
+    packing = _Packing.of(env)
+
     def params_axis(values):
         return 0 if values.ndim == 2 else None  # per-env or shared parameters
 
@@ -227,15 +268,17 @@ def _vec_fns(env: Env, treedef: Any) -> _VecFns:
         keys = jax.random.wrap_key_data(key_data)
         start_keys = jax.vmap(jax.random.fold_in)(keys, episodes)
         obs, state = jax.vmap(one, in_axes=(0, params_axis(values)))(start_keys, values)
-        return obs, _VecState(state_vector(state), state.time, key_data, episodes)
+        return obs, _VecState(packing.pack(state), state.time, key_data, episodes, packing)
 
     def step(state, actions, values):
         def one(key, x, time, action, values):
             params = _unflatten_params(values, treedef)
-            obs, s, reward, term, trunc, info = env.step(key, _env_state(x, time), action, params)
+            obs, s, reward, term, trunc, info = env.step(
+                key, packing.unpack(x, time), action, params
+            )
             force = env.force(action, params)
             rest = jnp.stack([reward, term, trunc, force]).astype(obs.dtype)
-            return state_vector(s), s.time, jnp.concatenate([obs, info["final_obs"], rest])
+            return packing.pack(s), s.time, jnp.concatenate([obs, info["final_obs"], rest])
 
         keys = jax.random.wrap_key_data(state.key_data)
         reset_keys = jax.vmap(jax.random.fold_in)(keys, state.episodes + 1)
@@ -247,13 +290,13 @@ def _vec_fns(env: Env, treedef: Any) -> _VecFns:
     def step_next(state, actions, values, restart):
         def one(key, x, time, action, values, restart):
             params = _unflatten_params(values, treedef)
-            s, reward, term, trunc = env.transition(_env_state(x, time), action, params)
+            s, reward, term, trunc = env.transition(packing.unpack(x, time), action, params)
             new_obs, new = env.reset(key, params)
             s = jax.tree.map(lambda a, b: jnp.where(restart, a, b), new, s)
             obs = jnp.where(restart, new_obs, env.observation(s))
             force = jnp.where(restart, 0.0, env.force(action, params))
             rest = jnp.stack([reward, term, trunc, force]) * ~restart
-            return state_vector(s), s.time, jnp.concatenate([obs, obs, rest.astype(obs.dtype)])
+            return packing.pack(s), s.time, jnp.concatenate([obs, obs, rest.astype(obs.dtype)])
 
         keys = jax.random.wrap_key_data(state.key_data)
         reset_keys = jax.vmap(jax.random.fold_in)(keys, state.episodes + 1)
@@ -264,9 +307,9 @@ def _vec_fns(env: Env, treedef: Any) -> _VecFns:
         return state.replace(x=x, time=time, episodes=state.episodes + restart), out
 
     def observe(x, time):
-        return jax.vmap(lambda x, t: env.observation(_env_state(x, t)))(x, time)
+        return jax.vmap(lambda x, t: env.observation(packing.unpack(x, t)))(x, time)
 
-    return _VecFns(jax.jit(reset), jax.jit(step), jax.jit(step_next), jax.jit(observe))
+    return _VecFns(packing, jax.jit(reset), jax.jit(step), jax.jit(step_next), jax.jit(observe))
 
 
 def _render(params: EnvParams, state: EnvState, force) -> np.ndarray:
@@ -326,12 +369,12 @@ class GymEnv(gymnasium.Env):
         self.observation_space = observation_space(self.env.task, self.params)
         self.action_space = action_space(self.env.task)
         self._fns = _cached(_single_fns, self.env, treedef)
-        self._x = self._time = None  # physical state [4] and step count, on the device
+        self._x = self._time = None  # the packed state (_Packing) and step count, on the device
         self._force, self._ended = 0.0, False
 
     @property
     def state(self) -> EnvState | None:
-        return None if self._x is None else _env_state(self._x, self._time)
+        return None if self._x is None else self._fns.packing.unpack(self._x, self._time)
 
     def reset(
         self, *, seed: int | None = None, options: dict | None = None
