@@ -39,6 +39,7 @@ PAIRS = (
     ("apg", "balance"),
     ("apg", "swingup"),
     ("apg", "inverted_pendulum_v5"),
+    ("apg", "inverted_double_pendulum_v5"),
     ("ppo", "balance"),
     ("ppo", "cartpole_v1"),
     ("ppo", "swingup"),
