@@ -1,0 +1,89 @@
+"""Episode by episode: does a double-pendulum policy fail the same MuJoCo starts in rlcart?
+
+For a train.py run of `inverted_double_pendulum_v5`, the policy (its last checkpoint,
+member 0, deterministic) runs the episodes of `evaluate.py transfer=InvertedDoublePendulum-v5`
+(Gymnasium's InvertedDoublePendulum-v5, seeds 0 .. episodes - 1) in MuJoCo, and from the
+very same starts (MuJoCo's qpos and qvel after each reset) in rlcart's env, float32 and
+float64, for 1,000 steps. It prints the episodes that end early in each and writes them as
+JSON. Where the lists agree, a shortfall in MuJoCo is the policy's, not the simulator's.
+
+    python bench/transfer_episodes.py RUN_DIR [RUN_DIR ...] [--episodes 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from machine_info import machine, write_report
+
+import rlcart
+from agents.training.saved_run import load_run
+from rlcart.adapters.mujoco import DOUBLE_ENV_ID, ctrl_max
+from rlcart.systems import double_pendulum as dp
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def mujoco_episodes(act, episodes: int):
+    """(lengths [episodes], q0, v0 [episodes, 3]): MuJoCo's own episodes and their starts."""
+    import gymnasium
+
+    envs = gymnasium.make_vec(DOUBLE_ENV_ID, num_envs=episodes, vectorization_mode="sync")
+    scale = ctrl_max(envs.envs[0])
+    obs, _ = envs.reset(seed=0)
+    q0 = np.stack([env.unwrapped.data.qpos.copy() for env in envs.envs])
+    v0 = np.stack([env.unwrapped.data.qvel.copy() for env in envs.envs])
+    alive, lengths = np.ones(episodes, bool), np.zeros(episodes, int)
+    while alive.any():
+        action = np.asarray(act(obs.astype(np.float32))).reshape(episodes, 1)
+        obs, _, term, trunc, _ = envs.step(scale * np.clip(action, -1.0, 1.0))
+        lengths += alive
+        alive &= ~(term | trunc)
+    envs.close()
+    return lengths, q0, v0
+
+
+def rlcart_episodes(act, q0, v0, dtype) -> np.ndarray:
+    """Episode lengths [episodes] of 1,000-step rollouts in rlcart from (q0, v0)."""
+    venv, params = rlcart.make_vec("inverted_double_pendulum_v5", len(q0))
+    params = jax.tree.map(lambda leaf: jnp.asarray(leaf, dtype), params)
+    physical = dp.DoublePendulumState.at(jnp.asarray(q0, dtype), jnp.asarray(v0, dtype))
+    start = dp.DoublePendulumEnvState.from_physics(physical)
+    policy = lambda obs: act(obs.astype(jnp.float32))
+    _, trajectory = rlcart.policy_rollout(venv, params, policy, start, params.max_steps)
+    return np.asarray(trajectory.episode_length())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dirs", nargs="+", type=Path)
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--out", default="bench/results/transfer_episodes.json")
+    args = parser.parse_args()
+    rows = {}
+    for run_dir in args.run_dirs:
+        trainer, state, _ = load_run(run_dir)
+        policy_params = jax.tree.map(lambda x: x[0], trainer.agent.policy_params(state))
+        act_fn = jax.jit(trainer.agent.act, static_argnums=3)
+        key = jax.random.key(0)
+
+        def act(obs, act_fn=act_fn, policy_params=policy_params, key=key):
+            return act_fn(policy_params, obs, key, True)
+
+        lengths, q0, v0 = mujoco_episodes(act, args.episodes)
+        row = {"mujoco": np.flatnonzero(lengths < 1000).tolist()}
+        row["rlcart float32"] = np.flatnonzero(rlcart_episodes(act, q0, v0, jnp.float32) < 1000)
+        with jax.enable_x64(True):  # the physics in float64; the policy as trained
+            row["rlcart float64"] = np.flatnonzero(rlcart_episodes(act, q0, v0, jnp.float64) < 1000)
+        row = {k: np.asarray(v).tolist() for k, v in row.items()}
+        rows[str(run_dir)] = row
+        print(f"{run_dir}: episodes ending early: " + "; ".join(f"{k} {v}" for k, v in row.items()))
+    write_report(ROOT / args.out, {"machine": machine(), "episodes": args.episodes, "runs": rows})
+
+
+if __name__ == "__main__":
+    main()
