@@ -6,8 +6,11 @@ member 0, deterministic) runs the episodes of `evaluate.py transfer=InvertedDoub
 very same starts (MuJoCo's qpos and qvel after each reset) in rlcart's env, float32 and
 float64, for 1,000 steps. It prints the episodes that end early in each and writes them as
 JSON. Where the lists agree, a shortfall in MuJoCo is the policy's, not the simulator's.
+With `--rate N` it also runs the policy from N of rlcart's own starts (MuJoCo's reset
+distribution) and reports the fraction that end early: the failure rate that 100 MuJoCo
+episodes sample.
 
-    python bench/transfer_episodes.py RUN_DIR [RUN_DIR ...] [--episodes 100]
+    python bench/transfer_episodes.py RUN_DIR [RUN_DIR ...] [--episodes 100] [--rate 8192]
 """
 
 from __future__ import annotations
@@ -58,10 +61,24 @@ def rlcart_episodes(act, q0, v0, dtype) -> np.ndarray:
     return np.asarray(trajectory.episode_length())
 
 
+def failure_rate(act, starts: int, chunk: int = 4096) -> float:
+    """The fraction of `starts` episodes from rlcart's reset (keys 100, 101, ...) that end
+    before 1,000 steps."""
+    venv, params = rlcart.make_vec("inverted_double_pendulum_v5", chunk)
+    policy = lambda obs: act(obs)
+    ended = []
+    for i in range(-(-starts // chunk)):
+        _, state = venv.reset(jax.random.key(100 + i), params)
+        _, trajectory = rlcart.policy_rollout(venv, params, policy, state.env, params.max_steps)
+        ended.append(np.asarray(trajectory.episode_length()) < params.max_steps)
+    return float(np.concatenate(ended)[:starts].mean())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dirs", nargs="+", type=Path)
     parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--rate", type=int, default=0, help="also this many rlcart starts")
     parser.add_argument("--out", default="bench/results/transfer_episodes.json")
     args = parser.parse_args()
     rows = {}
@@ -80,9 +97,12 @@ def main() -> None:
         with jax.enable_x64(True):  # the physics in float64; the policy as trained
             row["rlcart float64"] = np.flatnonzero(rlcart_episodes(act, q0, v0, jnp.float64) < 1000)
         row = {k: np.asarray(v).tolist() for k, v in row.items()}
+        if args.rate:
+            row["rlcart failure rate"] = failure_rate(act, args.rate)
         rows[str(run_dir)] = row
         print(f"{run_dir}: episodes ending early: " + "; ".join(f"{k} {v}" for k, v in row.items()))
-    write_report(ROOT / args.out, {"machine": machine(), "episodes": args.episodes, "runs": rows})
+    report = {"machine": machine(), "episodes": args.episodes, "rate_starts": args.rate}
+    write_report(ROOT / args.out, report | {"runs": rows})
 
 
 if __name__ == "__main__":
