@@ -25,29 +25,24 @@ from machine_info import machine, write_report
 
 import rlcart
 from agents.training.saved_run import load_run
-from rlcart.adapters.mujoco import DOUBLE_ENV_ID, ctrl_max
+from rlcart.adapters.mujoco import DOUBLE_ENV_ID, run_policy
 from rlcart.systems import double_pendulum as dp
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def mujoco_episodes(act, episodes: int):
-    """(lengths [episodes], q0, v0 [episodes, 3]): MuJoCo's own episodes and their starts."""
+def mujoco_starts(episodes: int):
+    """(q0, v0) [episodes, 3]: MuJoCo's states after the resets of run_policy's episodes
+    (Gymnasium seeds 0, 1, ..., as its vector env seeds them)."""
     import gymnasium
 
-    envs = gymnasium.make_vec(DOUBLE_ENV_ID, num_envs=episodes, vectorization_mode="sync")
-    scale = ctrl_max(envs.envs[0])
-    obs, _ = envs.reset(seed=0)
-    q0 = np.stack([env.unwrapped.data.qpos.copy() for env in envs.envs])
-    v0 = np.stack([env.unwrapped.data.qvel.copy() for env in envs.envs])
-    alive, lengths = np.ones(episodes, bool), np.zeros(episodes, int)
-    while alive.any():
-        action = np.asarray(act(obs.astype(np.float32))).reshape(episodes, 1)
-        obs, _, term, trunc, _ = envs.step(scale * np.clip(action, -1.0, 1.0))
-        lengths += alive
-        alive &= ~(term | trunc)
-    envs.close()
-    return lengths, q0, v0
+    env = gymnasium.make(DOUBLE_ENV_ID)
+    starts = []
+    for seed in range(episodes):
+        env.reset(seed=seed)
+        starts.append((env.unwrapped.data.qpos.copy(), env.unwrapped.data.qvel.copy()))
+    env.close()
+    return np.stack([q for q, _ in starts]), np.stack([v for _, v in starts])
 
 
 def rlcart_episodes(act, q0, v0, dtype) -> np.ndarray:
@@ -65,11 +60,10 @@ def failure_rate(act, starts: int, chunk: int = 4096) -> float:
     """The fraction of `starts` episodes from rlcart's reset (keys 100, 101, ...) that end
     before 1,000 steps."""
     venv, params = rlcart.make_vec("inverted_double_pendulum_v5", chunk)
-    policy = lambda obs: act(obs)
     ended = []
     for i in range(-(-starts // chunk)):
         _, state = venv.reset(jax.random.key(100 + i), params)
-        _, trajectory = rlcart.policy_rollout(venv, params, policy, state.env, params.max_steps)
+        _, trajectory = rlcart.policy_rollout(venv, params, act, state.env, params.max_steps)
         ended.append(np.asarray(trajectory.episode_length()) < params.max_steps)
     return float(np.concatenate(ended)[:starts].mean())
 
@@ -91,7 +85,8 @@ def main() -> None:
         def act(obs, act_fn=act_fn, policy_params=policy_params, key=key):
             return act_fn(policy_params, obs, key, True)
 
-        lengths, q0, v0 = mujoco_episodes(act, args.episodes)
+        lengths = np.asarray(run_policy(act, args.episodes, 0, DOUBLE_ENV_ID)["lengths"])
+        q0, v0 = mujoco_starts(args.episodes)
         row = {"mujoco": np.flatnonzero(lengths < 1000).tolist()}
         row["rlcart float32"] = np.flatnonzero(rlcart_episodes(act, q0, v0, jnp.float32) < 1000)
         with jax.enable_x64(True):  # the physics in float64; the policy as trained
