@@ -4,7 +4,8 @@
 in JAX"; `swingup` is DiffRL's cart-pole swing-up; `cartpole_v1` is Gymnasium's CartPole-v1;
 `inverted_pendulum_v5` models MuJoCo's cart-pole, Gymnasium's InvertedPendulum-v5;
 `inverted_double_pendulum_v5` is the double pendulum on a cart (`rlcart.systems.
-double_pendulum`), Gymnasium's InvertedDoublePendulum-v5.
+double_pendulum`), Gymnasium's InvertedDoublePendulum-v5; `double_swingup` brings that
+double pendulum up from hanging.
 """
 
 from __future__ import annotations
@@ -161,7 +162,7 @@ def _swingup_start(key, params):
 
 def _never(params, next_state):
     del params
-    return jnp.zeros(jnp.shape(next_state.x), bool)
+    return jnp.zeros(jnp.shape(next_state.time), bool)
 
 
 # Swing-up succeeds when the pole is held up, not when the episode lasts (nothing
@@ -372,6 +373,44 @@ INVERTED_DOUBLE_PENDULUM_V5 = register(
         # Gymnasium's reward_threshold, with 99% of the episodes lasting their 1,000 steps:
         # a mean of 9,100 alone lets 3% of them fall (they then score it in MuJoCo too).
         solved=(("return_mean", 9100.0), ("success", 0.99)),
+        system=double_pendulum.SYSTEM,
+    )
+)
+
+
+# --- double_swingup: the double pendulum from hanging to both poles upright --------------
+
+
+def _double_swingup_reward(params, state, force, next_state):
+    del state, force
+    return double_pendulum.swingup_reward(params, next_state)
+
+
+def _double_hanging(key, params):
+    return double_pendulum.hanging_start(key, jnp.result_type(params.dt))
+
+
+def _double_swingup_success(params, states):
+    del params
+    return double_pendulum.swingup_success(states)
+
+
+# MuJoCo's double pendulum (its 1 m slider, 500 N motor and soft limit) started hanging, for
+# 5 s (100 steps of 50 ms) with no termination. Success: both poles held within 0.1 rad of
+# upright over the last second.
+DOUBLE_SWINGUP = register(
+    Task(
+        name="double_swingup",
+        default_params=double_pendulum.DoublePendulumParams(max_steps=100),
+        num_actions=0,
+        obs_size=double_pendulum.OBS_SIZE,
+        force=_double_force,
+        observation=double_pendulum.observation,
+        reward=_double_swingup_reward,
+        terminated=_never,
+        sample_start=_double_hanging,
+        success=_double_swingup_success,
+        solved=(("success", 0.9),),
         system=double_pendulum.SYSTEM,
     )
 )

@@ -16,7 +16,8 @@ import rlcart
     [
         (
             lambda: rlcart.make("cartpol"),
-            r"unknown task 'cartpol'.*balance, cartpole_v1, inverted_double_pendulum_v5,"
+            r"unknown task 'cartpol'.*balance, cartpole_v1, double_swingup,"
+            r" inverted_double_pendulum_v5,"
             r" inverted_pendulum_v5, swingup",
         ),
         (

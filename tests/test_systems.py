@@ -161,3 +161,45 @@ def test_train_py_trains_the_second_system(tmp_path):
     assert (tmp_path / "run" / "checkpoints").is_dir()
     with pytest.raises(ConfigCompositionException, match="override 'env.overrides.pole_mass'"):
         compose_config(ROOT / "configs", *args, "env.overrides.pole_mass=0.2")
+
+
+def test_double_swingup_starts_hanging_and_scores_the_upright_tip():
+    """double_swingup: MuJoCo's double pendulum from hanging (pole 1 at pi +- 0.1, pole 2
+    straight on), no termination within its 100 steps; the reward is 0 upright and still
+    and -(0.01 x^2 + 2.4^2) hanging still at x."""
+    venv, params = rlcart.make_vec("double_swingup", 256)
+    assert params.max_steps == 100 and params.x_limit == 1.0
+    obs, state = venv.reset(seeding.key(0), params)
+    q = np.asarray(state.env.q)
+    assert np.all(np.abs(q[:, 1] - np.pi) <= 0.1) and np.all(np.abs(q[:, [0, 2]]) <= 0.1)
+    np.testing.assert_allclose(obs[:, 3], np.cos(q[:, 1]), atol=1e-6)
+    _, _, reward, term, trunc, _ = venv.step(seeding.key(1), state, jnp.zeros(256), params)
+    assert not np.any(term) and not np.any(trunc) and np.all(np.asarray(reward) < -5.0)
+    env, params = rlcart.make("double_swingup")
+    up = dp.DoublePendulumState.at(jnp.zeros(3), jnp.zeros(3))
+    assert float(dp.swingup_reward(params, up)) == 0.0
+    down = dp.DoublePendulumState.at(jnp.asarray([0.5, np.pi, 0.0]), jnp.zeros(3))
+    expected = -(0.01 * 0.5**2 + 2.4**2)
+    assert float(dp.swingup_reward(params, down)) == pytest.approx(expected, rel=1e-6)
+
+
+def test_double_swingup_success_means_both_poles_held_up_for_the_last_second():
+    """Success: both poles' absolute angles within 0.1 rad of upright (any whole number of
+    turns) after each of the episode's last 20 steps (1 s); one pole down, one step out, or
+    swinging through upright fails."""
+    steps, last = 100, 20
+    q = np.zeros((steps, 5, 3))
+    q[:, :, 1] = np.pi  # hanging before the last second
+    q[-last:, :, 1] = 0.05  # pole 1 held up in all five
+    q[-last:, 0, 2] = -0.1  # pole 2 at -0.05 absolute: held up
+    q[-last:, 1, 1] = 2 * np.pi + 0.05  # one turn on, pole 2 at -0.05: held up
+    q[-last:, 1, 2] = -0.1
+    q[-last:, 2, 2] = np.pi  # pole 2 folded down
+    q[-7, 3, 2] = 0.2  # pole 2 out (0.25 rad) once
+    q[-last:, 4, 1] = np.linspace(-np.pi, np.pi, last)  # swings through upright
+    states = dp.DoublePendulumEnvState.from_physics(
+        dp.DoublePendulumState.at(jnp.asarray(q), jnp.zeros_like(jnp.asarray(q)))
+    )
+    task = rlcart.get_task("double_swingup")
+    success = task.success(rlcart.make("double_swingup")[1], states)
+    np.testing.assert_array_equal(success, [True, True, False, False, False])

@@ -124,3 +124,60 @@ def test_bad_input():
         optimize_forces(params, _state(), horizon=0)
     with pytest.raises(ValueError, match=r"iterations=0 is invalid"):
         MPC(iterations=0)
+
+
+def test_ilqr_finds_the_article_problems_optimum(x64):
+    """iLQR on the article's problem (theta0 = 0.1, 100 steps, mean(theta^2 + 0.1 x^2), 18
+    N): within 30 iterations it gets at least as low as 1,000 iterations of projected Adam
+    on the forces (the cost's optimum, docs/toolbox.md: 0.0076), its history never rises,
+    and tracking the plan through the env reproduces its cost."""
+    from rlcart.toolbox import trajopt as il
+
+    env, params = rlcart.make("balance")
+    horizon = 100
+    step = il.vector_step(env, params)
+
+    def cost(x, u):
+        del u
+        return (x[2] ** 2 + 0.1 * x[0] ** 2) / horizon
+
+    plan = il.ilqr(step, cost, jnp.asarray(ARTICLE_STATE), jnp.zeros(horizon), iterations=30)
+    _, adam = optimize_forces(params, _state(), horizon, article_cost, 1000)
+    assert plan.costs[0] == pytest.approx(float(adam[0]), rel=1e-9)  # both from zero force
+    assert float(plan.costs[-1]) <= float(adam[-1]) + 1e-6, (plan.costs[-1], adam[-1])
+    assert float(plan.costs[-1]) < 0.0077
+    assert np.all(np.diff(np.asarray(plan.costs)) <= 0)
+    assert np.all(np.abs(plan.actions) <= 1)
+    states, _ = il.track_plan(env, params, plan, _state())
+    assert float(article_cost(states, None)) == pytest.approx(float(plan.costs[-1]), rel=1e-9)
+
+
+def test_ilqr_on_a_linear_quadratic_problem_is_lqr(x64):
+    """On the linearised balance step with a quadratic cost and actions far from their
+    bounds, one iLQR iteration lands on the optimum: its feedback gains are the
+    finite-horizon LQR gains of the same weights, computed here by the Riccati recursion."""
+    from rlcart.toolbox import trajopt as il
+    from rlcart.toolbox.control import linearize
+
+    _, params = rlcart.make("balance")
+    a, b = linearize(params)
+    b = b[:, 0] * params.force_max  # per unit action
+    q, r, horizon = jnp.diag(jnp.asarray([1.0, 0.1, 10.0, 0.1])), 0.01, 40
+
+    def step(x, u):
+        return a @ x + b * u
+
+    def cost(x, u):
+        return x @ q @ x + r * u**2
+
+    x0 = jnp.asarray([0.0, 0.0, 1e-4, 0.0])
+    plan = il.ilqr(step, cost, x0, jnp.zeros(horizon), iterations=3, mu=0.0)
+    p, gains = jnp.zeros((4, 4)), []  # the Riccati recursion from the end, the cost on x'
+    for _ in range(horizon):
+        w = p + q
+        curvature = r + b @ w @ b
+        gains.append(-(b @ w @ a) / curvature)
+        p = a.T @ w @ a - jnp.outer(a.T @ w @ b, b @ w @ a) / curvature
+    expected = jnp.stack(gains[::-1])
+    np.testing.assert_allclose(plan.gains, expected, rtol=1e-6, atol=1e-9)
+    assert np.abs(plan.actions).max() < 0.1  # never at a bound

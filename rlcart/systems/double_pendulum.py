@@ -394,6 +394,44 @@ def sample_start(key: jax.Array, dtype=None) -> DoublePendulumState:
     return DoublePendulumState.at(q, v)
 
 
+# --- double swing-up: from hanging to both poles upright ---------------------------------
+
+SWINGUP_HOLD_STEPS = 20  # the last second of the episode (50 ms steps)
+SWINGUP_UPRIGHT = 0.1  # rad: both poles' absolute angles held within this of upright
+
+
+def hanging_start(key: jax.Array, dtype=None) -> DoublePendulumState:
+    """MuJoCo's reset noise about both poles hanging: pole 1 at pi (pole 2 straight on
+    from it, so also down), every position U(-0.1, 0.1) about that, every velocity
+    0.1 N(0, 1)."""
+    state = sample_start(key, dtype)
+    return DoublePendulumState.at(state.q.at[..., 1].add(math.pi), state.v)
+
+
+def swingup_reward(params: DoublePendulumParams, next_state: DoublePendulumState):
+    """minus InvertedDoublePendulum-v5's penalties, measured from the upright tip: the
+    tip's distance 0.01 x_tip^2 + (z_tip - height)^2 (height = pole1_length + tip_length)
+    and the hinges' velocities 1e-3 w1^2 + 5e-3 w2^2. 0 upright and still, about -5.8
+    hanging; smooth everywhere, for gradients."""
+    x_tip, z_tip = tip(params, next_state.q)
+    v = next_state.v
+    height = params.pole1_length + params.tip_length
+    penalty = 0.01 * x_tip**2 + (z_tip - height) ** 2
+    return -(penalty + 1e-3 * v[..., 1] ** 2 + 5e-3 * v[..., 2] ** 2)
+
+
+def upright(q) -> jax.Array:
+    """Both poles' absolute angles within SWINGUP_UPRIGHT of upright (any number of turns)."""
+    limit = math.cos(SWINGUP_UPRIGHT)
+    return (jnp.cos(q[..., 1]) >= limit) & (jnp.cos(q[..., 1] + q[..., 2]) >= limit)
+
+
+def swingup_success(states) -> jax.Array:
+    """[N]: both poles upright (`upright`) after every one of the last SWINGUP_HOLD_STEPS
+    steps, from the states [T, N] after each step of an episode."""
+    return jnp.all(upright(states.q[-SWINGUP_HOLD_STEPS:]), axis=0)
+
+
 # --- the env's state and the system -------------------------------------------------------
 
 

@@ -1,6 +1,6 @@
 """The toolbox: what the differentiable world answers beyond RL.
 
-Sensitivity Jacobians (`sensitivity`), trajectory optimisation and MPC (`trajopt`), LQR
+Sensitivity Jacobians (`sensitivity`), trajectory optimisation, iLQR and MPC (`trajopt`), LQR
 (`control`), system identification (`sysid`) and gradient diagnostics (`diagnostics`).
 Importing it loads optax.
 """
@@ -10,17 +10,29 @@ from rlcart.toolbox.control import LQR, linearize, lqr, solve_dare
 from rlcart.toolbox.diagnostics import gradient_diagnostics
 from rlcart.toolbox.sensitivity import Sensitivity, rollout, rollout_sensitivity, step_sensitivity
 from rlcart.toolbox.sysid import excitation_data, fit, simulate
-from rlcart.toolbox.trajopt import MPC, article_cost, optimize_forces, plan_cost, quadratic_cost
+from rlcart.toolbox.trajopt import (
+    MPC,
+    Plan,
+    article_cost,
+    ilqr,
+    optimize_forces,
+    plan_cost,
+    quadratic_cost,
+    track_plan,
+    vector_step,
+)
 
 __all__ = [
     "LQR",
     "MPC",
+    "Plan",
     "Sensitivity",
     "article_cost",
     "diagnostics",
     "excitation_data",
     "fit",
     "gradient_diagnostics",
+    "ilqr",
     "linearize",
     "lqr",
     "optimize_forces",
@@ -32,4 +44,6 @@ __all__ = [
     "solve_dare",
     "step_sensitivity",
     "sysid",
+    "track_plan",
+    "vector_step",
 ]

@@ -6,17 +6,22 @@ differentiable cost of the trajectory. (A tanh parametrisation saturates and sta
 `MPC` re-optimises a plan at every step, warm-started from the previous plan shifted by one,
 and applies its first force: jitted, vmappable over envs, usable as a policy in `env.step`
 loops.
+
+`ilqr` is iterative LQR on any system's state vectors, `track_plan` runs its plan through an
+env with the plan's feedback (below).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
+from rlcart.env import Env
 from rlcart.params import EnvParams
 from rlcart.physics import CartPoleState, state_vector
 from rlcart.toolbox.control import lqr
@@ -133,3 +138,201 @@ class MPC:
         )
         shifted = jnp.append(z[1:], z[-1])
         return params.force_max * z[0], shifted
+
+
+# --- iterative LQR on any system ---------------------------------------------------------
+
+# Iterative LQR: the open-loop actions that minimise a cost from one start, and the
+# feedback that tracks them, through the differentiable step of any system.
+#
+#     step = rlcart.vector_step(env, params)   # x, u -> x' on state vectors
+#     plan = rlcart.ilqr(step, cost, x0, jnp.zeros(100))
+#     states, rewards = rlcart.track_plan(env, params, plan, start)
+#
+# `cost(x', u)` is the cost of the step that ends in state vector x' under action u. Each
+# iteration linearises the step about the current trajectory (`jax.jacfwd`), takes the
+# cost's gradient and Hessian (negative eigenvalues cut to 0: a swing-up's cost is concave
+# about hanging), runs the Riccati recursion backwards for the action updates k_t and the
+# feedback gains K_t, and rolls forward closed loop, u_t = clip(u_t + alpha k_t + K_t (x_t' -
+# x_t), -1, 1), for a few step sizes alpha at once, keeping the best that lowers the cost.
+# Levenberg-Marquardt regularisation mu on the value's Hessian is halved after a success (to
+# 0 below 1e-6) and raised tenfold (to at least 1e-6) after a failure. The feedback keeps
+# each new rollout near the old one, where an open-loop change of the actions would be
+# amplified by an unstable system. The action's update is the Newton step clipped to the
+# bounds (exact for one action: box-constrained DDP), with no feedback where it is clipped.
+# Actions in [-1, 1] (continuous tasks). A local method: the plan it finds depends on the
+# actions it starts from. (Li & Todorov 2004; Tassa, Erez & Todorov 2012.)
+
+_STEP_SIZES = (1.0, 0.5, 0.25, 0.1, 0.03, 0.01)
+
+
+class Plan(NamedTuple):
+    """An iLQR plan of T steps from one start."""
+
+    actions: jax.Array  # [T] in [-1, 1]
+    states: jax.Array  # [T + 1, n] the system's state vectors along the plan, start first
+    gains: jax.Array  # [T, n] feedback: u_t = actions_t + gains_t @ (x_t - states_t)
+    costs: jax.Array  # [iterations + 1]: the plan's cost before and after each iteration
+
+
+def vector_step(env: Env, params) -> Callable:
+    """step(x, u) -> x': one env step of `env`'s system on state vectors (`System.vector`)
+    under action u in [-1, 1]."""
+    system = env.system
+
+    def step(x, u):
+        state = system.state_cls.from_physics(system.from_vector(x))
+        return system.vector(system.step(params, state, env.force(u, params)))
+
+    return step
+
+
+def _rollout(step, cost, x0, actions, reference, update, gains, alpha):
+    """(states [T + 1, n], actions [T], costs [T]) of the closed loop u_t = clip(actions_t
+    + alpha update_t + gains_t @ (x_t - reference_t), -1, 1)."""
+
+    def body(x, inputs):
+        t_action, t_ref, t_update, t_gain = inputs
+        u = jnp.clip(t_action + alpha * t_update + t_gain @ (x - t_ref), -1.0, 1.0)
+        x_next = step(x, u)
+        return x_next, (x, u, cost(x_next, u))
+
+    last, (states, us, costs) = jax.lax.scan(body, x0, (actions, reference, update, gains))
+    return jnp.concatenate([states, last[None]]), us, costs
+
+
+def _psd(h):
+    """The symmetric matrices h [..., m, m] with their negative eigenvalues cut to 0."""
+    values, vectors = jnp.linalg.eigh(h)
+    return jnp.einsum("...ij,...j,...kj->...ik", vectors, jnp.maximum(values, 0.0), vectors)
+
+
+def _backward(step, cost, final_cost, states, actions, mu):
+    """(updates k [T], gains K [T, n], ok): the Riccati recursion about the trajectory; ok is
+    False where an action's curvature was not positive."""
+    n = states.shape[-1]
+    xs, us, next_xs = states[:-1], actions, states[1:]
+    a = jax.vmap(jax.jacfwd(step, argnums=0))(xs, us)  # [T, n, n]
+    b = jax.vmap(jax.jacfwd(step, argnums=1))(xs, us)  # [T, n]
+    joint = jnp.concatenate([next_xs, us[:, None]], -1)  # the cost's inputs (x', u)
+
+    def cost_of(z):
+        return cost(z[:n], z[n])
+
+    grads = jax.vmap(jax.grad(cost_of))(joint)
+    hessians = _psd(jax.vmap(jax.hessian(cost_of))(joint))
+
+    def body(carry, inputs):
+        vx, vxx, ok = carry
+        a_t, b_t, g_t, h_t, u_t = inputs
+        wx = vx + g_t[:n]  # the value at x' with this step's cost
+        wxx = vxx + h_t[:n, :n]
+        cross = h_t[:n, n]  # d2 cost / dx' du
+        qx = a_t.T @ wx
+        qu = b_t @ wx + g_t[n]
+        qxx = a_t.T @ wxx @ a_t
+        quu = b_t @ wxx @ b_t + 2 * b_t @ cross + h_t[n, n]
+        qux = a_t.T @ (wxx @ b_t + cross)
+        # The updates from the regularised Q (mu added to the value's Hessian); the value
+        # from the plain one, [I; K]' Q [I; K]: positive semi-definite as Q is.
+        quu_reg = quu + mu * b_t @ b_t
+        qux_reg = qux + mu * a_t.T @ b_t
+        ok = ok & (quu_reg > 0)
+        quu_safe = jnp.where(quu_reg > 0, quu_reg, 1.0)
+        # The box-constrained step (exact for one action): the Newton step clipped to
+        # the bounds, with no feedback where it is clipped.
+        newton = -qu / quu_safe
+        k = jnp.clip(newton, -1.0 - u_t, 1.0 - u_t)
+        gain = jnp.where(k == newton, -qux_reg / quu_safe, 0.0)
+        vx = qx + gain * quu * k + gain * qu + qux * k
+        vxx = qxx + quu * jnp.outer(gain, gain) + jnp.outer(gain, qux) + jnp.outer(qux, gain)
+        return (vx, 0.5 * (vxx + vxx.T), ok), (k, gain)
+
+    init = (jax.grad(final_cost)(states[-1]), _psd(jax.hessian(final_cost)(states[-1])), True)
+    (_, _, ok), (k, gains) = jax.lax.scan(body, init, (a, b, grads, hessians, us), reverse=True)
+    return k, gains, ok
+
+
+def ilqr(
+    step: Callable,
+    cost: Callable,
+    x0: jax.Array,
+    actions: jax.Array,
+    iterations: int = 100,
+    mu: float = 1.0,
+    final_cost: Callable | None = None,
+) -> Plan:
+    """The plan that minimises sum_t cost(x_{t+1}, u_t) (+ final_cost(x_T)) over
+    len(actions) steps of
+    `step(x, u) -> x'` from the state vector x0 [n], starting from `actions` [T] in
+    [-1, 1]. Jittable and vmappable over starts."""
+    if not isinstance(iterations, int) or iterations < 1:
+        raise ValueError(f"ilqr: iterations={iterations!r} is invalid; expected an integer >= 1")
+    x0 = jnp.asarray(x0)
+    actions = jnp.clip(jnp.asarray(actions, x0.dtype), -1.0, 1.0)
+    if actions.ndim != 1 or x0.ndim != 1:
+        raise ValueError(
+            f"ilqr: x0 has shape {x0.shape} and actions {actions.shape}; expected [n] and [T]"
+        )
+    if final_cost is None:
+
+        def final_cost(x):
+            return jnp.zeros((), x.dtype)
+
+    def total_cost(states, costs):
+        return costs.sum(-1) + jax.vmap(final_cost)(states[..., -1, :])
+
+    alphas = jnp.asarray(_STEP_SIZES, x0.dtype)
+    n, horizon = x0.shape[0], actions.shape[0]
+    gains = jnp.zeros((horizon, n), x0.dtype)
+    none = jnp.zeros((horizon, n), x0.dtype), jnp.zeros(horizon, x0.dtype), gains, 0.0
+    states, actions, costs = _rollout(step, cost, x0, actions, *none)
+
+    def iteration(carry, _):
+        states, actions, total, gains, mu = carry
+        k, new_gains, ok = _backward(step, cost, final_cost, states, actions, mu)
+
+        def attempt(alpha):
+            return _rollout(step, cost, x0, actions, states[:-1], k, new_gains, alpha)
+
+        tried_states, tried_actions, tried_costs = jax.vmap(attempt)(alphas)
+        tried = total_cost(tried_states, tried_costs)
+        tried = jnp.where(jnp.isfinite(tried), tried, jnp.inf)
+        best = jnp.argmin(tried)
+        better = ok & (tried[best] < total)
+        states = jnp.where(better, tried_states[best], states)
+        actions = jnp.where(better, tried_actions[best], actions)
+        gains = jnp.where(better, new_gains, gains)
+        total = jnp.where(better, tried[best], total)
+        lowered = jnp.where(mu / 2 < 1e-6, 0.0, mu / 2)
+        mu = jnp.where(better, lowered, jnp.clip(mu * 10, 1e-6, 1e10))
+        return (states, actions, total, gains, mu), total
+
+    first = total_cost(states[None], costs[None])[0]
+    init = (states, actions, first, gains, jnp.asarray(mu, x0.dtype))
+    (states, actions, _, gains, _), history = jax.lax.scan(iteration, init, None, length=iterations)
+    return Plan(actions, states, gains, jnp.concatenate([first[None], history]))
+
+
+def track_plan(env: Env, params, plan: Plan, start, extra_steps: int = 0, catch=None):
+    """The env states [T + extra_steps] and rewards of `plan` run closed loop from `start`
+    through `env.transition`: u_t = clip(plan.actions_t + plan.gains_t @ (x_t -
+    plan.states_t)), then `catch(x) -> action` (e.g. an LQR) for `extra_steps` more."""
+    system = env.system
+    state = system.state_cls.from_physics(system.from_vector(system.vector(start)))
+
+    def act(x, t):
+        t_plan = jnp.minimum(t, plan.actions.shape[0] - 1)
+        u = plan.actions[t_plan] + plan.gains[t_plan] @ (x - plan.states[t_plan])
+        if catch is not None:
+            u = jnp.where(t < plan.actions.shape[0], u, catch(x))
+        return jnp.clip(u, -1.0, 1.0)
+
+    def body(state, t):
+        action = act(system.vector(state), t)
+        next_state, reward, _, _ = env.transition(state, action, params)
+        return next_state, (next_state, reward)
+
+    steps = plan.actions.shape[0] + extra_steps
+    _, (states, rewards) = jax.lax.scan(body, state, jnp.arange(steps))
+    return states, rewards
