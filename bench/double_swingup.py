@@ -7,7 +7,11 @@ Reports each start's return and success (both poles within 0.1 rad of upright fo
 second), beside doing nothing (zero action) from the same starts. With `--runs RUN_DIR ...`
 (train.py runs of `double_swingup`), also each policy's return and success over 256 starts
 and where it leaves the system over the episode's last second: the median |angle from
-upright| of pole 1 and of pole 2 (absolute), and the median |x|.
+upright| of pole 1 and of pole 2 (absolute), and the median |x|; and, in float64 from 32
+starts, `rlcart.toolbox.gradient_diagnostics` of the trained policy: the norm of the mean
+gradient of the H-step return in its parameters, that gradient's signal-to-noise ratio
+across the starts, and the closed loop's finite-time Lyapunov exponent, for H up to the
+episode's 100 steps (SHAC's and APG's windows here are 32).
 
     python bench/double_swingup.py [--starts 8] [--restarts 2] [--iterations 100]
         [--runs RUN_DIR ...]
@@ -41,6 +45,8 @@ def posture(run_dir: Path, starts: int = 256) -> dict:
 
     with jax.enable_x64(False):
         trainer, state, _ = load_run(run_dir)
+    gradients = diagnose(trainer, state)
+    with jax.enable_x64(False):
         policy_params = jax.tree.map(lambda x: x[0], trainer.agent.policy_params(state))
 
         def act(obs):
@@ -63,6 +69,36 @@ def posture(run_dir: Path, starts: int = 256) -> dict:
         "last_second_median_pole1_angle": float(np.median(wrap(q[..., 1]))),
         "last_second_median_pole2_angle": float(np.median(wrap(q[..., 1] + q[..., 2]))),
         "last_second_median_abs_x": float(np.median(np.abs(q[..., 0]))),
+        "gradients": gradients,
+    }
+
+
+DIAGNOSED_HORIZONS = (1, 4, 8, 16, 32, 64, 100)
+
+
+def diagnose(trainer, state, starts: int = 32) -> dict:
+    """gradient_diagnostics of a run's trained policy on the swing-up, float64."""
+    from rlcart.toolbox.diagnostics import gradient_diagnostics
+
+    policy_params = jax.tree.map(
+        lambda x: jnp.asarray(x[0], jnp.float64), trainer.agent.policy_params(state)
+    )
+
+    def policy(p, obs):
+        return trainer.agent.act(p, obs, jax.random.key(0), True)
+
+    venv, params = rlcart.make_vec(TASK, starts)
+    out = gradient_diagnostics(
+        venv, params, policy, policy_params, jax.random.key(3), DIAGNOSED_HORIZONS
+    )
+    dt = float(params.dt)
+    return {
+        str(h): {
+            "grad_norm": float(v["grad_norm"]),
+            "snr": float(v["snr"]),
+            "lyapunov_per_s": float(np.log(v["jacobian_norm"]) / (h * dt)),
+        }
+        for h, v in out.items()
     }
 
 
@@ -148,6 +184,11 @@ def main(argv=None):
             f"{row['last_second_median_pole2_angle']:.2f} rad from upright, |x| "
             f"{row['last_second_median_abs_x']:.3f} m"
         )
+        for h, g in row["gradients"].items():
+            print(
+                f"    H {h:>3}: |grad| {g['grad_norm']:.3g}, SNR {g['snr']:.3g}, "
+                f"Lyapunov {g['lyapunov_per_s']:+.2f} 1/s"
+            )
     write_report(args.out, {"machine": machine(), "result": result, "policies": policies})
 
 
