@@ -180,4 +180,7 @@ def test_ilqr_on_a_linear_quadratic_problem_is_lqr(x64):
         p = a.T @ w @ a - jnp.outer(a.T @ w @ b, b @ w @ a) / curvature
     expected = jnp.stack(gains[::-1])
     np.testing.assert_allclose(plan.gains, expected, rtol=1e-6, atol=1e-9)
+    # The first iteration already reached the optimum: the later ones change nothing.
+    assert float(plan.costs[1]) == pytest.approx(float(plan.costs[-1]), rel=1e-9)
+    assert float(plan.costs[1]) < float(plan.costs[0])
     assert np.abs(plan.actions).max() < 0.1  # never at a bound
