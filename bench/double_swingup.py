@@ -38,9 +38,10 @@ ROOT = Path(__file__).resolve().parents[1]
 TASK = "double_swingup"
 
 
-def posture(run_dir: Path, starts: int = 256) -> dict:
+def policy_report(run_dir: Path, starts: int = 256) -> dict:
     """A train.py run's policy (its last checkpoint, deterministic actions) on `starts`
-    episodes: return, success and the last second's median angles and cart position."""
+    episodes: return, success and the last second's median angles and cart position, and
+    its gradient diagnostics (`diagnose`)."""
     from agents.training.saved_run import load_run
 
     with jax.enable_x64(False):
@@ -144,10 +145,11 @@ def main(argv=None):
     returns = np.asarray(rewards.sum(-1))
     upright = np.asarray(dp.upright(states.q)).any(1)  # both up at some step
 
+    n = x0.shape[-1]
     zero = rlcart.Plan(
         jnp.zeros((args.starts, horizon)),
-        jnp.zeros((args.starts, horizon + 1, 6)),
-        jnp.zeros((args.starts, horizon, 6)),
+        jnp.zeros((args.starts, horizon + 1, n)),
+        jnp.zeros((args.starts, horizon, n)),
         jnp.zeros((args.starts, 1)),
     )
     _, idle = jax.jit(jax.vmap(run))(zero, starts)
@@ -176,7 +178,7 @@ def main(argv=None):
         f"{result['ever_upright']:13.2f}"
     )
     print(f"{'zero action':24} {result['zero_action_return_mean']:9.1f}")
-    policies = [posture(run_dir) for run_dir in args.runs]
+    policies = [policy_report(run_dir) for run_dir in args.runs]
     for row in policies:
         print(
             f"{row['run_dir']}: return {row['return_mean']:.1f}, success {row['success']:.2f};"

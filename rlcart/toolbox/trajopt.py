@@ -207,7 +207,7 @@ def _psd(h):
     return jnp.einsum("...ij,...j,...kj->...ik", vectors, jnp.maximum(values, 0.0), vectors)
 
 
-def _backward(step, cost, final_cost, states, actions, mu):
+def _backward(step, cost, states, actions, mu):
     """(updates k [T], gains K [T, n], ok): the Riccati recursion about the trajectory; ok is
     False where an action's curvature was not positive."""
     n = states.shape[-1]
@@ -248,7 +248,7 @@ def _backward(step, cost, final_cost, states, actions, mu):
         vxx = qxx + quu * jnp.outer(gain, gain) + jnp.outer(gain, qux) + jnp.outer(qux, gain)
         return (vx, 0.5 * (vxx + vxx.T), ok), (k, gain)
 
-    init = (jax.grad(final_cost)(states[-1]), _psd(jax.hessian(final_cost)(states[-1])), True)
+    init = (jnp.zeros(n, states.dtype), jnp.zeros((n, n), states.dtype), True)
     (_, _, ok), (k, gains) = jax.lax.scan(body, init, (a, b, grads, hessians, us), reverse=True)
     return k, gains, ok
 
@@ -260,10 +260,8 @@ def ilqr(
     actions: jax.Array,
     iterations: int = 100,
     mu: float = 1.0,
-    final_cost: Callable | None = None,
 ) -> Plan:
-    """The plan that minimises sum_t cost(x_{t+1}, u_t) (+ final_cost(x_T)) over
-    len(actions) steps of
+    """The plan that minimises sum_t cost(x_{t+1}, u_t) over len(actions) steps of
     `step(x, u) -> x'` from the state vector x0 [n], starting from `actions` [T] in
     [-1, 1]. Jittable and vmappable over starts."""
     if not isinstance(iterations, int) or iterations < 1:
@@ -274,14 +272,6 @@ def ilqr(
         raise ValueError(
             f"ilqr: x0 has shape {x0.shape} and actions {actions.shape}; expected [n] and [T]"
         )
-    if final_cost is None:
-
-        def final_cost(x):
-            return jnp.zeros((), x.dtype)
-
-    def total_cost(states, costs):
-        return costs.sum(-1) + jax.vmap(final_cost)(states[..., -1, :])
-
     alphas = jnp.asarray(_STEP_SIZES, x0.dtype)
     n, horizon = x0.shape[0], actions.shape[0]
     gains = jnp.zeros((horizon, n), x0.dtype)
@@ -290,13 +280,13 @@ def ilqr(
 
     def iteration(carry, _):
         states, actions, total, gains, mu = carry
-        k, new_gains, ok = _backward(step, cost, final_cost, states, actions, mu)
+        k, new_gains, ok = _backward(step, cost, states, actions, mu)
 
         def attempt(alpha):
             return _rollout(step, cost, x0, actions, states[:-1], k, new_gains, alpha)
 
         tried_states, tried_actions, tried_costs = jax.vmap(attempt)(alphas)
-        tried = total_cost(tried_states, tried_costs)
+        tried = tried_costs.sum(-1)
         tried = jnp.where(jnp.isfinite(tried), tried, jnp.inf)
         best = jnp.argmin(tried)
         better = ok & (tried[best] < total)
@@ -308,31 +298,24 @@ def ilqr(
         mu = jnp.where(better, lowered, jnp.clip(mu * 10, 1e-6, 1e10))
         return (states, actions, total, gains, mu), total
 
-    first = total_cost(states[None], costs[None])[0]
+    first = costs.sum()
     init = (states, actions, first, gains, jnp.asarray(mu, x0.dtype))
     (states, actions, _, gains, _), history = jax.lax.scan(iteration, init, None, length=iterations)
     return Plan(actions, states, gains, jnp.concatenate([first[None], history]))
 
 
-def track_plan(env: Env, params, plan: Plan, start, extra_steps: int = 0, catch=None):
-    """The env states [T + extra_steps] and rewards of `plan` run closed loop from `start`
-    through `env.transition`: u_t = clip(plan.actions_t + plan.gains_t @ (x_t -
-    plan.states_t)), then `catch(x) -> action` (e.g. an LQR) for `extra_steps` more."""
+def track_plan(env: Env, params, plan: Plan, start):
+    """The env states [T] and rewards [T] of `plan` run closed loop from `start` through
+    `env.transition`: u_t = clip(plan.actions_t + plan.gains_t @ (x_t - plan.states_t))."""
     system = env.system
     state = system.state_cls.from_physics(system.from_vector(system.vector(start)))
 
-    def act(x, t):
-        t_plan = jnp.minimum(t, plan.actions.shape[0] - 1)
-        u = plan.actions[t_plan] + plan.gains[t_plan] @ (x - plan.states[t_plan])
-        if catch is not None:
-            u = jnp.where(t < plan.actions.shape[0], u, catch(x))
-        return jnp.clip(u, -1.0, 1.0)
-
-    def body(state, t):
-        action = act(system.vector(state), t)
+    def body(state, inputs):
+        planned, reference, gain = inputs
+        action = jnp.clip(planned + gain @ (system.vector(state) - reference), -1.0, 1.0)
         next_state, reward, _, _ = env.transition(state, action, params)
         return next_state, (next_state, reward)
 
-    steps = plan.actions.shape[0] + extra_steps
-    _, (states, rewards) = jax.lax.scan(body, state, jnp.arange(steps))
+    inputs = (plan.actions, plan.states[:-1], plan.gains)
+    _, (states, rewards) = jax.lax.scan(body, state, inputs)
     return states, rewards
