@@ -8,8 +8,9 @@ same actions, in float64:
   reset, the max error after 1, 5, 10, 20 and 30 steps, median over the trajectories that
   are still inside what both model (|theta| <= 0.5 rad: the pole falls in about a second
   and MuJoCo's hinge stops it at 90 degrees; |x| < 0.9: the slider's limit);
-- each for the task as it is and with one of its MuJoCo terms taken out (no pole tilt, no
-  damping, Euler instead of RK4), to show what each term is worth;
+- each for the task as it is and with one of its MuJoCo terms taken out or replaced (no
+  pole tilt, no damping, Euler instead of RK4, no soft slider limit, a Hunt-Crossley wall
+  instead of it), to show what each term is worth;
 - the same for the double pendulum (`rlcart.systems.double_pendulum` against
   InvertedDoublePendulum-v5): one step away from the limit (|x| < 0.8) and at it (|x| in
   [0.95, 1.02], moving into it), open loop from MuJoCo's resets under small random actions
@@ -35,6 +36,7 @@ jax.config.update("jax_enable_x64", True)
 import rlcart  # noqa: E402
 from rlcart.adapters import mujoco as mj  # noqa: E402
 from rlcart.systems import double_pendulum as dp  # noqa: E402
+from rlcart.systems import slider_limit  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 HORIZONS = (1, 5, 10, 20, 30)
@@ -44,7 +46,7 @@ DOUBLE_HORIZONS = (1, 5, 10, 20, 40, 60)
 def _print_table(title: str, results: dict, horizons, nominal: str) -> None:
     print(title)
     head = " ".join(f"{h:>8}" for h in horizons)
-    print(f"{'model':24} {'1 step, |x|<0.8':>16} {'1 step, at limit':>17}   open loop after {head}")
+    print(f"{'model':30} {'1 step, |x|<0.8':>16} {'1 step, at limit':>17}   open loop after {head}")
     for label, r in results.items():
         one = r["one_step"]
         drift = " ".join(
@@ -52,7 +54,7 @@ def _print_table(title: str, results: dict, horizons, nominal: str) -> None:
             for v in (r["open_loop_median_max_error"][h] for h in horizons)
         )
         print(
-            f"{label:24} {one['away from the limit']['max']:16.1e} "
+            f"{label:30} {one['away from the limit']['max']:16.1e} "
             f"{one['at the limit']['max']:17.1e}   {'':16}{drift}"
         )
     counted = results[nominal]["open_loop_trajectories_counted"]
@@ -147,11 +149,18 @@ def main() -> None:
     parser.add_argument("--out", default="bench/results/mujoco_parity.json")
     args = parser.parse_args()
     _, nominal = rlcart.make(mj.TASK)
+    unlimited = dict.fromkeys(slider_limit.FIELDS)
     variants = {
         "inverted_pendulum_v5": nominal,
         "without pole_tilt": nominal.replace(pole_tilt=None),
         "without damping": nominal.replace(cart_damping=None, pole_friction=None),
         "euler instead of rk4": nominal.replace(integrator="euler"),
+        "without the soft limit": nominal.replace(**unlimited),
+        # What rlcart modelled the limit with before it had MuJoCo's: 7.5e3 N/m is the
+        # constraint's stiffness against the cart's mass, 2.8e4 N s/m^2 its damping at 2 cm.
+        "a Hunt-Crossley wall instead": nominal.replace(
+            **unlimited, track_stiffness=7.5e3, track_damping=2.8e4
+        ),
     }
     base = mj.make_env()
     base.reset(seed=0)
@@ -173,6 +182,13 @@ def main() -> None:
     # MuJoCo's actions are float32: draw those, and give rlcart the same force exactly.
     actions = rng.uniform(-3, 3, n).astype(np.float32).astype(np.float64) / mj.MUJOCO_CTRL_MAX
     truth = {name: mj.step_from(base, s, actions) for name, s in cases.items()}
+    # MuJoCo solves the limit's constraint iteratively, to its tolerance (1e-8, line search
+    # 1e-2); rlcart's closed form is the exact solution. The same states with MuJoCo's
+    # solver run to 1e-15 show what is left of the difference.
+    strict = mj.make_env()
+    strict.reset(seed=0)
+    strict.unwrapped.model.opt.tolerance = strict.unwrapped.model.opt.ls_tolerance = 1e-15
+    strict_truth = mj.step_from(strict, cases["at the limit"], actions)
     sequences = rng.uniform(-0.06, 0.06, (args.trajectories, max(HORIZONS)))
     sequences = sequences.astype(np.float32).astype(np.float64) / mj.MUJOCO_CTRL_MAX
     starts = []
@@ -210,6 +226,16 @@ def main() -> None:
         results,
         HORIZONS,
         "inverted_pendulum_v5",
+    )
+    mine = np.asarray(
+        mj.model_step(nominal)(jnp.asarray(cases["at the limit"]), jnp.asarray(actions))
+    )
+    results["inverted_pendulum_v5"]["one_step_at_the_limit_mujoco_solver_to_1e-15"] = float(
+        np.abs(mine - strict_truth).max()
+    )
+    print(
+        "inverted_pendulum_v5 at the limit against MuJoCo with its solver run to 1e-15: "
+        f"{results['inverted_pendulum_v5']['one_step_at_the_limit_mujoco_solver_to_1e-15']:.1e}"
     )
     double = double_pendulum(args.states, args.trajectories)
     report = {"machine": machine(), "results": results, "inverted_double_pendulum_v5": double}

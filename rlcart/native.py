@@ -185,6 +185,7 @@ _OPTIONAL = (
     "cart_damping",
     "pole_friction",
     "track_stiffness",
+    "limit_invweight",  # the slider limit (all limit_* set together)
 )
 _FLOAT_FIELDS = (
     "gravity",

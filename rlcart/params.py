@@ -14,11 +14,19 @@ from typing import Any
 
 from flax import struct
 
-from rlcart.systems import check_names, check_values
+from rlcart.systems import check_names, check_values, slider_limit
 from rlcart.systems.integrators import INTEGRATORS  # noqa: F401 - its name here too (rlcart.INTEGRATORS)
 
 # Fields that must be strictly positive, and fields that must be >= 0.
-_POSITIVE = ("cart_mass", "pole_mass", "pole_half_length", "dt", "x_limit", "theta_limit")
+_POSITIVE = (
+    "cart_mass",
+    "pole_mass",
+    "pole_half_length",
+    "dt",
+    "x_limit",
+    "theta_limit",
+    *slider_limit.POSITIVE,
+)
 _NON_NEGATIVE = (
     "gravity",
     "pole_inertia",
@@ -29,6 +37,7 @@ _NON_NEGATIVE = (
     "track_stiffness",
     "track_damping",
     "friction_smoothing",
+    *(name for name in slider_limit.FIELDS if name not in slider_limit.POSITIVE),
 )
 
 
@@ -41,9 +50,9 @@ class EnvParams:
     `pole_mass` and `pole_half_length` when either changes.
 
     Optional physics terms (`pole_inertia`, `pole_tilt`, `cart_friction`, `cart_damping`,
-    `pole_friction`, `track_stiffness`, `track_damping`) are `None` by default: the term is
-    absent (for the tilt, friction, damping and wall terms exactly as if the coefficient
-    were 0) and costs nothing. A number
+    `pole_friction`, `track_stiffness`, `track_damping`, and the slider limit's `limit_*`)
+    are `None` by default: the term is absent (for the tilt, friction, damping and wall
+    terms exactly as if the coefficient were 0) and costs nothing. A number
     switches the term on and makes it a differentiable leaf; 0.0 gives the same trajectory as
     `None`, so system identification can start from 0.0.
     """
@@ -68,6 +77,18 @@ class EnvParams:
     theta_limit: Any = 12 * 2 * math.pi / 360  # termination angle, radians
     track_stiffness: Any = None  # soft wall beyond |x| > x_limit, N/m
     track_damping: Any = None  # soft wall damping per metre of penetration, N s/m^2
+    # MuJoCo's soft slider limit at +-x_limit (rlcart.systems.slider_limit: the margin,
+    # solref (timeconst, dampratio), solimp (d0, dwidth, width, midpoint, power) and the
+    # slider's dof_invweight0): on when these are numbers, all of them; None: off.
+    limit_margin: Any = None
+    limit_timeconst: Any = None
+    limit_dampratio: Any = None
+    limit_d0: Any = None
+    limit_dwidth: Any = None
+    limit_width: Any = None
+    limit_midpoint: Any = None
+    limit_power: Any = None
+    limit_invweight: Any = None
     integrator: str = struct.field(pytree_node=False, default="euler")
     substeps: int = struct.field(pytree_node=False, default=1)
     max_steps: int = struct.field(pytree_node=False, default=500)
@@ -91,6 +112,13 @@ def validate(params: EnvParams) -> EnvParams:
     Values that are tracers (inside `jit`, `grad` or `vmap`) are skipped: validation is for
     the host, before anything is compiled. None is an absent term, for every field.
     """
+    limit = {name: getattr(params, name) for name in slider_limit.FIELDS}
+    if any(v is not None for v in limit.values()) and any(v is None for v in limit.values()):
+        unset = [name for name, v in limit.items() if v is None]
+        raise ValueError(
+            f"EnvParams.{unset[0]}=None while other limit_* fields are set; the slider "
+            f"limit needs all of {', '.join(slider_limit.FIELDS)} as numbers, or all None"
+        )
     return check_values(
         params, positive=_POSITIVE, non_negative=_NON_NEGATIVE, optional=FIELD_NAMES
     )

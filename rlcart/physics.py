@@ -9,7 +9,9 @@ friction, and a pole whose inertia about its centre of mass is `I` (the factor 4
 1 + I / (m_p l^2)); and further viscous cart damping (a force -b x_dot on the cart) and a
 centre of mass `pole_tilt` radians off the pole's axis (the trigonometric terms take theta +
 tilt), the two terms MuJoCo's InvertedPendulum-v5 adds. With no friction, no damping, no
-tilt and a uniform rod they are exactly Gymnasium's.
+tilt and a uniform rod they are exactly Gymnasium's. The track's ends are either
+terminations (the tasks' x_limit), a Hunt-Crossley wall (`track_stiffness`) or MuJoCo's soft
+slider limit (`limit_*`, `rlcart.systems.slider_limit`), as InvertedPendulum-v5's.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from flax import struct
 
 from rlcart.math import sincos
 from rlcart.params import EnvParams
+from rlcart.systems import slider_limit
 
 
 @struct.dataclass
@@ -61,10 +64,28 @@ def _com_angle(params: EnvParams, theta):
     return theta if params.pole_tilt is None else theta + params.pole_tilt
 
 
-def accelerations(params: EnvParams, state, force):
+def accelerations(params: EnvParams, state, force, limit_gains=None):
     """(x_ddot, theta_ddot) for `state` (any object with x, x_dot, theta, theta_dot fields)
-    under `force` newtons on the cart; all arrays broadcast together.
+    under `force` newtons on the cart, with the slider limit's force when `limit_*` are set
+    (`limit_gains`: `slider_limit.gains(params)`, computed here when None); all arrays
+    broadcast together.
     """
+    x_ddot, theta_ddot = _free_accelerations(params, state, force)
+    if params.limit_invweight is None:
+        return x_ddot, theta_ddot
+    # M^-1's first column, the accelerations per newton on the slider: (k, -cos / l) / det
+    # with det = k (m_c + m_p) - m_p cos^2 (the rigid bodies' mass matrix over m_p l^2).
+    m_p, l = params.pole_mass, params.pole_half_length
+    k = inertia_factor(params)
+    cos = jnp.cos(_com_angle(params, state.theta))
+    det = k * (params.cart_mass + m_p) - m_p * cos * cos
+    inverse = (k / det, -cos / (l * det))
+    limit_gains = slider_limit.gains(params) if limit_gains is None else limit_gains
+    f = slider_limit.force(params, limit_gains, state.x, state.x_dot, inverse[0], x_ddot)
+    return x_ddot + inverse[0] * f, theta_ddot + inverse[1] * f
+
+
+def _free_accelerations(params: EnvParams, state, force):
     g, m_p, l = params.gravity, params.pole_mass, params.pole_half_length
     total_mass = params.cart_mass + m_p
     pole_ml = m_p * l
@@ -101,9 +122,9 @@ def accelerations(params: EnvParams, state, force):
     return x_ddot, theta_ddot
 
 
-def _euler(params, state, force, h):
+def _euler(params, state, force, h, limit_gains=None):
     # Gymnasium's "euler": positions move with the old velocities.
-    x_ddot, theta_ddot = accelerations(params, state, force)
+    x_ddot, theta_ddot = accelerations(params, state, force, limit_gains)
     return state.replace(
         x=state.x + h * state.x_dot,
         x_dot=state.x_dot + h * x_ddot,
@@ -112,9 +133,9 @@ def _euler(params, state, force, h):
     )
 
 
-def _semi_implicit(params, state, force, h):
+def _semi_implicit(params, state, force, h, limit_gains=None):
     # Velocities first, then positions with the new velocities (symplectic Euler).
-    x_ddot, theta_ddot = accelerations(params, state, force)
+    x_ddot, theta_ddot = accelerations(params, state, force, limit_gains)
     x_dot = state.x_dot + h * x_ddot
     theta_dot = state.theta_dot + h * theta_ddot
     return state.replace(
@@ -122,9 +143,9 @@ def _semi_implicit(params, state, force, h):
     )
 
 
-def _rk4(params, state, force, h):
+def _rk4(params, state, force, h, limit_gains=None):
     def deriv(s):
-        x_ddot, theta_ddot = accelerations(params, s, force)
+        x_ddot, theta_ddot = accelerations(params, s, force, limit_gains)
         return (s.x_dot, x_ddot, s.theta_dot, theta_ddot)
 
     def shifted(d, a):
@@ -154,8 +175,9 @@ def physics_step(params: EnvParams, state, force):
     """
     integrate = INTEGRATOR_FNS[params.integrator]
     h = params.dt / params.substeps
+    limit_gains = None if params.limit_invweight is None else slider_limit.gains(params)
     for _ in range(params.substeps):
-        state = integrate(params, state, force, h)
+        state = integrate(params, state, force, h, limit_gains)
     return state
 
 

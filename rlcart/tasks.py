@@ -292,7 +292,7 @@ def _pendulum_start(key, params):
 
 def _pole_fallen(params, next_state):
     # MuJoCo's InvertedPendulum-v5 ends an episode at |theta| > 0.2 only; the slider's limit
-    # is a wall (track_stiffness), not a termination.
+    # is a soft constraint (limit_*), not a termination.
     return jnp.abs(next_state.theta) > params.theta_limit
 
 
@@ -318,12 +318,17 @@ INVERTED_PENDULUM_V5 = register(
             substeps=2,
             integrator="rk4",
             x_limit=1.0,
-            # MuJoCo's soft joint limit, approximated by the Hunt-Crossley wall: 7.5e3 N/m is
-            # its stiffness against the cart's own mass at theta = 0, and 2.8e4 N s/m^2 its
-            # damping (about 570 N s/m) at 2 cm in. Parity near the wall is measured and
-            # reported, not exact.
-            track_stiffness=7.5e3,
-            track_damping=2.8e4,
+            # MuJoCo's soft slider limit: its margin, solref and solimp (MuJoCo's defaults)
+            # and the slider's dof_invweight0, as adapters.mujoco.model_params reads them.
+            limit_margin=0.0,
+            limit_timeconst=0.02,
+            limit_dampratio=1.0,
+            limit_d0=0.9,
+            limit_dwidth=0.95,
+            limit_width=0.001,
+            limit_midpoint=0.5,
+            limit_power=2.0,
+            limit_invweight=0.08367433805859587,
             theta_limit=0.2,
             max_steps=1000,
         ),

@@ -15,6 +15,7 @@ import seeding
 from jax.test_util import check_grads
 
 import rlcart
+from rlcart.systems import slider_limit
 
 INTEGRATORS = ("euler", "semi_implicit", "rk4")
 HORIZON = 50
@@ -138,6 +139,37 @@ def test_gradient_each_parameter(setup, path, x64):
         "dt",
         "track_stiffness",
     } <= moved
+
+
+@pytest.mark.parametrize("integrator", INTEGRATORS)
+def test_slider_limit_gradients_match_finite_differences(x64, integrator):
+    """inverted_pendulum_v5's cart pressed into MuJoCo's soft slider limit: d(next state)/d
+    (state, force) and d/d(every constant, the limit's solref, solimp and invweight0
+    included), float64 central differences, with each integrator. The cart starts 3 mm
+    into the limit, deeper than solimp's 1 mm width, where d0, width, midpoint and power no
+    longer act (MuJoCo's limit force jumps where contact begins, by its damping term, and
+    its impedance has a kink at the width: neither lies within the differences' reach
+    here). Refsafe's 2 x 0.02 s time constant replaces timeconst's 0.02 s."""
+    _, params = rlcart.make("inverted_pendulum_v5", integrator=integrator)
+    phys = tuple(jnp.asarray(v) for v in (1.003, 0.4, 0.05, -0.3))
+
+    def next_state(phys, force, params=params):
+        s = rlcart.physics_step(params, rlcart.CartPoleState(*phys), force)
+        return rlcart.state_vector(s)
+
+    unlimited = params.replace(**{name: None for name in slider_limit.FIELDS})
+    pushed = next_state(phys, 37.0) - next_state(phys, 37.0, unlimited)
+    assert float(jnp.abs(pushed[1])) > 0.05, pushed  # the limit acts
+    check_grads(next_state, (phys, 37.0), order=1, modes=("fwd", "rev"), eps=1e-6, rtol=1e-5)
+    leaves = _float_leaves(params)
+
+    def of_constants(leaves):
+        return next_state(phys, 37.0, params.replace(**leaves))
+
+    check_grads(of_constants, (leaves,), order=1, modes=("fwd", "rev"), eps=1e-6, rtol=1e-5)
+    moved = jax.jacobian(of_constants)(leaves)
+    for name in ("limit_dampratio", "limit_dwidth", "limit_invweight", "limit_margin"):
+        assert float(jnp.abs(moved[name]).max()) > 1e-2, (name, moved[name])
 
 
 def test_gradients_in_every_task(x64):

@@ -15,6 +15,7 @@ import seeding
 
 import rlcart
 from rlcart.adapters import mujoco as mj
+from rlcart.systems import slider_limit
 
 pytest.importorskip("mujoco")  # make test installs the extra: CI runs everything below
 
@@ -56,6 +57,32 @@ def test_one_step_matches_mujoco_away_from_the_slider_limit(mujoco_env, x64):
     expected = mj.step_from(mujoco_env, states, actions)
     mine = np.asarray(mj.model_step()(jnp.asarray(states), jnp.asarray(actions)))
     np.testing.assert_allclose(mine, expected, rtol=0, atol=1e-12)
+
+
+def test_one_step_at_the_slider_limit_matches_mujoco(x64):
+    """MuJoCo's soft slider limit (solref, solimp, invweight0; rlcart.systems.slider_limit):
+    from 100 states with |x| in [0.9, 1.02], where the cart is at or reaches the limit
+    within the step, MuJoCo's step and rlcart's agree to float64 rounding (measured 1.3e-15;
+    the Hunt-Crossley wall that stood in for it was 1.2 off). rlcart solves the limit's
+    constraint in closed form, MuJoCo iteratively to its tolerance (1e-8): one state in 2,000
+    differs by 5.6e-7 then, 2.5e-12 with MuJoCo's solver run to 1e-15, as here."""
+    mujoco_env = mj.make_env()
+    mujoco_env.reset(seed=seeding.seed(0))
+    model = mujoco_env.unwrapped.model
+    model.opt.tolerance = model.opt.ls_tolerance = 1e-15
+    rng = seeding.rng(2)
+    states = _states(rng, 100, (0.9, 1.02))
+    states[:, 0] *= rng.choice([-1.0, 1.0], 100)
+    states[:, 1] = np.sign(states[:, 0]) * rng.uniform(-0.5, 1.5, 100)  # mostly into it
+    actions = rng.uniform(-3, 3, 100).astype(np.float32).astype(np.float64) / 3.0
+    expected = mj.step_from(mujoco_env, states, actions)
+    mine = np.asarray(mj.model_step()(jnp.asarray(states), jnp.asarray(actions)))
+    np.testing.assert_allclose(mine, expected, rtol=0, atol=1e-12)
+    _, params = rlcart.make(mj.TASK)
+    unlimited = params.replace(**{name: None for name in slider_limit.FIELDS})
+    free = np.asarray(mj.model_step(unlimited)(jnp.asarray(states), jnp.asarray(actions)))
+    pressed = np.abs(free - expected).max(1) > 1e-3
+    assert 30 <= pressed.sum() < 100, pressed.sum()  # the limit acts on many, not on all
 
 
 def test_open_loop_trajectories_match_mujoco(mujoco_env, x64):

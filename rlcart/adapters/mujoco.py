@@ -95,6 +95,15 @@ def model_params(env=None) -> dict[str, float]:
         "force_max": float(model.actuator_gear[0, 0] * model.actuator_ctrlrange[0, 1]),
         "dt": float(model.opt.timestep * frame_skip),
         "x_limit": float(model.jnt_range[slider, 1]),
+        "limit_margin": float(model.jnt_margin[slider]),
+        "limit_timeconst": float(model.jnt_solref[slider, 0]),
+        "limit_dampratio": float(model.jnt_solref[slider, 1]),
+        "limit_d0": float(model.jnt_solimp[slider, 0]),
+        "limit_dwidth": float(model.jnt_solimp[slider, 1]),
+        "limit_width": float(model.jnt_solimp[slider, 2]),
+        "limit_midpoint": float(model.jnt_solimp[slider, 3]),
+        "limit_power": float(model.jnt_solimp[slider, 4]),
+        "limit_invweight": float(model.dof_invweight0[model.jnt_dofadr[slider]]),
     }
 
 

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from rlcart.systems import System, check_values
+from rlcart.systems import System, check_values, slider_limit
 from rlcart.systems.integrators import integrate
 
 
@@ -220,58 +220,18 @@ def _solve_symmetric3(m, f):
     return jnp.stack(out, -1) / det[..., None], column / det[..., None]
 
 
-def impedance(params: DoublePendulumParams, violation):
-    """MuJoCo's constraint impedance (solimp) for a violation `violation` <= 0: from d0 at
-    0 to dwidth at `limit_width` and beyond, through two power-law halves meeting at the
-    midpoint."""
-    x = jnp.minimum(jnp.abs(violation) / params.limit_width, 1.0)
-    power, mid = params.limit_power, params.limit_midpoint
-    low = x**power / mid ** (power - 1)
-    high = 1.0 - (1.0 - x) ** power / (1.0 - mid) ** (power - 1)
-    y = jnp.where(x >= 1.0, 1.0, jnp.where(x <= mid, low, high))
-    return params.limit_d0 + y * (params.limit_dwidth - params.limit_d0)
-
-
-def _limit_gains(params: DoublePendulumParams):
-    """(stiffness, damping) of the slider limit's reference acceleration (solref), with
-    MuJoCo's refsafe: the time constant at least twice the substep. Computed once per env
-    step, outside the integrator's loop: with MuJoCo's defaults the two are equal (0.02 s),
-    where max has no derivative, and the loop's forward mode would split the tie otherwise
-    than its reverse mode."""
-    h = params.dt / params.substeps
-    timeconst = jnp.maximum(params.limit_timeconst, 2 * h)
-    stiffness = 1.0 / (params.limit_dwidth**2 * timeconst**2 * params.limit_dampratio**2)
-    return stiffness, 2.0 / (params.limit_dwidth * timeconst)
-
-
-def _limit(params: DoublePendulumParams, gains, q, v, inverse, free):
-    """MuJoCo's soft slider limit: the constraint force's share of the accelerations and
-    its generalised force on the slider, given M^-1's first column `inverse`, the
-    unconstrained accelerations `free` and `_limit_gains`. One scalar constraint, so
-    MuJoCo's solver has it in closed form: f = max(0, (a_ref - J a_free) / (J M^-1 J^T +
-    R)), with a_ref = -b J v - k imp r the reference acceleration of the violation r
-    (solref) and R = (1 - imp) / imp times the slider's invweight0 (solimp)."""
-    x = q[..., 0]
-    jac = jnp.where(x > 0, -1.0, 1.0)  # the nearer end: distance x_limit - |x|
-    violation = params.x_limit - jnp.abs(x) - params.limit_margin
-    imp = impedance(params, violation)
-    stiffness, damping = gains
-    a_ref = -damping * jac * v[..., 0] - stiffness * imp * violation
-    regulariser = jnp.maximum((1.0 - imp) / imp * params.limit_invweight, 1e-15)
-    force = (a_ref - jac * free[..., 0]) / (inverse[..., 0] + regulariser)
-    force = jnp.where(violation < 0, jnp.maximum(force, 0.0), 0.0)
-    return jac[..., None] * force[..., None] * inverse, jac * force
-
-
 def _dynamics(params: DoublePendulumParams, q, v, force, gains=None):
-    """(dv/dt, (q, the slider limit's generalised force)); `gains`: `_limit_gains`."""
+    """(dv/dt, (q, the slider limit's generalised force)); `gains`: `slider_limit.gains`."""
     m = mass_matrix(params, q)
     free, inverse = _solve_symmetric3(m, generalized_forces(params, q, v, jnp.asarray(force)))
     if params.x_limit is None:
         return free, (q, jnp.zeros_like(q[..., 0]))
-    gains = _limit_gains(params) if gains is None else gains
-    extra, limit_force = _limit(params, gains, q, v, inverse, free)  # inverse: M^-1 e_x
-    return free + extra, (q, limit_force)
+    gains = slider_limit.gains(params) if gains is None else gains
+    # inverse: M^-1's first column, M^-1 e_x
+    limit_force = slider_limit.force(
+        params, gains, q[..., 0], v[..., 0], inverse[..., 0], free[..., 0]
+    )
+    return free + limit_force[..., None] * inverse, (q, limit_force)
 
 
 def accelerations(params: DoublePendulumParams, q, v, force) -> jax.Array:
@@ -283,7 +243,7 @@ def accelerations(params: DoublePendulumParams, q, v, force) -> jax.Array:
 def step(params: DoublePendulumParams, state: DoublePendulumState, force):
     """The state after `params.dt` (`params.substeps` steps of `params.integrator`) under a
     constant `force` newtons on the slider."""
-    gains = None if params.x_limit is None else _limit_gains(params)
+    gains = None if params.x_limit is None else slider_limit.gains(params)
     q, v, (sensed, limit_force) = integrate(
         lambda q, v: _dynamics(params, q, v, force, gains),
         state.q,
