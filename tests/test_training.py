@@ -295,6 +295,10 @@ def test_no_recompile_after_first_chunk():
         ),
         (("eval_envs=-3",), r"config.eval_envs=-3"),
         (
+            ("env.train_overrides.max_steps=0",),
+            r"env.train_overrides: EnvParams.max_steps=0 is invalid; expected an integer >= 1",
+        ),
+        (
             ("num_envs=100000000",),
             r"num_envs=100000000 is invalid; expected an integer in \[1, 16,777,216\]",
         ),
@@ -325,6 +329,33 @@ def test_bad_config_stops_before_compiling(overrides, message, tmp_path):
     with pytest.raises(ValueError, match=message):
         run(_cfg(*overrides), tmp_path)
     assert not (tmp_path / "checkpoints").exists()
+
+
+def test_train_overrides_change_the_training_envs_only(tmp_path):
+    """env.train_overrides.max_steps=16 on swingup (240 steps, no termination): the
+    training episodes last 16 steps, the evaluation's the task's 240; env.overrides reach
+    both."""
+    from agents.training.plotting import read_scalars
+
+    args = (
+        "agent=apg",
+        "env=swingup",
+        "num_envs=16",
+        "agent.horizon=16",
+        "total_steps=2048",
+        "log_every=4",
+        "eval_envs=8",
+        "agent.learning_rate=1e-4",  # what is learnt does not matter here
+        "env.train_overrides.max_steps=16",
+    )
+    trainer = Trainer(*parse_config(_cfg(*args, "env.overrides.pole_mass=0.2")))
+    assert trainer.train_params.max_steps == 16 and trainer.env_params.max_steps == 240
+    assert float(trainer.train_params.pole_mass) == 0.2 == float(trainer.env_params.pole_mass)
+    summary = run(_cfg(*args), tmp_path)
+    assert summary["final_eval"]["length_mean"] == [240.0]
+    _, _, lengths = read_scalars(tmp_path / "tensorboard", "train/episode_length")
+    # (the first episodes start at staggered clocks, as APG begins)
+    assert np.all(lengths <= 16.0) and np.all(lengths[1:] == 16.0), lengths
 
 
 def test_agent_registry_lists_builtins():

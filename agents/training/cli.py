@@ -64,7 +64,12 @@ def store_train_schemas() -> None:
         # Every parameter can be overridden (null: the task's value), so that
         # env.overrides.pole_mass=0.2 and env.overrides={pole_mass:0.2} need no "+".
         overridable = dict.fromkeys(system.field_names)
-        node = {"name": name, "overrides": overridable, "randomize": randomizable}
+        node = {
+            "name": name,
+            "overrides": overridable,
+            "train_overrides": overridable,
+            "randomize": randomizable,
+        }
         store.store(group="env", name=name, node=node)
 
 

@@ -23,7 +23,8 @@ from agents.hparams import data_fields, from_dict, hp, key_table, require
 from rlcart.folders import private_folder, user_cache_dir
 from rlcart.vec import device_count
 
-ENV_FIELDS = ("env", "env_overrides", "randomize")  # TrainConfig fields from the env group
+# TrainConfig fields from the env group
+ENV_FIELDS = ("env", "env_overrides", "train_overrides", "randomize")
 _NOT_TRAIN_KEYS = ("agent", "env", "sweep", "run_dir", "distributed", "hydra")
 _DISTRIBUTED_KEYS = ("enabled", "coordinator_address", "num_processes", "process_id")
 # Fields that change what the host does between programs, never a program.
@@ -82,6 +83,9 @@ class TrainConfig:
 
     env: str = "balance"  # registered task name (env.name)
     env_overrides: tuple[tuple[str, Any], ...] = ()  # EnvParams keyword overrides
+    # EnvParams overrides of the training envs only, on top of env_overrides (e.g. shorter
+    # episodes, so more starts are seen); evaluation and the solved bar keep the task's.
+    train_overrides: tuple[tuple[str, Any], ...] = ()
     randomize: tuple[tuple[str, tuple[float, float]], ...] = ()  # per-env U(low, high) physics
     num_envs: int = hp(4096, ge=1, le=2**24)  # training envs per seed
     seed: int = 0  # seed k of num_seeds uses seed + k
@@ -136,6 +140,11 @@ def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
     )
     overrides = {k: v for k, v in (env.pop("overrides", None) or {}).items() if v is not None}
     rlcart.make(env_name, **overrides)  # checks every override now, on the host
+    train = {k: v for k, v in (env.pop("train_overrides", None) or {}).items() if v is not None}
+    try:
+        rlcart.make(env_name, **{**overrides, **train})
+    except ValueError as err:
+        raise ValueError(f"env.train_overrides: {err}") from None
     ranges = {k: v for k, v in (env.pop("randomize", None) or {}).items() if v is not None}
     for name, bounds in ranges.items():
         require(
@@ -146,12 +155,14 @@ def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
         )
     if env:
         raise ValueError(
-            f"unknown key env.{sorted(env)[0]}; valid keys are: name, overrides, randomize"
+            f"unknown key env.{sorted(env)[0]}; valid keys are: name, overrides, "
+            "train_overrides, randomize"
         )
     top = {k: v for k, v in cfg.items() if k not in _NOT_TRAIN_KEYS}
     top.update(
         env=env_name,
         env_overrides=tuple(sorted(overrides.items())),
+        train_overrides=tuple(sorted(train.items())),
         randomize=tuple(sorted((k, tuple(v)) for k, v in ranges.items())),
     )
     agent = dict(cfg.get("agent") or {})
@@ -261,12 +272,14 @@ def check_devices(config: TrainConfig) -> int:
 _KEYS = {
     "env": "env",
     "env_overrides": "env.overrides.<field>",
+    "train_overrides": "env.train_overrides.<field>",
     "randomize": "env.randomize.<field>",
     "sweep": "sweep.agent.<field>",
 }
 _KINDS = {
     "seed": "data (the programs' keys)",
     "env_overrides": "data (a float leaf); static (integrator, substeps, max_steps)",
+    "train_overrides": "data (a float leaf); static (integrator, substeps, max_steps)",
     "randomize": "data (the ranges); static (which fields)",
     "sweep": "data (the values); static (which fields, how many values)",
 }

@@ -189,6 +189,7 @@ def static_config(config, spec, agent_config) -> str:
         config,
         seed=0,
         env_overrides=tuple((k, v) for k, v in config.env_overrides if k in static),
+        train_overrides=tuple((k, v) for k, v in config.train_overrides if k in static),
         randomize=tuple(name for name, _ in config.randomize),
         sweep=tuple((name, len(values)) for name, values in config.sweep),
         **{name: None for name in LOOP_FIELDS},

@@ -60,13 +60,16 @@ class Trainer:
         # metrics (means over envs) across devices inside the jitted update.
         self.venv = rlcart.VecEnv(env, config.num_envs, config.devices)
         self.eval_venv = rlcart.VecEnv(env, config.eval_envs, config.devices)
-        # Domain randomisation: each training env keeps its own physics, drawn once from the
-        # ranges (checked here, on the host); evaluation uses the nominal parameters.
-        self.train_params = self.env_params
+        # The training envs' params: train_overrides on top (checked by parse_config), and
+        # with domain randomisation each env's own physics, drawn once from the ranges
+        # (checked here, on the host); evaluation uses the nominal parameters.
+        self.train_params = rlcart.make(
+            config.env, **{**dict(config.env_overrides), **dict(config.train_overrides)}
+        )[1]
         if config.randomize:
             key = jax.random.key(config.seed + 0x0D0)
             self.train_params = rlcart.randomize(
-                key, self.env_params, dict(config.randomize), config.num_envs
+                key, self.train_params, dict(config.randomize), config.num_envs
             )
         self.spec = spec
         self.combinations = config.combinations()
