@@ -3,16 +3,22 @@
 # return of 9,100 of the 9,360 possible with 99% of the episodes lasting 1,000 steps): 64
 # envs, 32-step windows, 4 critic passes, constant step sizes, actor step size 1.5e-3, and a
 # small initial action noise (log-std -3: with -1, noise of the 500 N motor's size ends most
-# episodes within 4 steps). An evaluation of 512 episodes every 20 updates (41k env steps);
-# the run ends at the first that is solved. Measured (seeds 0-5, docs/world.md): solved at
-# 0.16-0.49 M env steps on five seeds and 0.78 M on the sixth; the return is not monotone on
-# the way (drops from 8,000 to below 1,000 and back). 256 envs, or step size 3e-3, solved
+# episodes within 4 steps). The training episodes are cut at 100 steps (5 s; the critic
+# bootstraps the cut): in 0.5 M env steps each env starts about 78 episodes instead of 8
+# with the evaluation's 1,000, and the policy learns the first seconds after a start, where
+# its failures are. An
+# evaluation of 512 episodes every 20 updates (41k env steps); the run ends at the first
+# that is solved. docs/world.md has the per-seed figures. With 1,000-step training episodes
+# seeds 3 and 7 needed 0.74 M and 0.53 M env steps; 256 envs, or step size 3e-3, solved
 # fewer seeds within 0.5 M.
 num_envs: 64
 total_steps: 1_000_000
 log_every: 20
 eval_envs: 512
 stop_when_solved: true
+env:
+  train_overrides:
+    max_steps: 100
 agent:
   critic_iterations: 4
   anneal_lr: false
