@@ -167,3 +167,15 @@ def test_non_finite_gradient_is_skipped_and_counted():
     updates, state = opt.update({"w": jnp.ones(3)}, state, params)
     assert np.all(np.asarray(optax.apply_updates(params, updates)["w"]) < 1.0)
     assert int(skipped_updates(state)) == 1
+
+
+def test_ppo_init_log_std_sets_the_initial_action_spread():
+    """agent.init_log_std: PPO's learned log-std starts there (0 by default, as before), so
+    a strong motor need not start from noise of its full size."""
+    from agents.algorithms.ppo import PPOConfig, make_ppo
+
+    venv, params = rlcart.make_vec("inverted_double_pendulum_v5", 4)
+    for value in (0.0, -1.5):
+        agent = make_ppo(PPOConfig(init_log_std=value, num_minibatches=1), venv, params, 512)
+        state = agent.init(seeding.key(0))
+        np.testing.assert_array_equal(np.asarray(state.params["params"]["log_std"]), [value])

@@ -49,6 +49,7 @@ class PPOConfig:
     hidden: tuple[int, ...] = hp((64, 64), ge=1, nonempty=True)  # actor and critic widths
     reward_scale: float = hp(1.0, gt=0)  # rewards are multiplied by this for learning only
     normalize_obs: bool = False  # standardise observations with running statistics
+    init_log_std: float = 0.0  # a continuous action's initial log-std (pre-tanh)
 
 
 class Transition(NamedTuple):
@@ -157,6 +158,8 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, total_steps: in
         obs, env_state = venv.reset(key_env, env_params)
         env_state = desynchronise_clocks(key_clock, env_state, env_params.max_steps)
         params = network.init(key_net, obs[:1])
+        log_std = params["params"]["log_std"]
+        params["params"]["log_std"] = jnp.full_like(log_std, config.init_log_std)
         stats = EpisodeStats.zeros(num_envs)
         obs_norm = ObsNorm.identity(obs.shape[-1])
         return TrainState(params, obs_norm, optimizer.init(params), env_state, obs, stats, key)
