@@ -358,6 +358,30 @@ def test_train_overrides_change_the_training_envs_only(tmp_path):
     assert np.all(lengths <= 16.0) and np.all(lengths[1:] == 16.0), lengths
 
 
+def test_ppo_step_size_stays_at_0_past_the_planned_updates(tmp_path):
+    """PPO's annealed step size reaches 0 at the planned num_updates and stays there when
+    the last chunk runs past them (3 planned, 2 chunks of 2 run): it once turned negative
+    there, and 29 such updates at the end of a 10 M run wiped out a solved swing-up."""
+    from agents.training.plotting import read_scalars
+
+    args = (
+        "agent=ppo",
+        "env=cartpole_v1",
+        "num_envs=8",
+        "agent.num_steps=16",
+        "total_steps=384",  # 3 updates of 8 x 16
+        "log_every=2",
+        "eval_envs=4",
+    )
+    summary = run(_cfg(*args), tmp_path)
+    assert summary["env_steps"] == 512  # 4 updates
+    _, _, rates = read_scalars(tmp_path / "tensorboard", "train/learning_rate")
+    # One per update: falling while updates are planned, then 0 (up to XLA's rounding of
+    # k / n: 7e-12), where 1 - 4 / 3 gave -8.3e-5.
+    assert rates.size == 4 and np.all(np.diff(rates) < 0) and rates[2] > 0, rates
+    assert abs(rates[-1]) <= 1e-7 * 2.5e-4, rates
+
+
 def test_agent_registry_lists_builtins():
     for name in ("apg", "ppo", "shac"):
         assert get_agent(name).name == name

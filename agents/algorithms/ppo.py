@@ -134,7 +134,10 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, total_steps: in
     network = ActorCritic(config.hidden, num_actions)
     minibatch_updates = config.update_epochs * config.num_minibatches
     if config.anneal_lr:  # linear to 0 over the run, constant within an update (PureJaxRL)
-        lr = lambda count: config.learning_rate * (1.0 - (count // minibatch_updates) / num_updates)
+        # and 0 after it: the driver runs whole chunks of log_every updates, so the last
+        # chunk can go past num_updates (then 1 - k / num_updates would turn negative).
+        schedule = optax.linear_schedule(config.learning_rate, 0.0, num_updates)
+        lr = lambda count: schedule(count // minibatch_updates)
     else:
         lr = config.learning_rate
     optimizer = make_optimizer(lr, config.max_grad_norm)
