@@ -70,14 +70,13 @@ def accelerations(params: EnvParams, state, force, limit_gains=None):
     (`limit_gains`: `slider_limit.gains(params)`, computed here when None); all arrays
     broadcast together.
     """
-    x_ddot, theta_ddot = _free_accelerations(params, state, force)
+    x_ddot, theta_ddot, cos = _free_accelerations(params, state, force)
     if params.limit_invweight is None:
         return x_ddot, theta_ddot
     # M^-1's first column, the accelerations per newton on the slider: (k, -cos / l) / det
     # with det = k (m_c + m_p) - m_p cos^2 (the rigid bodies' mass matrix over m_p l^2).
     m_p, l = params.pole_mass, params.pole_half_length
     k = inertia_factor(params)
-    cos = jnp.cos(_com_angle(params, state.theta))
     det = k * (params.cart_mass + m_p) - m_p * cos * cos
     inverse = (k / det, -cos / (l * det))
     limit_gains = slider_limit.gains(params) if limit_gains is None else limit_gains
@@ -86,6 +85,7 @@ def accelerations(params: EnvParams, state, force, limit_gains=None):
 
 
 def _free_accelerations(params: EnvParams, state, force):
+    """(x_ddot, theta_ddot, cos of the centre of mass's angle) without the slider limit."""
     g, m_p, l = params.gravity, params.pole_mass, params.pole_half_length
     total_mass = params.cart_mass + m_p
     pole_ml = m_p * l
@@ -108,7 +108,7 @@ def _free_accelerations(params: EnvParams, state, force):
     if params.cart_friction is None:
         theta_ddot, temp = theta_acc(0.0)
         x_ddot = temp - pole_ml * theta_ddot * cos / total_mass
-        return x_ddot, theta_ddot
+        return x_ddot, theta_ddot, cos
 
     # Florian's procedure: assume the normal force N_c is positive, solve, and solve again
     # with the other sign where N_c came out negative.
@@ -119,7 +119,7 @@ def _free_accelerations(params: EnvParams, state, force):
     theta_ddot, _ = theta_acc(s_c)
     normal = total_mass * g - pole_ml * (theta_ddot * sin + theta_dot_sq * cos)
     x_ddot = (force + pole_ml * (theta_dot_sq * sin - theta_ddot * cos) - normal * s_c) / total_mass
-    return x_ddot, theta_ddot
+    return x_ddot, theta_ddot, cos
 
 
 def _euler(params, state, force, h, limit_gains=None):

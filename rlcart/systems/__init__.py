@@ -11,6 +11,8 @@ and a `System`.
 - `rlcart.systems.double_pendulum`: two poles on a cart, the model of MuJoCo's
   InvertedDoublePendulum-v5 (Gymnasium), with Euler, semi-implicit Euler and RK4
   (`rlcart.systems.integrators`).
+- `rlcart.systems.slider_limit`: MuJoCo's soft slider limit in closed form, which both
+  systems' MuJoCo tasks use.
 """
 
 from __future__ import annotations
