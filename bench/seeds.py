@@ -13,11 +13,13 @@ evaluation: where the defaults stop when solved (stop_when_solved=true), the fir
 that met the bar. The figure: a performance profile over the final evaluations' success
 (the fraction of episodes that met the task's own criterion, a score in [0, 1] every task
 defines), with 95% bootstrap bands, and the fraction of seeds solved against env steps
-(scipy's empirical CDF, unsolved seeds censored).
+(scipy's empirical CDF, unsolved seeds censored). `--task-figure TASK` draws one task's
+agents side by side, against env steps and against seconds.
 
     python bench/seeds.py [--seeds 0 1 ... 9] [--pairs apg:balance ...] [--set key=value ...]
     python bench/seeds.py --pairs apg:swingup --update   # rerun one pair, keep the others
     python bench/seeds.py --replot bench/results/seeds.json   # table and figure only
+    python bench/seeds.py --replot bench/results/seeds.json --task-figure TASK  # and TASK's
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ PAIRS = (
     ("ppo", "balance"),
     ("ppo", "cartpole_v1"),
     ("ppo", "swingup"),
+    ("ppo", "inverted_double_pendulum_v5"),
+    ("ppo", "double_swingup"),
     ("shac", "balance"),
     ("shac", "swingup"),
     ("shac", "inverted_pendulum_v5"),
@@ -115,13 +119,60 @@ def aggregate(rows: list[dict]) -> dict:
     }
 
 
+def _solved_curve(ax, pair: dict, key: str, budget_key: str, label: str, **style) -> None:
+    """The fraction of the pair's seeds solved against `key` (solved_env_steps or
+    solved_s), a seed that never solved censored at its run's `budget_key`
+    (scipy.stats.ecdf, Kaplan-Meier)."""
+    from scipy import stats
+
+    steps = [r.get(key) for r in pair["runs"]]
+    budget = max(r.get(budget_key, 1) for r in pair["runs"])
+    solved = [s for s in steps if s is not None]
+    if not solved:  # no seed solved: nothing to estimate but zero
+        ax.plot([1, budget], [0, 0], label=label, **style)
+        return
+    censored = [budget for s in steps if s is None]
+    found = stats.ecdf(stats.CensoredData(uncensored=solved, right=censored)).cdf
+    x = np.concatenate([found.quantiles[:1], found.quantiles])  # 0 before the first
+    y = np.concatenate([[0.0], found.probabilities])
+    ax.step(x, y, where="post", label=label, **style)
+
+
+def task_figure(results: dict, task: str, path: Path) -> None:
+    """One task's agents side by side: the fraction of seeds solved against env steps
+    (left) and against seconds from the process start (right)."""
+    from matplotlib.figure import Figure
+
+    pairs = {LABELS[p["agent"]]: p for p in results.values() if p["task"] == task}
+    if not pairs:
+        raise SystemExit(f"--task-figure {task!r}: the report has no pair on it")
+    fig = Figure(figsize=(11, 4))
+    axes = fig.subplots(1, 2)
+    styles = {"APG": "-", "PPO": "--", "SHAC": ":"}
+    for ax, key, budget, xlabel in (
+        (axes[0], "solved_env_steps", "env_steps", "env steps per seed"),
+        (axes[1], "solved_s", "process_s", "seconds from the process start"),
+    ):
+        for agent, pair in sorted(pairs.items()):
+            label = f"{agent} ({len(pair['runs'])} seeds)"
+            _solved_curve(ax, pair, key, budget, label, linestyle=styles.get(agent), lw=2)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("fraction of seeds solved")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"{task}: when each seed first met the task's bar (tuned defaults)", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
 def figure(results: dict, path: Path) -> None:
     """Left: rliable's performance profile of each agent over its tasks' final success;
     right: the fraction of seeds solved against env steps, per pair (scipy.stats.ecdf)."""
     from matplotlib.figure import Figure
     from rliable import library as rly
     from rliable import plot_utils
-    from scipy import stats
 
     fig = Figure(figsize=(12, 4.5))
     left, right = fig.subplots(1, 2)
@@ -145,17 +196,7 @@ def figure(results: dict, path: Path) -> None:
     left.legend(loc="lower left", fontsize=8)  # the profiles' lines, not their bands
     left.set_title("performance profile, each agent over its tasks", fontsize=10)
     for name, pair in results.items():
-        steps = [r.get("solved_env_steps") for r in pair["runs"]]
-        budget = max(r.get("env_steps", 1) for r in pair["runs"])
-        solved = [s for s in steps if s is not None]
-        if not solved:  # no seed solved: nothing to estimate but zero
-            right.plot([1, budget], [0, 0], label=name)
-            continue
-        censored = [budget for s in steps if s is None]
-        found = stats.ecdf(stats.CensoredData(uncensored=solved, right=censored)).cdf
-        x = np.concatenate([found.quantiles[:1], found.quantiles])  # 0 before the first
-        y = np.concatenate([[0.0], found.probabilities])
-        right.step(x, y, where="post", label=name)
+        _solved_curve(right, pair, "solved_env_steps", "env_steps", name)
     right.set_xscale("log")
     right.set_xlabel("env steps per seed")
     right.set_ylabel("fraction of seeds solved")
@@ -212,12 +253,22 @@ def main() -> None:
     parser.add_argument(
         "--replot", default=None, help="only redraw the table and figure of this JSON"
     )
+    parser.add_argument(
+        "--task-figure",
+        nargs="+",
+        default=[],
+        metavar="TASK",
+        help="also draw docs/media/seeds_TASK.png: that task's agents side by side",
+    )
     args = parser.parse_args()
     if args.replot:
         results = json.loads(Path(args.replot).read_text())["pairs"]
         print_table(results)
         figure(results, ROOT / args.figure)
         print(f"wrote {args.figure}")
+        for task in args.task_figure:
+            task_figure(results, task, ROOT / "docs" / "media" / f"seeds_{task}.png")
+            print(f"wrote docs/media/seeds_{task}.png")
         return
     if args.timeout <= 0:
         parser.error(f"--timeout {args.timeout} is invalid; expected a number of seconds > 0")
@@ -250,6 +301,9 @@ def main() -> None:
     print_table(results)
     figure(results, ROOT / args.figure)
     print(f"wrote {args.figure}")
+    for task in args.task_figure:
+        task_figure(results, task, ROOT / "docs" / "media" / f"seeds_{task}.png")
+        print(f"wrote docs/media/seeds_{task}.png")
     report = {"machine": machine(), "seeds": args.seeds, "set": args.set, "pairs": results}
     write_report(out, report)
 
