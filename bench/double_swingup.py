@@ -4,7 +4,9 @@ from each start, the best of a few random initial action sequences, then the pla
 through the env closed loop with its feedback gains (`rlcart.track_plan`). Float64.
 
 Reports each start's return and success (both poles within 0.1 rad of upright for the last
-second), beside doing nothing (zero action) from the same starts. With `--runs RUN_DIR ...`
+second), beside doing nothing (zero action) from the same starts. With `--warm-start
+RUN_DIR`, also iLQR from the same starts with that run's policy's actions from each start
+as the initial sequence (and the policy's own return there). With `--runs RUN_DIR ...`
 (train.py runs of `double_swingup`), also each policy's return and success over 256 starts
 and where it leaves the system over the episode's last second: the median |angle from
 upright| of pole 1 and of pole 2 (absolute), and the median |x|; and, in float64 from 32
@@ -14,7 +16,7 @@ across the starts, and the closed loop's finite-time Lyapunov exponent, for H up
 episode's 100 steps (SHAC's and APG's windows here are 32).
 
     python bench/double_swingup.py [--starts 8] [--restarts 2] [--iterations 100]
-        [--runs RUN_DIR ...]
+        [--runs RUN_DIR ...] [--warm-start RUN_DIR]
 """
 
 from __future__ import annotations
@@ -103,6 +105,50 @@ def diagnose(trainer, state, starts: int = 32) -> dict:
     }
 
 
+def warm_started(run_dir, env, params, step, cost, starts, x0, iterations, run) -> dict:
+    """iLQR from each start with a trained policy's closed-loop actions from that start
+    as the initial sequence (float64), tracked with its gains: the policy's return and
+    success on those starts, and the plan's."""
+    from agents.training.saved_run import load_run
+
+    with jax.enable_x64(False):
+        trainer, state, _ = load_run(run_dir)
+    policy_params = jax.tree.map(
+        lambda x: jnp.asarray(x[0], jnp.float64), trainer.agent.policy_params(state)
+    )
+
+    def act(obs):
+        return trainer.agent.act(policy_params, obs, jax.random.key(0), True)
+
+    venv = rlcart.VecEnv(env, x0.shape[0])
+    begin = env.system.state_cls.from_physics(starts)
+    rollout = jax.jit(lambda s: rlcart.policy_rollout(venv, params, act, s, params.max_steps))
+    _, trajectory = rollout(begin)
+    actions = jnp.swapaxes(trajectory.action.reshape(params.max_steps, -1), 0, 1)  # [N, T]
+    began = time.perf_counter()
+    plans = jax.block_until_ready(
+        jax.jit(jax.vmap(lambda x, u: rlcart.ilqr(step, cost, x, u, iterations=iterations)))(
+            x0, actions
+        )
+    )
+    wall = time.perf_counter() - began
+    states, rewards = jax.jit(jax.vmap(run))(plans, starts)
+    by_time = jax.tree.map(lambda leaf: jnp.swapaxes(leaf, 0, 1), states)
+    return {
+        "run_dir": str(run_dir),
+        "policy_return_mean": float(trajectory.episode_return().mean()),
+        "policy_success": float(np.mean(env.task.success(params, trajectory.state))),
+        "return_mean": float(np.asarray(rewards.sum(-1)).mean()),
+        "returns": np.asarray(rewards.sum(-1)).round(2).tolist(),
+        "success": float(np.mean(env.task.success(params, by_time))),
+        "ever_upright": float(np.asarray(dp.upright(states.q)).any(1).mean()),
+        "cost_history_median": np.median(np.asarray(plans.costs), 0)[:: max(1, iterations // 10)]
+        .round(2)
+        .tolist(),
+        "wall_s_compile_included": round(wall, 1),
+    }
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--starts", type=int, default=8)
@@ -110,6 +156,12 @@ def main(argv=None):
     parser.add_argument("--iterations", type=int, default=100)
     parser.add_argument("--init-scale", type=float, default=0.3)
     parser.add_argument("--runs", type=Path, nargs="*", default=[])
+    parser.add_argument(
+        "--warm-start",
+        type=Path,
+        default=None,
+        help="a train.py run of double_swingup: also iLQR from its policy's actions",
+    )
     parser.add_argument("--out", type=Path, default=ROOT / "bench/results/double_swingup.json")
     args = parser.parse_args(argv)
 
@@ -178,6 +230,16 @@ def main(argv=None):
         f"{result['ever_upright']:13.2f}"
     )
     print(f"{'zero action':24} {result['zero_action_return_mean']:9.1f}")
+    if args.warm_start is not None:
+        result["warm_start"] = warm_started(
+            args.warm_start, env, params, step, cost, starts, x0, args.iterations, run
+        )
+        w = result["warm_start"]
+        print(
+            f"{'policy alone':24} {w['policy_return_mean']:9.1f} {w['policy_success']:8.2f}\n"
+            f"{'iLQR from its actions':24} {w['return_mean']:9.1f} {w['success']:8.2f} "
+            f"{w['ever_upright']:13.2f}"
+        )
     policies = [policy_report(run_dir) for run_dir in args.runs]
     for row in policies:
         print(
