@@ -79,17 +79,40 @@ def policy_report(run_dir: Path, starts: int = 256) -> dict:
 DIAGNOSED_HORIZONS = (1, 4, 8, 16, 32, 64, 100)
 
 
-def diagnose(trainer, state, starts: int = 32) -> dict:
-    """gradient_diagnostics of a run's trained policy on the swing-up, float64."""
-    from rlcart.toolbox.diagnostics import gradient_diagnostics
-
-    policy_params = jax.tree.map(
+def _float64_policy(trainer, state):
+    """(member 0's policy parameters in float64, policy(params, obs) -> its deterministic
+    action) of a loaded run."""
+    params = jax.tree.map(
         lambda x: jnp.asarray(x[0], jnp.float64), trainer.agent.policy_params(state)
     )
 
     def policy(p, obs):
         return trainer.agent.act(p, obs, jax.random.key(0), True)
 
+    return params, policy
+
+
+def _tracked(env, params, plans, states, rewards, iterations) -> dict:
+    """Return, success and passing upright of iLQR plans tracked from their starts
+    (`states` [N, T, ...], `rewards` [N, T]), and the median cost per iteration."""
+    by_time = jax.tree.map(lambda leaf: jnp.swapaxes(leaf, 0, 1), states)
+    returns = np.asarray(rewards.sum(-1))
+    return {
+        "return_mean": float(returns.mean()),
+        "returns": returns.round(2).tolist(),
+        "success": float(np.mean(env.task.success(params, by_time))),
+        "ever_upright": float(np.asarray(dp.upright(states.q)).any(1).mean()),  # both up once
+        "cost_history_median": np.median(np.asarray(plans.costs), 0)[:: max(1, iterations // 10)]
+        .round(2)
+        .tolist(),
+    }
+
+
+def diagnose(trainer, state, starts: int = 32) -> dict:
+    """gradient_diagnostics of a run's trained policy on the swing-up, float64."""
+    from rlcart.toolbox.diagnostics import gradient_diagnostics
+
+    policy_params, policy = _float64_policy(trainer, state)
     venv, params = rlcart.make_vec(TASK, starts)
     out = gradient_diagnostics(
         venv, params, policy, policy_params, jax.random.key(3), DIAGNOSED_HORIZONS
@@ -113,13 +136,8 @@ def warm_started(run_dir, env, params, step, cost, starts, x0, iterations, run) 
 
     with jax.enable_x64(False):
         trainer, state, _ = load_run(run_dir)
-    policy_params = jax.tree.map(
-        lambda x: jnp.asarray(x[0], jnp.float64), trainer.agent.policy_params(state)
-    )
-
-    def act(obs):
-        return trainer.agent.act(policy_params, obs, jax.random.key(0), True)
-
+    policy_params, policy = _float64_policy(trainer, state)
+    act = lambda obs: policy(policy_params, obs)  # noqa: E731
     venv = rlcart.VecEnv(env, x0.shape[0])
     begin = env.system.state_cls.from_physics(starts)
     rollout = jax.jit(lambda s: rlcart.policy_rollout(venv, params, act, s, params.max_steps))
@@ -133,18 +151,11 @@ def warm_started(run_dir, env, params, step, cost, starts, x0, iterations, run) 
     )
     wall = time.perf_counter() - began
     states, rewards = jax.jit(jax.vmap(run))(plans, starts)
-    by_time = jax.tree.map(lambda leaf: jnp.swapaxes(leaf, 0, 1), states)
     return {
         "run_dir": str(run_dir),
         "policy_return_mean": float(trajectory.episode_return().mean()),
         "policy_success": float(np.mean(env.task.success(params, trajectory.state))),
-        "return_mean": float(np.asarray(rewards.sum(-1)).mean()),
-        "returns": np.asarray(rewards.sum(-1)).round(2).tolist(),
-        "success": float(np.mean(env.task.success(params, by_time))),
-        "ever_upright": float(np.asarray(dp.upright(states.q)).any(1).mean()),
-        "cost_history_median": np.median(np.asarray(plans.costs), 0)[:: max(1, iterations // 10)]
-        .round(2)
-        .tolist(),
+        **_tracked(env, params, plans, states, rewards, iterations),
         "wall_s_compile_included": round(wall, 1),
     }
 
@@ -192,10 +203,6 @@ def main(argv=None):
         return rlcart.track_plan(env, params, plan, start)
 
     states, rewards = jax.jit(jax.vmap(run))(plans, starts)
-    by_time = jax.tree.map(lambda leaf: jnp.swapaxes(leaf, 0, 1), states)
-    success = np.asarray(env.task.success(params, by_time))
-    returns = np.asarray(rewards.sum(-1))
-    upright = np.asarray(dp.upright(states.q)).any(1)  # both up at some step
 
     n = x0.shape[-1]
     zero = rlcart.Plan(
@@ -211,15 +218,7 @@ def main(argv=None):
         "restarts": args.restarts,
         "iterations": args.iterations,
         "init_scale": args.init_scale,
-        "return_mean": float(returns.mean()),
-        "returns": returns.round(2).tolist(),
-        "success": float(success.mean()),
-        "ever_upright": float(upright.mean()),
-        "cost_history_median": np.median(np.asarray(plans.costs), 0)[
-            :: max(1, args.iterations // 10)
-        ]
-        .round(2)
-        .tolist(),
+        **_tracked(env, params, plans, states, rewards, args.iterations),
         "zero_action_return_mean": float(np.asarray(idle.sum(-1)).mean()),
         "largest_abs_x": float(np.abs(np.asarray(states.q[..., 0])).max()),
         "wall_s_compile_included": round(wall, 1),

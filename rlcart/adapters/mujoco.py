@@ -68,12 +68,31 @@ def _inertia_about(model, body: int, axis: np.ndarray) -> float:
     return float(axis @ (rotation @ np.diag(model.body_inertia[body]) @ rotation.T) @ axis)
 
 
+def _slider_limit(model, slider: int) -> dict[str, float]:
+    """The slider joint's range (x_limit) and soft limit (rlcart.systems.slider_limit's
+    fields: margin, solref, solimp, the dof's invweight0) in a compiled model."""
+    solref, solimp = model.jnt_solref[slider], model.jnt_solimp[slider]
+    return {
+        "x_limit": float(model.jnt_range[slider][1]),
+        "limit_margin": float(model.jnt_margin[slider]),
+        "limit_timeconst": float(solref[0]),
+        "limit_dampratio": float(solref[1]),
+        "limit_d0": float(solimp[0]),
+        "limit_dwidth": float(solimp[1]),
+        "limit_width": float(solimp[2]),
+        "limit_midpoint": float(solimp[3]),
+        "limit_power": float(solimp[4]),
+        "limit_invweight": float(model.dof_invweight0[model.jnt_dofadr[slider]]),
+    }
+
+
 def model_params(env=None) -> dict[str, float]:
     """rlcart EnvParams values of the compiled MuJoCo model: the masses (body_mass), the
     distance from the hinge to the pole's centre of mass and its tilt off the pole's axis
     (body_ipos), the pole's inertia about the hinge's axis through its centre of mass
     (body_inertia in the body_iquat frame), the joints' damping, gravity, gear x ctrl range
-    (force_max), timestep x frame_skip (dt) and the slider's range (x_limit)."""
+    (force_max), timestep x frame_skip (dt), and the slider's range (x_limit) and soft
+    limit (limit_*: margin, solref, solimp, invweight0)."""
     import mujoco
 
     env = env or make_env()
@@ -94,16 +113,7 @@ def model_params(env=None) -> dict[str, float]:
         "pole_friction": float(model.dof_damping[model.jnt_dofadr[hinge]]),
         "force_max": float(model.actuator_gear[0, 0] * model.actuator_ctrlrange[0, 1]),
         "dt": float(model.opt.timestep * frame_skip),
-        "x_limit": float(model.jnt_range[slider, 1]),
-        "limit_margin": float(model.jnt_margin[slider]),
-        "limit_timeconst": float(model.jnt_solref[slider, 0]),
-        "limit_dampratio": float(model.jnt_solref[slider, 1]),
-        "limit_d0": float(model.jnt_solimp[slider, 0]),
-        "limit_dwidth": float(model.jnt_solimp[slider, 1]),
-        "limit_width": float(model.jnt_solimp[slider, 2]),
-        "limit_midpoint": float(model.jnt_solimp[slider, 3]),
-        "limit_power": float(model.jnt_solimp[slider, 4]),
-        "limit_invweight": float(model.dof_invweight0[model.jnt_dofadr[slider]]),
+        **_slider_limit(model, slider),
     }
 
 
@@ -147,8 +157,6 @@ def double_pendulum_params(env=None):
     if missing:
         raise ValueError(f"{DOUBLE_ENV_ID}'s model differs from rlcart's in: {', '.join(missing)}")
     damping = [float(model.dof_damping[model.jnt_dofadr[joint[n]]]) for n in joint]
-    slider = joint["slider"]
-    solref, solimp = model.jnt_solref[slider], model.jnt_solimp[slider]
     return DoublePendulumParams(
         cart_mass=float(model.body_mass[body["cart"]]),
         pole1_mass=float(model.body_mass[body["pole"]]),
@@ -165,16 +173,7 @@ def double_pendulum_params(env=None):
         gravity=float(-model.opt.gravity[2]),
         gravity_x=float(model.opt.gravity[0]),
         dt=float(model.opt.timestep * frame_skip),
-        x_limit=float(model.jnt_range[slider][1]),
-        limit_margin=float(model.jnt_margin[slider]),
-        limit_timeconst=float(solref[0]),
-        limit_dampratio=float(solref[1]),
-        limit_d0=float(solimp[0]),
-        limit_dwidth=float(solimp[1]),
-        limit_width=float(solimp[2]),
-        limit_midpoint=float(solimp[3]),
-        limit_power=float(solimp[4]),
-        limit_invweight=float(model.dof_invweight0[model.jnt_dofadr[slider]]),
+        **_slider_limit(model, joint["slider"]),
         substeps=int(frame_skip),
     )
 

@@ -95,11 +95,7 @@ _POSITIVE = (
     "pole1_length",
     "tip_length",
     "dt",
-    "limit_timeconst",
-    "limit_dampratio",
-    "limit_width",
-    "limit_power",
-    "limit_invweight",
+    *slider_limit.POSITIVE,
 )
 _NON_NEGATIVE = tuple(
     f.name
