@@ -17,6 +17,7 @@ carry the fields `x_limit`, `limit_margin`, `limit_timeconst`, `limit_dampratio`
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 # The parameters' fields of the limit beyond x_limit: all numbers or (for a system where the
@@ -59,6 +60,11 @@ def gains(params):
     return stiffness, 2.0 / (params.limit_dwidth * timeconst)
 
 
+# Rematerialised: reverse mode keeps only the inputs and recomputes the rest on the way
+# back. The same gradient; APG's update on inverted_pendulum_v5 (4,096 envs, 50 steps)
+# took 0.54 s with the default parameters as constants and 0.18 s with this (0.24 s and
+# 0.22 s with them as runtime values, as the driver passes them).
+@jax.checkpoint
 def force(params, limit_gains, x, x_dot, inverse_xx, free_x_ddot):
     """The limit's generalised force on the slider (J f; 0 off the limit) for the cart at
     `x` moving at `x_dot`, given J M^-1 J^T's slider entry `inverse_xx` (M^-1 [0, 0]), the
