@@ -166,7 +166,7 @@ def test_train_py_trains_the_second_system(tmp_path):
 def test_double_swingup_starts_hanging_and_scores_the_upright_tip():
     """double_swingup: MuJoCo's double pendulum from hanging (pole 1 at pi +- 0.1, pole 2
     straight on), no termination within its 100 steps; the reward is 0 upright and still
-    and -(0.01 x^2 + 2.4^2 + 2 + 2) hanging still at x (the tip and the poles' angles)."""
+    and -(0.01 x^2 + 2.4^2) hanging still at x."""
     venv, params = rlcart.make_vec("double_swingup", 256)
     assert params.max_steps == 100 and params.x_limit == 1.0
     obs, state = venv.reset(seeding.key(0), params)
@@ -178,12 +178,8 @@ def test_double_swingup_starts_hanging_and_scores_the_upright_tip():
     env, params = rlcart.make("double_swingup")
     up = dp.DoublePendulumState.at(jnp.zeros(3), jnp.zeros(3))
     assert float(dp.swingup_reward(params, up)) == 0.0
-    # Pole 2 at 0.6 rad with pole 1 up: the angle term (1 - cos 0.6) outweighs the tip's.
-    bent = dp.DoublePendulumState.at(jnp.asarray([0.0, 0.0, 0.6]), jnp.zeros(3))
-    tip_only = dp.swingup_reward(params, bent) + (1 - np.cos(0.6))
-    assert float(tip_only) == pytest.approx(-0.011, abs=2e-3)
     down = dp.DoublePendulumState.at(jnp.asarray([0.5, np.pi, 0.0]), jnp.zeros(3))
-    expected = -(0.01 * 0.5**2 + 2.4**2 + 2 * (1 - np.cos(np.pi)))
+    expected = -(0.01 * 0.5**2 + 2.4**2)
     assert float(dp.swingup_reward(params, down)) == pytest.approx(expected, rel=1e-6)
 
 

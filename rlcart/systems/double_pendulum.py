@@ -354,7 +354,6 @@ def sample_start(key: jax.Array, dtype=None) -> DoublePendulumState:
 
 SWINGUP_HOLD_STEPS = 20  # the last second of the episode (50 ms steps)
 SWINGUP_UPRIGHT = 0.1  # rad: both poles' absolute angles held within this of upright
-SWINGUP_ANGLE_WEIGHT = 1.0  # the reward's weight on each pole's 1 - cos(absolute angle)
 
 
 def hanging_start(key: jax.Array, dtype=None) -> DoublePendulumState:
@@ -366,19 +365,15 @@ def hanging_start(key: jax.Array, dtype=None) -> DoublePendulumState:
 
 
 def swingup_reward(params: DoublePendulumParams, next_state: DoublePendulumState):
-    """minus InvertedDoublePendulum-v5's penalties, measured from the upright tip (the tip's
-    distance 0.01 x_tip^2 + (z_tip - height)^2, height = pole1_length + tip_length, and the
-    hinges' velocities 1e-3 w1^2 + 5e-3 w2^2), and minus SWINGUP_ANGLE_WEIGHT times each
-    pole's 1 - cos of its absolute angle. 0 upright and still, about -9.8 hanging; smooth
-    everywhere, for gradients. The angle term is there because the tip's distance alone
-    grows only as about 0.09 theta2^4 near upright (0.011 a step with pole 2 at 0.6 rad),
-    too little to pull pole 2 up once pole 1 stands."""
+    """minus InvertedDoublePendulum-v5's penalties, measured from the upright tip: the
+    tip's distance 0.01 x_tip^2 + (z_tip - height)^2 (height = pole1_length + tip_length)
+    and the hinges' velocities 1e-3 w1^2 + 5e-3 w2^2. 0 upright and still, about -5.8
+    hanging; smooth everywhere, for gradients."""
     x_tip, z_tip = tip(params, next_state.q)
-    q, v = next_state.q, next_state.v
+    v = next_state.v
     height = params.pole1_length + params.tip_length
     penalty = 0.01 * x_tip**2 + (z_tip - height) ** 2
-    tilt = (1.0 - jnp.cos(q[..., 1])) + (1.0 - jnp.cos(q[..., 1] + q[..., 2]))
-    return -(penalty + 1e-3 * v[..., 1] ** 2 + 5e-3 * v[..., 2] ** 2 + SWINGUP_ANGLE_WEIGHT * tilt)
+    return -(penalty + 1e-3 * v[..., 1] ** 2 + 5e-3 * v[..., 2] ** 2)
 
 
 def upright(q) -> jax.Array:
