@@ -46,6 +46,8 @@ class Accepts:
     nonempty: bool = False
 
     def holds(self, value) -> bool:
+        if value is None:  # an optional field's null (only such a field casts to None)
+            return True
         if isinstance(value, tuple):
             return (bool(value) or not self.nonempty) and all(self.holds(v) for v in value)
         if self.choices is not None and value not in self.choices:

@@ -313,6 +313,7 @@ def test_no_recompile_after_first_chunk():
         (("diagnose_horizons=[8,0]",), r"config.diagnose_horizons=\[8, 0\] is invalid"),
         (("cache_dir=3",), r"config.cache_dir=3 is invalid; expected a str or null"),
         (("stall_warning_s=-1",), r"config.stall_warning_s=-1.0 is invalid; expected >= 0"),
+        (("stop_success=1.5",), r"config.stop_success=1.5 is invalid; expected in \[0, 1\]"),
         (("devices=0",), r"config.devices=0 is invalid; expected None, 'all' or an integer"),
         (("devices=most",), r"config.devices='most' is invalid"),
         # Sweeps (tests/test_sweep.py has the rest).
@@ -329,6 +330,24 @@ def test_bad_config_stops_before_compiling(overrides, message, tmp_path):
     with pytest.raises(ValueError, match=message):
         run(_cfg(*overrides), tmp_path)
     assert not (tmp_path / "checkpoints").exists()
+
+
+def test_stop_success_keeps_a_solved_run_going():
+    """stop_when_solved ends a run once it is solved; with stop_success, only once every
+    member's latest success is also at least that (the solved record is unchanged)."""
+    from agents.training.driver import _stop_met
+    from agents.training.progress import Progress
+
+    config, _, _ = parse_config(_cfg("stop_when_solved=true"))
+    strict, _, _ = parse_config(_cfg("stop_when_solved=true", "stop_success=0.998"))
+    unsolved = Progress(start=0.0, final_eval={"success": np.array([1.0, 1.0])})
+    assert not _stop_met(config, unsolved) and not _stop_met(strict, unsolved)
+    for success, stops in (([0.99, 1.0], False), ([0.998, 1.0], True), ([1.0, 0.997], False)):
+        progress = Progress(start=0.0, solved_at={"env_steps": 10})
+        progress.final_eval = {"success": np.array(success)}
+        assert _stop_met(config, progress)
+        assert _stop_met(strict, progress) == stops, success
+    assert not _stop_met(strict, Progress(start=0.0, solved_at={"env_steps": 10}))  # resumed
 
 
 def test_train_overrides_change_the_training_envs_only(tmp_path):

@@ -33,6 +33,7 @@ LOOP_FIELDS = (
     "overwrite",
     "progress",
     "stop_when_solved",
+    "stop_success",
     "checkpoint_every",
     "eval_every",
     "video_every",
@@ -100,6 +101,10 @@ class TrainConfig:
     resume: bool = False  # continue from the run directory's last checkpoint
     overwrite: bool = False  # a fresh run may delete another run's outputs in its run_dir
     stop_when_solved: bool = False  # end at the first evaluation that meets the task's bar
+    # With stop_when_solved: end at the first evaluation that meets the task's bar and whose
+    # success (every seed's) is at least this; the solved record keeps the task's bar alone.
+    # None: the task's bar alone
+    stop_success: float | None = hp(None, ge=0, le=1)
     progress: bool = True  # show a progress bar
     diagnose_horizons: tuple[int, ...] = hp((), ge=1)  # gradient diagnostics at these horizons
     video_every: int = hp(0, ge=0)  # evaluations between rollout videos (TensorBoard + videos/)

@@ -206,7 +206,7 @@ def _train(
         if (c + 1) % config.eval_every == 0 or is_last:
             with watch.waiting(f"the evaluation after chunk {c}"):
                 evaluations(state, c, progress)
-        stop = config.stop_when_solved and progress.solved_at is not None
+        stop = config.stop_when_solved and _stop_met(config, progress)
         stop = stop or signals.received is not None
         if (config.checkpoint_every and (c + 1) % config.checkpoint_every == 0) or is_last or stop:
             with watch.waiting(f"writing the checkpoint after chunk {c}"):
@@ -246,6 +246,19 @@ def _train(
     if lead:
         _write_json(run_dir / "summary.json", summary)
     return summary
+
+
+def _stop_met(config: TrainConfig, progress: Progress) -> bool:
+    """Whether stop_when_solved ends the run now: solved (the task's bar, at some
+    evaluation) and, where `stop_success` is set, every member's success at the latest
+    evaluation at least that."""
+    if progress.solved_at is None:
+        return False
+    if config.stop_success is None:
+        return True
+    if progress.final_eval is None:  # resumed, and no evaluation since
+        return False
+    return bool(np.all(np.asarray(progress.final_eval["success"]) >= config.stop_success))
 
 
 def _nan_low(value: float) -> float:

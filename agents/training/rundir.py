@@ -36,6 +36,7 @@ RESUMABLE = (
     "eval_envs",
     "checkpoint_every",
     "stop_when_solved",
+    "stop_success",
     "video_every",
     "diagnose_horizons",
     "cache_dir",
