@@ -307,7 +307,7 @@ def summary_line(summary: dict) -> str:
     )
     timing = (
         f"{summary['env_steps']:,} env steps in {summary['wall_s']:.1f} s (compile "
-        f"{summary['compile_s']:.1f} s, {summary['env_steps_per_s'] / 1e6:.2f} M steps/s)"
+        f"{summary['compile_s']:.1f} s, {summary['env_steps_per_s']:,.0f} steps/s)"
     )
     sweep = summary.get("sweep")
     if sweep:
