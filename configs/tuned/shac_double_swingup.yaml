@@ -4,7 +4,7 @@
 # They do not solve it: at 10 M and 30 M env steps (seed 0) the policy holds the cart
 # against the slider's end with the poles part way up, success 0 (a local optimum whose
 # 32-step gradients are small and mostly noise; docs/world.md has the diagnostics). PPO
-# solves this task on 7 of 10 seeds (configs/tuned/ppo_double_swingup.yaml).
+# solves this task on 11 of 15 seeds (configs/tuned/ppo_double_swingup.yaml).
 num_envs: 64
 total_steps: 10_000_000
 log_every: 50
