@@ -25,21 +25,22 @@ from agents.training import plotting
 from rlcart.tasks import get_task
 
 
-def members(run_dir: Path) -> list[dict]:
-    """One row per seed of `run_dir`."""
-    config = json.loads((run_dir / "config.json").read_text())
+def members(run_dir: Path, config: dict) -> list[dict]:
+    """One row per seed of `run_dir`, whose config.json is `config`."""
     task = get_task(config["env"]["name"])
     origin = plotting.process_start(run_dir)
+    names = dict.fromkeys(["return_mean", "success", *(metric for metric, _ in task.solved)])
     rows = []
     for k, folder in enumerate(plotting.event_dirs(run_dir)):
-        steps, seconds, returns = plotting.read_scalars(folder, "eval/return_mean", origin)
+        read = {name: plotting.read_scalars(folder, f"eval/{name}", origin) for name in names}
+        steps, seconds, returns = read["return_mean"]
         met = np.ones(len(steps), bool)
         for metric, threshold in task.solved:
-            at, _, values = plotting.read_scalars(folder, f"eval/{metric}", origin)
+            at, _, values = read[metric]
             if not np.array_equal(at, steps):
                 raise ValueError(f"{folder}: eval/{metric} and eval/return_mean differ in steps")
             met &= values >= threshold
-        _, _, success = plotting.read_scalars(folder, "eval/success", origin)
+        success = read["success"][2]
         first = int(np.argmax(met)) if met.any() else None
         rows.append(
             {
@@ -62,8 +63,8 @@ def main() -> None:
     args = parser.parse_args()
     report = {"machine": machine(), "runs": []}
     for run_dir in args.runs:
-        rows = members(run_dir)
         config = json.loads((run_dir / "config.json").read_text())
+        rows = members(run_dir, config)
         report["runs"].append(
             {
                 "run_dir": str(run_dir),
