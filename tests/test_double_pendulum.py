@@ -13,6 +13,7 @@ from jax.test_util import check_grads
 
 from rlcart.adapters import mujoco as mj
 from rlcart.systems import double_pendulum as dp
+from rlcart.systems import slider_limit
 
 mujoco = pytest.importorskip("mujoco")  # make test installs the extra: CI runs it all
 
@@ -151,23 +152,61 @@ def test_integrators_have_their_order(x64, integrator, order):
     assert 2**order * 0.8 < ratio < 2**order * 1.25, ratio
 
 
-@pytest.mark.parametrize("where", ["free", "against the limit"])
-def test_step_gradients_match_finite_differences(x64, where):
+def _limit_at_each_evaluation(params, state, force) -> tuple[np.ndarray, np.ndarray]:
+    """(x, the slider limit's force) at every evaluation of the accelerations within one
+    step (each RK4 stage of each substep), recorded eagerly."""
+    seen = []
+    real = slider_limit.force
+
+    def recorded(params, gains, x, x_dot, inverse_xx, free_x_ddot):
+        out = real(params, gains, x, x_dot, inverse_xx, free_x_ddot)
+        seen.append((float(x), float(out)))
+        return out
+
+    with pytest.MonkeyPatch.context() as patch, jax.disable_jit():
+        patch.setattr(slider_limit, "force", recorded)
+        dp.step(params, state, force)
+    x, force = np.asarray(seen).T
+    return x, force
+
+
+# Where a float64 central difference of step 1e-6 cannot reach the limit's two kinks (the
+# force starts where the cart passes x_limit - margin, and stops where the solved force
+# reaches 0): 1e-6 in the inputs moves each stage's x by about 1e-6 m and the force, whose
+# derivative in the start's x is some 5e3 N/m pressed into the limit, by about 0.005 N.
+CLEAR_OF_THE_KINKS = (1e-4, 1.0)  # metres from the margin's edge, newtons of force
+
+
+@pytest.mark.parametrize(("where", "force"), [("free", 37.0), ("against the limit", 300.0)])
+def test_step_gradients_match_finite_differences(x64, where, force):
     """d(next state)/d(state, force) and d/d(every constant), float64 central differences,
-    moving freely and pressed against the slider's soft limit."""
-    q0, v0 = _states(np.random.default_rng(seeding.seed(6)), 1)
-    q, v = jnp.asarray(q0[0]), jnp.asarray(v0[0])
-    if where != "free":
-        q, v = q.at[0].set(0.996), v.at[0].set(0.4)
+    moving freely and pressed against the slider's soft limit. The premise holds at every
+    evaluation of the accelerations within the step, clear of the limit's kinks: free, no
+    stage is within reach of the limit; against it, every stage presses (300 N outwards
+    keeps the cart there for most pole states; a state where a stage lets go is drawn
+    again)."""
     params = dp.DoublePendulumParams()
+    edge, least_force = CLEAR_OF_THE_KINKS
+    rng = np.random.default_rng(seeding.seed(6))
+    for _ in range(10):
+        q0, v0 = _states(rng, 1)
+        q, v = jnp.asarray(q0[0]), jnp.asarray(v0[0])
+        if where != "free":
+            q, v = q.at[0].set(0.996), v.at[0].set(0.4)
+        x, pressed = _limit_at_each_evaluation(params, dp.DoublePendulumState(q, v), force)
+        depth = np.abs(x) - (params.x_limit - params.limit_margin)  # > 0: within the limit
+        if where == "free" and np.all(depth < -edge) and np.all(pressed == 0.0):
+            break
+        if where != "free" and np.all(depth > edge) and np.all(np.abs(pressed) > least_force):
+            break
+    else:
+        pytest.fail(f"no state of 10 drawn meets the premise ({where}): depth {depth}")
 
     def next_state(q, v, force):
         s = dp.step(params, dp.DoublePendulumState(q, v), force)
         return jnp.concatenate([s.q, s.v, s.limit_force[None]])
 
-    pressed = abs(float(next_state(q, v, 37.0)[-1]))
-    assert (pressed > 1.0) == (where != "free"), pressed
-    check_grads(next_state, (q, v, 37.0), order=1, modes=("fwd", "rev"), eps=1e-6, rtol=1e-5)
+    check_grads(next_state, (q, v, force), order=1, modes=("fwd", "rev"), eps=1e-6, rtol=1e-5)
     leaves = {
         name: jnp.asarray(float(getattr(params, name)))
         for name, field in params.__dataclass_fields__.items()
@@ -175,7 +214,7 @@ def test_step_gradients_match_finite_differences(x64, where):
     }
 
     def of_constants(leaves):
-        s = dp.step(params.replace(**leaves), dp.DoublePendulumState(q, v), 37.0)
+        s = dp.step(params.replace(**leaves), dp.DoublePendulumState(q, v), force)
         return jnp.concatenate([s.q, s.v, s.limit_force[None]])
 
     check_grads(of_constants, (leaves,), order=1, modes=("fwd", "rev"), eps=1e-6, rtol=1e-5)
