@@ -65,15 +65,26 @@ def test_one_step_at_the_slider_limit_matches_mujoco(x64):
     within the step, MuJoCo's step and rlcart's agree to float64 rounding (measured 1.3e-15;
     the Hunt-Crossley wall that stood in for it was 1.2 off). rlcart solves the limit's
     constraint in closed form, MuJoCo iteratively to its tolerance (1e-8): one state in 2,000
-    differs by 5.6e-7 then, 2.5e-12 with MuJoCo's solver run to 1e-15, as here."""
+    differs by 5.6e-7 then, 2.5e-12 with MuJoCo's solver run to 1e-15, as here.
+
+    The limit acts on many of them and not on all, by construction: 30 start 2-20 mm into
+    it moving in at 1-1.5 m/s, where the reference acceleration that pushes back (more than
+    50 m/s^2 from its damping alone) beats the most the motor and the pole can pull the cart
+    away (300 N on 15.5 kg, about 20 m/s^2); 30 start 50-100 mm short of it moving away,
+    and in 0.04 s no more than 20 m/s^2 brings them 17 mm closer; 40 are drawn across the
+    range, mostly moving in, to reach it within the step or not."""
     mujoco_env = mj.make_env()
     mujoco_env.reset(seed=seeding.seed(0))
     model = mujoco_env.unwrapped.model
     model.opt.tolerance = model.opt.ls_tolerance = 1e-15
     rng = seeding.rng(2)
+    deep, clear = slice(0, 30), slice(30, 60)
     states = _states(rng, 100, (0.9, 1.02))
-    states[:, 0] *= rng.choice([-1.0, 1.0], 100)
-    states[:, 1] = np.sign(states[:, 0]) * rng.uniform(-0.5, 1.5, 100)  # mostly into it
+    states[:, 1] = rng.uniform(-0.5, 1.5, 100)  # mostly into it
+    states[deep, 0], states[deep, 1] = rng.uniform(1.002, 1.02, 30), rng.uniform(1.0, 1.5, 30)
+    states[clear, 0], states[clear, 1] = rng.uniform(0.9, 0.95, 30), rng.uniform(-1.0, 0.0, 30)
+    side = rng.choice([-1.0, 1.0], 100)
+    states[:, :2] *= side[:, None]
     actions = rng.uniform(-3, 3, 100).astype(np.float32).astype(np.float64) / 3.0
     expected = mj.step_from(mujoco_env, states, actions)
     mine = np.asarray(mj.model_step()(jnp.asarray(states), jnp.asarray(actions)))
@@ -82,7 +93,7 @@ def test_one_step_at_the_slider_limit_matches_mujoco(x64):
     unlimited = params.replace(**{name: None for name in slider_limit.FIELDS})
     free = np.asarray(mj.model_step(unlimited)(jnp.asarray(states), jnp.asarray(actions)))
     pressed = np.abs(free - expected).max(1) > 1e-3
-    assert 30 <= pressed.sum() < 100, pressed.sum()  # the limit acts on many, not on all
+    assert pressed[deep].all() and not pressed[clear].any(), np.flatnonzero(pressed)
 
 
 def test_open_loop_trajectories_match_mujoco(mujoco_env, x64):
