@@ -82,32 +82,93 @@ def _state(task: str, num_envs: int, config: SHACConfig, total_steps: int = 10_0
     return venv, params, agent, agent.init(seeding.key(0))
 
 
+def _kinks(act, venv, params, actor, state, horizon: int):
+    """(gaps [horizon, num_envs, 7], obs [horizon, num_envs, 4]): at each step of
+    actor_loss's window (the same keys), how far the state the step reaches lies inside the
+    termination limits (theta_limit - |theta|, x_limit - |x|), the action from 0 (the
+    reward's |force|) and each normalised observation the actor sees from the normaliser's
+    clip at 10: where a balance window's loss has a kink or a jump; and the observation
+    after each step."""
+
+    def env_step(carry, t):
+        env_state, obs = carry
+        key_act, key_env = jax.random.split(jax.random.fold_in(state.key, t))
+        action = act((actor, state.obs_norm), obs, key_act, False)
+        unclipped = 10.0 - jnp.abs(state.obs_norm.apply(obs))  # 0 where it clips
+        obs, env_state, _, _, _, info = venv.step(key_env, env_state, action, params)
+        reached = info["final_obs"]  # [x, x_dot, theta, theta_dot]
+        limits = jnp.stack(
+            [params.theta_limit - jnp.abs(reached[:, 2]), params.x_limit - jnp.abs(reached[:, 0])],
+            -1,
+        )
+        return (env_state, obs), (jnp.concatenate([limits, action, unclipped], -1), obs)
+
+    _, out = jax.lax.scan(env_step, (state.env_state, state.obs), jnp.arange(horizon))
+    return out
+
+
+# check_grads moves the actor by eps along a standard normal direction: the window's loss
+# is smooth there if each kink's gap is far beyond what such a move changes it by, eps times
+# the norm of the gap's gradient (times 100: a direction's projection seldom exceeds 4).
+FD_EPS = 1e-6
+
+
+def _clear_of_kinks(act, venv, params, state, horizon: int) -> bool:
+    """Whether no step of the window lies within the differences' reach of a kink."""
+    gaps_of = lambda actor: _kinks(act, venv, params, actor, state, horizon)[0]
+    gaps, reach = jnp.abs(gaps_of(state.actor)), jax.jacrev(gaps_of)(state.actor)
+    reach = jnp.sqrt(sum((leaf**2).sum(range(3, leaf.ndim)) for leaf in jax.tree.leaves(reach)))
+    return bool(jnp.all(gaps > 100 * FD_EPS * reach))
+
+
 def test_actor_loss_gradient_matches_finite_differences(x64):
     """d(loss)/d(actor) of a 16-step window through the simulator, the reparameterised
     noise, the observation normalisation and the target critic's bootstrap values, float64,
-    on a window with terminations (a tight angle limit) and truncations (max_steps 10)."""
+    on a window with terminations (a tight angle limit) and truncations (max_steps 10).
+
+    Its premises, made true: the loss is smooth on the differences' scale. The normaliser's
+    statistics are set (variance 0.1): those of the init's 8 starts (variance about 5e-4)
+    multiply the policy's gain by some 45, and through 16 steps of that closed loop the loss
+    turns over on a 1e-4 scale of the parameters, where a 1e-6 central difference is off by
+    up to 1% (measured). And no step of the window lies within the differences' reach of a
+    kink (a termination's limit, a force of 0, the normaliser's clip): checked, and a draw
+    that misses it is drawn again."""
     config = SHACConfig(horizon=16, actor_hidden=(8,), critic_hidden=(8,), num_minibatches=1)
-    venv, params, _, state = _state("balance", 8, config, theta_limit=0.1, max_steps=10)
+    venv, params, agent, _ = _state("balance", 8, config, theta_limit=0.1, max_steps=10)
     _, _, act, value = make_networks(config)
     f64 = lambda tree: jax.tree.map(lambda x: x.astype(jnp.float64), tree)
-    state = state.replace(actor=f64(state.actor), critic=f64(state.critic))
-    state = state.replace(target=state.critic)
-    # Env 0 starts where it crosses the angle limit on the first step (by 0.015 rad, far
-    # beyond what a finite-difference step moves), so the window has a termination whatever
-    # the seed; max_steps 10 in a 16-step window gives the truncations.
-    env = state.env_state.env
-    env = env.replace(theta=env.theta.at[0].set(0.095), theta_dot=env.theta_dot.at[0].set(2.0))
-    state = state.replace(env_state=state.env_state.replace(env=env), obs=venv.observation(env))
+    for draw in range(10):
+        state = agent.init(seeding.key(draw))
+        obs_norm = state.obs_norm.replace(
+            mean=jnp.array([0.01, -0.02, 0.005, 0.03]), var=jnp.full(4, 0.1)
+        )
+        critic = f64(state.critic)
+        state = state.replace(actor=f64(state.actor), critic=critic, target=critic)
+        # Env 0 starts where it crosses the angle limit on the first step (by 0.015 rad),
+        # so the window has a termination whatever the draw; max_steps 10 in a 16-step
+        # window gives the truncations.
+        env = state.env_state.env
+        env = env.replace(theta=env.theta.at[0].set(0.095), theta_dot=env.theta_dot.at[0].set(2.0))
+        env_state = state.env_state.replace(env=env)
+        state = state.replace(env_state=env_state, obs=venv.observation(env), obs_norm=obs_norm)
+        if _clear_of_kinks(act, venv, params, state, config.horizon):
+            break
+    else:
+        pytest.fail("no draw of 10 keeps the window clear of its kinks")
 
     def loss(actor):
         return actor_loss(act, value, venv, params, config, actor, state)
 
-    _, (env_state, _, _, window, _) = loss(state.actor)
+    _, (env_state, _, _, window, raw_obs) = loss(state.actor)
+    replayed = _kinks(act, venv, params, state.actor, state, config.horizon)[1]
+    np.testing.assert_array_equal(replayed[:-1], raw_obs[1:])  # the window the gaps are of
     terminated = window.done & (window.next_value == 0.0)
     truncated = window.done & ~terminated
     assert terminated.any() and truncated.any()
     objective = lambda actor: loss(actor)[0]
-    check_grads(objective, (state.actor,), order=1, modes=("rev",), atol=1e-6, rtol=1e-6, eps=1e-6)
+    check_grads(
+        objective, (state.actor,), order=1, modes=("rev",), atol=1e-6, rtol=1e-6, eps=FD_EPS
+    )
     grad = jax.grad(objective)(state.actor)
     assert float(jnp.abs(grad["log_std"]).sum()) > 0  # the std is learned through the return
 
