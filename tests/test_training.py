@@ -547,13 +547,34 @@ def test_rollout_video_logged_every_video_every_evaluations(tmp_path, monkeypatc
         assert picture.format == "PNG" and picture.size == (3 * 480, 2 * 320)  # 2 x 3 frames
         return
     assert picture.format == "GIF" and picture.size == (480, 320)
-    # balance steps at 50 Hz: the run directory's GIF keeps every frame, TensorBoard's
-    # every second one (25 fps), each 40 ms.
-    with Image.open(gifs[-1]) as saved:
-        assert saved.info["duration"] == 20
-        frames = saved.n_frames
-    assert frames > 2 and picture.n_frames == math.ceil(frames / 2)
-    assert picture.info["duration"] == 40
+    # balance steps at 100 Hz: the run directory's GIF keeps every 2nd state (50 fps, 20 ms
+    # a frame), TensorBoard's every 4th (25 fps, 40 ms). Pillow merges identical
+    # consecutive frames into one with their summed delay, so what a user sees is checked,
+    # not how many frames the file holds: both play the same episode at its real time.
+    saved, shown = _gif_timing(gifs[-1]), _gif_timing(io.BytesIO(logged[-1].encoded_image_string))
+    assert all(ms % 20 == 0 for ms in saved["durations"]), saved["durations"]
+    assert all(ms % 40 == 0 for ms in shown["durations"]), shown["durations"]
+    # The saved GIF shows states 0, 2, ..., 2(n - 1) for 20 ms each, TensorBoard's every
+    # other one of those for 40 ms: the same duration, or 20 ms longer (n odd); but
+    # tensorboardX's encoder (moviepy) drops the last frame of some clips (of 11 to 14
+    # frames at 25 fps, measured), so TensorBoard's may also end one frame early.
+    gap = sum(shown["durations"]) - sum(saved["durations"])
+    assert -40 <= gap <= 20, (saved, shown)
+    assert sum(saved["durations"]) >= 60  # the episode lasts at least 3 frames
+    assert saved["moves"] and shown["moves"]
+
+
+def _gif_timing(file) -> dict:
+    """An animated GIF's frame delays (ms) and whether its first and last frames differ."""
+    from PIL import Image
+
+    with Image.open(file) as image:
+        durations, first = [], np.asarray(image.convert("RGB"))
+        for k in range(image.n_frames):
+            image.seek(k)
+            durations.append(image.info["duration"])
+        last = np.asarray(image.convert("RGB"))
+    return {"durations": durations, "moves": bool(np.any(first != last))}
 
 
 def test_train_py_imports_only_what_the_run_uses(tmp_path):
