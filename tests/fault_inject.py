@@ -1,5 +1,5 @@
-"""Run train.py with one fault struck during its Nth checkpoint write (a test helper, run
-as a subprocess by tests/test_faults.py):
+"""Run train.py with one fault struck during its Nth checkpoint write, or paused in its
+Nth chunk (a test helper, run as a subprocess by tests/test_faults.py):
 
     python tests/fault_inject.py POINT N train.py-overrides...
 
@@ -7,7 +7,9 @@ POINT is where the process is killed with SIGKILL inside checkpoint.save: `open`
 temporary file is opened), `write` (half the bytes written), `fsync` (all written, not yet
 flushed to disk), `rename` (before the rename into place), `renamed` (after it, before
 pruning) or `prune` (the same run's oldest checkpoint just removed); or `enospc`: the write
-fails as on a full disk.
+fails as on a full disk; or `pause`: the Nth chunk this process runs, once computed, prints
+PAUSED on stdout and waits for SIGINT or SIGTERM before it returns, so that a signal is
+sure to come while the run is training.
 """
 
 from __future__ import annotations
@@ -19,12 +21,15 @@ import pathlib
 import runpy
 import signal
 import sys
+import time
 import types
 from pathlib import Path
 
 from agents.training import checkpoint
 
-POINTS = ("open", "write", "fsync", "rename", "renamed", "prune", "enospc")
+POINTS = ("open", "write", "fsync", "rename", "renamed", "prune", "enospc", "pause")
+PAUSED = "PAUSED"
+PAUSE_LIMIT_S = 300  # a pause no signal ends fails the run rather than hanging the suite
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -57,10 +62,47 @@ class _Torn:
         return getattr(self._f, name)
 
 
+def _pause_in_chunk(nth: int) -> None:
+    """Make the `nth` chunk this process runs wait, once computed, for a signal."""
+    from agents.training import driver, signals
+
+    chunks, received = 0, []
+    real_chunk, real_handle = driver._train_chunk, signals.Signals._handle
+
+    def handle(self, signum, frame):
+        received.append(signum)
+        return real_handle(self, signum, frame)
+
+    def train_chunk(*args, **kwargs):
+        nonlocal chunks
+        state = real_chunk(*args, **kwargs)
+        chunks += 1
+        if chunks == nth:
+            print(PAUSED, flush=True)
+            deadline = time.monotonic() + PAUSE_LIMIT_S
+            while not received:
+                if time.monotonic() > deadline:
+                    raise SystemExit(f"fault_inject: no signal within {PAUSE_LIMIT_S} s")
+                time.sleep(0.01)
+        return state
+
+    signals.Signals._handle = handle
+    driver._train_chunk = train_chunk
+
+
+def _run_train_py(overrides: list[str]) -> None:
+    sys.argv = [str(ROOT / "train.py"), *overrides]
+    runpy.run_path(str(ROOT / "train.py"), run_name="__main__")
+
+
 def main() -> None:
     point, nth, overrides = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
     if point not in POINTS:
         raise SystemExit(f"POINT={point!r}; expected one of {', '.join(POINTS)}")
+    if point == "pause":
+        _pause_in_chunk(nth)
+        _run_train_py(overrides)
+        return
     saves = 0
     real_save, real_open = checkpoint.save, builtins.open
     real_fsync, real_replace, real_unlink = os.fsync, os.replace, pathlib.Path.unlink
@@ -102,8 +144,7 @@ def main() -> None:
     checkpoint.open = open_  # the module's own name for open: no other file is touched
     checkpoint.os = types.SimpleNamespace(**{**vars(os), "fsync": fsync, "replace": replace})
     pathlib.Path.unlink = unlink
-    sys.argv = [str(ROOT / "train.py"), *overrides]
-    runpy.run_path(str(ROOT / "train.py"), run_name="__main__")
+    _run_train_py(overrides)
 
 
 if __name__ == "__main__":

@@ -6,9 +6,9 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
+import fault_inject
 import numpy as np
 import pytest
 import seeding
@@ -20,19 +20,22 @@ from agents.training.driver import run
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# About 0.3 s per chunk here: long enough to be signalled mid-run, 12 chunks in all.
+# Twelve chunks of one update (80 env steps each). A signalled run pauses in its third
+# chunk (tests/fault_inject.py pause) until the signal comes, so it is still training then
+# however fast this machine runs it.
 SIGNALLED = (
     seeding.seed_arg(),
     "agent=apg",
-    "num_envs=2048",
-    "agent.horizon=50",
-    "total_steps=2_457_600",
-    "log_every=2",
-    "eval_envs=64",
+    "num_envs=16",
+    "agent.horizon=5",
+    "total_steps=960",
+    "log_every=1",
+    "eval_envs=16",
     "checkpoint_every=0",
     "stop_when_solved=false",
     "progress=false",
 )
+CHUNK_STEPS = 16 * 5
 TINY = (
     seeding.seed_arg(),
     "agent=apg",
@@ -59,12 +62,20 @@ def _cfg(*overrides: str) -> dict:
     return compose_config(ROOT / "configs", "progress=false", seeding.seed_arg(), *overrides)
 
 
-def _train_py(run_dir: Path, cache: Path, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, str(ROOT / "train.py"), *SIGNALLED, f"run_dir={run_dir}"]
+def _train_py(run_dir: Path, cache: Path, *extra: str, pause_in: int | None = None):
+    """train.py with SIGNALLED as a process, its stderr in run_dir's sibling `.err` file;
+    with `pause_in`, paused in that chunk until signalled (tests/fault_inject.py)."""
+    script = ["train.py"] if pause_in is None else ["tests/fault_inject.py", "pause", str(pause_in)]
+    cmd = [sys.executable, str(ROOT / script[0]), *script[1:], *SIGNALLED, f"run_dir={run_dir}"]
     cmd += [f"cache_dir={cache}", *extra]
-    return subprocess.Popen(
-        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+    with open(run_dir.with_suffix(".err"), "w") as err:
+        return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=err, text=True)
+
+
+def _finished(proc: subprocess.Popen, run_dir: Path) -> tuple[int, str]:
+    """(exit code, stderr) once `proc` (from _train_py) ends."""
+    proc.communicate(timeout=600)
+    return proc.returncode, run_dir.with_suffix(".err").read_text()
 
 
 def _script(script: str, *args: str) -> subprocess.CompletedProcess:
@@ -177,49 +188,41 @@ def test_a_fresh_run_into_a_used_directory_stops_and_keeps_it(tmp_path, struck_r
     assert _summary(run_dir)["policy_checksum"] == checksum
 
 
-def _event_files(run_dir: Path) -> int:
-    return len(list((run_dir / "tensorboard").glob("events.out.tfevents.*")))
-
-
-def _signal_mid_run(proc: subprocess.Popen, run_dir: Path, sig: int, before: int):
-    """Send `sig` once the run is training (it has opened its own event file, the
-    `before + 1`-th); (exit code, stderr)."""
-    deadline = time.monotonic() + 300
-    while _event_files(run_dir) <= before and time.monotonic() < deadline:
-        if proc.poll() is not None:
+def _signal_in_pause(proc: subprocess.Popen, run_dir: Path, sig: int) -> tuple[int, str]:
+    """Send `sig` once the run (started with pause_in) waits in its chunk; (exit code,
+    stderr)."""
+    for line in proc.stdout:
+        if line.strip() == fault_inject.PAUSED:
+            proc.send_signal(sig)
             break
-        time.sleep(0.05)
-    time.sleep(0.5)
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=300)
-    return proc.returncode, err
+    else:
+        code, err = _finished(proc, run_dir)
+        pytest.fail(f"the run ended (exit code {code}) before its pause: {err[-2000:]}")
+    return _finished(proc, run_dir)
 
 
 def test_sigterm_then_sigint_then_resume_reaches_the_uninterrupted_run(tmp_path):
-    """SIGTERM (what a scheduler sends) and later SIGINT each end the run after the current
-    chunk with a checkpoint, the summary and one line on how to resume, with the shell's
-    exit code; resuming twice ends where the uninterrupted run ends, bit for bit."""
+    """SIGTERM (what a scheduler sends) and later SIGINT, each while a chunk runs, end the
+    run after that chunk with a checkpoint, the summary and one line on how to resume, with
+    the shell's exit code; resuming twice ends where the uninterrupted run ends, bit for
+    bit."""
     cache, whole, stopped = tmp_path / "cache", tmp_path / "whole", tmp_path / "stopped"
-    proc = _train_py(whole, cache)
-    _, err = proc.communicate(timeout=600)
-    assert proc.returncode == 0, err[-2000:]
+    code, err = _finished(_train_py(whole, cache), whole)
+    assert code == 0, err[-2000:]
     reference = json.loads((whole / "summary.json").read_text())
+    assert reference["env_steps"] == 12 * CHUNK_STEPS
 
-    seen = []
-    for sig, extra in ((signal.SIGTERM, ()), (signal.SIGINT, ("resume=true",))):
-        before = _event_files(stopped)
-        code, err = _signal_mid_run(_train_py(stopped, cache, *extra), stopped, sig, before)
+    # Each signalled process pauses in the third chunk it runs: chunk 3, then chunk 6.
+    for sig, extra, chunks in ((signal.SIGTERM, (), 3), (signal.SIGINT, ("resume=true",), 6)):
+        code, err = _signal_in_pause(_train_py(stopped, cache, *extra, pause_in=3), stopped, sig)
         summary = json.loads((stopped / "summary.json").read_text())
         assert code == 128 + sig, err[-2000:]
         assert "Traceback" not in err and f"stopped by {sig.name}" in err and "resume=true" in err
         assert summary["interrupted"] == sig.name
-        assert 0 < summary["env_steps"] < reference["env_steps"]
+        assert summary["env_steps"] == chunks * CHUNK_STEPS
         assert checkpoint.latest(stopped / "checkpoints") is not None
-        seen.append(summary["env_steps"])
-    assert seen[1] > seen[0]
-    proc = _train_py(stopped, cache, "resume=true")
-    _, err = proc.communicate(timeout=600)
-    assert proc.returncode == 0, err[-2000:]
+    code, err = _finished(_train_py(stopped, cache, "resume=true"), stopped)
+    assert code == 0, err[-2000:]
     final = json.loads((stopped / "summary.json").read_text())
     assert final["policy_checksum"] == reference["policy_checksum"]
     assert final["interrupted"] is None and final["env_steps"] == reference["env_steps"]
