@@ -14,8 +14,10 @@ import seeding
 SCRIPT = seeding.PRELUDE + textwrap.dedent(
     """
     import jax, jax.numpy as jnp, numpy as np, rlcart
+    from agents.training import evaluation
     assert jax.local_device_count() == 4
-    results = {}
+    results, evaluations = {}, {}
+    policy = lambda o: (o[:, 2] > 0).astype(jnp.int32)  # each env's own arithmetic
     for devices in (None, 2, 4, "all"):
         venv, params = rlcart.make_vec("cartpole_v1", 64, devices=devices)
         batch = rlcart.randomize(seeding.key(9), params, {"pole_mass": (0.05, 0.3)}, 64)
@@ -33,9 +35,12 @@ SCRIPT = seeding.PRELUDE + textwrap.dedent(
         obs, reward, done = run(seeding.key(0))
         assert int(done.sum()) > 300  # episodes of ~43 steps: about 450 resets
         results[devices] = np.asarray(obs)
+        # The training driver's evaluation on the split batch: the same episodes.
+        act = lambda params, obs, key, deterministic: policy(obs)
+        metrics = jax.jit(lambda key: evaluation.evaluate(venv, batch, act, None, key))
+        evaluations[devices] = jax.device_get(metrics(seeding.key(5)))
         # rollout: the same loop per device, its per-step sums over envs combined once.
         obs0, state0 = venv.reset(seeding.key(0), batch)
-        policy = lambda o: (o[:, 2] > 0).astype(jnp.int32)
         roll = jax.jit(lambda o, s: venv.rollout(policy, o, s, batch, 300))
         last, _, sums = roll(obs0, state0)
         if rlcart.native.available():  # each device its own copy of the kernel's call
@@ -48,6 +53,8 @@ SCRIPT = seeding.PRELUDE + textwrap.dedent(
         np.testing.assert_allclose(np.asarray(sums["reward"]), np.asarray(reward.sum(1)))
     for devices, obs in results.items():
         np.testing.assert_array_equal(obs, results[None], err_msg=str(devices))
+        for k, v in evaluations[None].items():  # only the order of the sums over envs differs
+            np.testing.assert_allclose(evaluations[devices][k], v, rtol=1e-6, err_msg=k)
     # The sharded step's gradients (through shard_map, across resets) against float64
     # finite differences, in the policy weights and the shared physics parameters.
     from jax.test_util import check_grads
@@ -96,52 +103,55 @@ TRAIN_SCRIPT = seeding.PRELUDE + textwrap.dedent(
     def cfg(*overrides):
         return compose_config(sys.argv[1], "progress=false", seeding.seed_arg(), *overrides)
 
-    APG = ("agent=apg", "env=balance", "num_envs=64", "agent.horizon=20", "total_steps=6400",
-           "log_every=5", "eval_envs=64", "stop_when_solved=false", "agent.normalize_obs=false")
+    def first_moments(saved):
+        # Each optimiser's first moment (Adam's mu) as one vector: after one update, (1 - b1)
+        # times the clipped gradient of that update.
+        return {
+            name: np.concatenate([np.ravel(leaf) for leaf in jax.tree.leaves(
+                jax.tree_util.tree_map_with_path(
+                    lambda path, x: x if "'mu'" in jax.tree_util.keystr(path) else None, opt
+                ))]).astype(np.float64)
+            for name, opt in saved.items() if name.endswith("opt") or name == "opt_state"
+        }
+
+    # One update each, one optimiser step (PPO's one epoch of one minibatch, SHAC's critic
+    # one iteration): what is compared is the gradient that step took, before Adam divides
+    # it by its own magnitude (a component near 0 comes out as +-1 either way).
     JOBS = {
-        "apg": (APG, ("null", "2", "4")),
+        "apg": (("agent=apg", "env=balance", "num_envs=64", "agent.horizon=20",
+                 "total_steps=1280", "agent.normalize_obs=false"), ("null", "2", "4")),
         "ppo": (("agent=ppo", "env=cartpole_v1", "num_envs=8", "agent.num_steps=32",
-                 "total_steps=2560", "log_every=5", "eval_envs=64"), ("null", "4")),
+                 "total_steps=256", "agent.update_epochs=1", "agent.num_minibatches=1"),
+                ("null", "4")),
         "shac": (("agent=shac", "env=swingup", "num_envs=64", "agent.horizon=8",
-                  "total_steps=2560", "log_every=5", "eval_envs=64", "stop_when_solved=false",
-                  "agent.normalize_obs=false", "agent.critic_iterations=2"), ("null", "2", "4")),
+                  "total_steps=512", "agent.normalize_obs=false", "agent.critic_iterations=1",
+                  "agent.num_minibatches=1"), ("null", "2", "4")),
     }
+    COMMON = ("log_every=1", "eval_envs=64", "stop_when_solved=false")
     for name, (overrides, device_counts) in JOBS.items():
-        runs = {}
+        moments = {}
         for devices in device_counts:
             with tempfile.TemporaryDirectory() as tmp:
-                summary = run(cfg(*overrides, f"devices={devices}"), Path(tmp))
+                config = cfg(*overrides, *COMMON, f"devices={devices}")
+                summary = run(config, Path(tmp))
                 saved = checkpoint.state_dict(checkpoint.latest(Path(tmp) / "checkpoints"))
-                learned = ("params", "actor", "critic", "target")  # APG/PPO; SHAC
-                params = jax.tree.leaves({k: saved[k] for k in learned if k in saved})
-            assert summary["devices"] == (1 if devices == "null" else int(devices))
-            runs[devices] = (params, summary)
-        ref_params, ref = runs["null"]
-        for devices, (params, summary) in runs.items():
+            count = 1 if devices == "null" else int(devices)
+            assert summary["devices"] == count and summary["updates"] == 1, summary
+            assert Trainer(*parse_config(config)).eval_venv.device_count == count
+            moments[devices] = first_moments(saved)
+        assert moments["null"], "no optimiser state found"
+        for devices, mu in moments.items():
             # Splitting the env batch changes only the order of the sums over envs (partial
-            # sums per device, then across devices). Measured over five seeds on an AMD
-            # EPYC, after 5 updates: APG's and PPO's parameters within 6e-8 (an ulp) and
-            # their evaluations equal; SHAC's parameters within 1.8e-6, and its swing-up
-            # evaluation, 240 chaotic steps that amplify that, within 3.6e-5 relative in
-            # the mean return and 3e-4 in its std (a difference of two large sums). The
-            # bounds are about 6-10x those; splitting wrongly (a device's envs dropped or
-            # their gradient not reduced) moves parameters by a step size, 1e-3 or more.
-            for a, b in zip(ref_params, params, strict=True):
-                np.testing.assert_allclose(a, b, rtol=0, atol=1e-5, err_msg=f"{name} {devices}")
-            # PPO's CartPole-v1 policy is an argmax of two logits that 5 updates leave
-            # nearly equal, so an ulp of its parameters flips actions and a flip ends or
-            # lengthens an episode: on an AMD EPYC its mean length on 4 devices against 1
-            # was 193.6 against 198.2 (RLCART_TEST_SEED=3) and 62.9 against 53.2 (seed 1).
-            # Its parameters above are what tell a wrong split of its training; a wrong
-            # split of the evaluation (the same code for every agent) shows in APG's and
-            # SHAC's, whose policies are continuous.
-            for k, v in ref["final_eval"].items():
-                got = summary["final_eval"][k]
-                if name == "ppo":
-                    assert np.all(np.isfinite(got)), (k, got)
-                    continue
-                rtol = 3e-3 if k == "return_std" else 3e-4
-                np.testing.assert_allclose(v, got, rtol=rtol, err_msg=k)
+            # sums per device, then across devices): float32 rounding, amplified only by one
+            # window's backpropagation (measured on an AMD EPYC, seed offsets 7 and 13: at
+            # most 1.1e-6 of the gradient's norm, SHAC's on swingup). Splitting wrongly
+            # changes the mean over envs itself: on SHAC's swing-up window, leaving out 16
+            # or 32 of the 64 envs moved it by 0.23-0.33 of its norm, as did taking one
+            # device's 16 or 32 envs alone (a gradient not reduced).
+            assert mu.keys() == moments["null"].keys()
+            for opt, ref in moments["null"].items():
+                gap = np.linalg.norm(mu[opt] - ref) / np.linalg.norm(ref)
+                assert gap <= 1e-4, (name, devices, opt, gap)
         print(name, "ok")
     try:
         Trainer(*parse_config(cfg("num_envs=66", "devices=4")))
@@ -155,11 +165,17 @@ TRAIN_SCRIPT = seeding.PRELUDE + textwrap.dedent(
 
 
 def test_training_on_one_two_four_devices_agrees():
-    """APG, PPO and SHAC train to the same parameters and
-    evaluation on 1, 2 and 4 devices. APG runs with normalize_obs=false: with it, the
+    """APG, PPO and SHAC take the same gradient step on 1, 2 and 4 devices, and evaluate
+    on as many. What is compared is made to differ only by the order of sums over envs: one
+    update, whose gradient (the optimiser's first moment) is compared before Adam divides it
+    by its magnitude, since trained parameters and their evaluations carry any rounding
+    difference through Adam's normalisation, a swing-up's chaos and an argmax of two nearly
+    equal logits to any size (SHAC's swing-up return, the same parameters evaluated on 1
+    and 2 devices: 1e-4 apart, measured). APG runs with normalize_obs=false: with it, the
     batch statistics' last bit depends on the split, and a random-init high-gain policy's
     20-step gradient amplifies that (a 1e-7 change of the mean on one device moves the
-    gradient by 0.7%, measured), so runs agree in distribution but not to the ulp."""
+    gradient by 0.7%, measured). The evaluation's split is checked on its own in
+    test_one_two_four_devices_agree, with a policy whose arithmetic is each env's own."""
     env = dict(os.environ, XLA_FLAGS=seeding.xla_flags("--xla_force_host_platform_device_count=4"))
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     result = subprocess.run(
