@@ -279,17 +279,25 @@ def _all_finite(tree) -> bool:
     return leaf.dtype.kind != "f" or bool(np.all(np.isfinite(leaf)))
 
 
+# swingup's soft track wall is stiff enough to blow up a 0.1 s step; with the wall at 5 cm
+# nearly every start (x within pi / 2 of the centre) lies past it, so every update sees a
+# diverged env. At 4 m a gentle policy may not reach it within the first window (measured:
+# APG's first update clean on 4 of 48 seeds).
+SWINGUP_BLOWS_UP = ("env.overrides.dt=0.1", "env.overrides.x_limit=0.05")
+
+
 @pytest.mark.parametrize(
     "overrides",
     [
-        ("agent=apg", "env=swingup", "agent.horizon=20", "env.overrides.dt=0.1"),
+        ("agent=apg", "env=swingup", "agent.horizon=20", *SWINGUP_BLOWS_UP),
         ("agent=apg", "agent.horizon=20", "env.overrides.force_max=1e30"),
-        ("agent=shac", "env=swingup", "agent.horizon=20", "env.overrides.dt=0.1"),
+        ("agent=shac", "env=swingup", "agent.horizon=20", *SWINGUP_BLOWS_UP),
     ],
     ids=["apg-swingup-dt", "apg-balance-force", "shac-swingup-dt"],
 )
 def test_diverging_physics_ends_with_a_message_and_strict_json(tmp_path, overrides):
-    """dt = 0.1 on swingup, or a 1e30 N force on balance, blows the simulation up: the
+    """dt = 0.1 on swingup with its soft track wall, or a 1e30 N force on balance, blows the
+    simulation up in every update, whatever the policy does: the
     diverged envs are reset (a non-finite state ends its episode), every update that saw NaN
     is skipped (counted), nothing non-finite enters a checkpoint, and train.py ends with one
     line and status 2; summary.json and eval.json are strict JSON with null for what is not
