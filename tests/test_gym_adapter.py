@@ -89,18 +89,37 @@ def test_cartpole_matches_gymnasium_in_float64():
         assert [len(rows), rows[-1][5][2]] == [40 * EPISODES_PER_SEED, True]
 
 
+def _clear_of_the_limits(rows, margin: float) -> bool:
+    """Whether every Gymnasium state of `rows` lies more than `margin` from the termination
+    limits (|x| = 2.4, |theta| = 12 degrees): where one lies closer, rounding within the
+    tolerance may end one episode a step before the other."""
+    gym_env = CartPoleEnv()
+    limits = np.array([gym_env.x_threshold, gym_env.theta_threshold_radians])
+    states = np.abs(np.array([row[0] for row in rows])[:, [0, 2]])
+    return bool(np.all(np.abs(states - limits) > margin))
+
+
 def test_cartpole_matches_gymnasium_in_float32():
-    # float32 rounds each state component (|s| < 4) by up to 2.4e-7 a step; over these
-    # episodes (10 to 49 steps) the observations drift from Gymnasium's float64 by at most
-    # 5e-7 (measured). The tolerance, 2e-5, is 40 times that and still 6 times below what a
-    # real modelling difference gives: gravity off by 0.1% moves every one of these
-    # episodes by 1.2e-4 or more.
+    # float32 rounds each state component (|s| < 4) by up to 2.4e-7 a step, and the pole's
+    # unstable mode (about 4 1/s) grows that by e^0.08 a step: episodes are cut at 40 steps
+    # (x24), where the states drift from Gymnasium's float64 by at most 2.4e-6 (measured
+    # over 600 seeds). The tolerance, 2e-5, is 8 times that and 6 times below what a real
+    # modelling difference gives: gravity off by 0.1% moves every one of these episodes by
+    # 1.2e-4 or more. A seed whose episodes pass within the tolerance of a termination limit
+    # is drawn again (4 of 600 seeds did): there the flags may differ.
     env = GymEnv()
     env.reset(seed=seeding.seed(0))
     assert env.state.x.dtype == jnp.float32
-    for seed in SEEDS:
-        rows = _both_episodes(seed)
-        _check_parity(rows, state_tol=2e-5, obs_tol=2e-5)
+    checked = 0
+    for seed in range(seeding.seed(0), seeding.seed(2 * len(SEEDS))):
+        rows = _both_episodes(seed, max_steps=40)
+        if _clear_of_the_limits(rows, 2e-5):
+            _check_parity(rows, state_tol=2e-5, obs_tol=2e-5)
+            checked += 1
+        if checked == len(SEEDS):
+            break
+    else:
+        pytest.fail(f"{checked} of {2 * len(SEEDS)} seeds' episodes kept clear of the limits")
 
 
 def test_cartpole_truncates_at_gymnasiums_time_limit():
