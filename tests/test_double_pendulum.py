@@ -73,22 +73,33 @@ def test_one_step_matches_mujoco(mujoco_env, x64, jit_step):
     assert worst <= 1e-9, worst
 
 
+def _open_loop_clear_of_the_limit(env, rng, steps: int, draws: int = 10):
+    """A start near upright and `steps` small random actions under which MuJoCo's cart stays
+    clear of the slider's limit (|x| <= 0.95) all the way: the poles fall either way, and
+    the cart may drift to the end (42 of 300 draws did): such a draw is drawn again."""
+    for _ in range(draws):
+        q0, v0 = rng.uniform(-0.1, 0.1, 3), 0.1 * rng.standard_normal(3)
+        actions = 0.05 * rng.uniform(-1, 1, steps)
+        q, v, clear = q0, v0, True
+        for action in actions:
+            q, v, limited = _mujoco_step(env, q, v, action)
+            clear = clear and not limited and abs(q[0]) <= 0.95
+        if clear:
+            return q0, v0, actions
+    pytest.fail(f"no open loop of {draws} stayed clear of the slider's limit")
+
+
 def test_open_loop_matches_mujoco(mujoco_env, x64, jit_step):
-    """60 env steps (3 s) of random actions from near upright, the poles falling: every
-    state within 1e-8 of MuJoCo's while the cart stays off the slider's limit."""
+    """60 env steps (3 s) of random actions from near upright, the poles falling, the cart
+    clear of the slider's limit (drawn so): every state within 1e-8 of MuJoCo's."""
     params = mj.double_pendulum_params(mujoco_env)
     rng = np.random.default_rng(seeding.seed(2))
-    q, v = rng.uniform(-0.1, 0.1, 3), 0.1 * rng.standard_normal(3)
+    q, v, actions = _open_loop_clear_of_the_limit(mujoco_env, rng, steps=60)
     ours = dp.DoublePendulumState(jnp.asarray(q), jnp.asarray(v))
-    steps = 0
-    for action in 0.05 * rng.uniform(-1, 1, 60):
-        q, v, limited = _mujoco_step(mujoco_env, q, v, action)
+    for step, action in enumerate(actions):
+        q, v, _ = _mujoco_step(mujoco_env, q, v, action)
         ours = jit_step(params, ours, GEAR * action)
-        if limited or abs(q[0]) > 0.95:
-            break
-        steps += 1
-        assert np.abs(ours.q - q).max() <= 1e-8 and np.abs(ours.v - v).max() <= 1e-8, steps
-    assert steps >= 40, steps  # most of the loop ran off the limit
+        assert np.abs(ours.q - q).max() <= 1e-8 and np.abs(ours.v - v).max() <= 1e-8, step
 
 
 def test_tip_is_mujocos_site(mujoco_env, x64):
@@ -107,20 +118,25 @@ def test_tip_is_mujocos_site(mujoco_env, x64):
 
 def test_energy_is_conserved_without_force_and_damping(x64):
     """The mass matrix and the forces are derived separately; with no force and no damping
-    RK4 keeps their energy over 2 s of wild swinging to within its truncation error: below
-    1e-9 of it at 0.5 ms, and 16x (RK4's order) or more smaller than at 1 ms. Gravity along
-    the slider does work, which the energy counts as potential."""
+    RK4 keeps their energy over 2 s of wild swinging to within its truncation error. Each
+    state's error is its largest over the 2 s (the end value alone passes through zero where
+    the error oscillates): below 2e-8 of the energy at 0.5 ms in every state, and its median
+    over the states 14x or more smaller than at 1 ms (RK4's order gives 16; measured 15.6 to
+    15.7 over 120 draws of 16 states, the largest 7.3e-9). Gravity along the slider does
+    work, which the energy counts as potential."""
     q0, v0 = _states(np.random.default_rng(seeding.seed(4)), 16)
     state = dp.DoublePendulumState.at(q0, v0)
 
     @jax.jit
-    def drift(params):
-        def body(s, _):
-            return dp.step(params, s, 0.0), None
-
-        end, _ = jax.lax.scan(body, state, None, length=2000)
+    def largest_drift(params):
         start = dp.energy(params, state)
-        return (jnp.abs(dp.energy(params, end) - start) / jnp.abs(start).max()).max()
+
+        def body(s, _):
+            s = dp.step(params, s, 0.0)
+            return s, jnp.abs(dp.energy(params, s) - start)
+
+        _, drift = jax.lax.scan(body, state, None, length=2000)
+        return drift.max(0) / jnp.abs(start).max()
 
     for gravity_x in (0.0, 0.5):
         params = dp.DoublePendulumParams(
@@ -130,9 +146,10 @@ def test_energy_is_conserved_without_force_and_damping(x64):
             gravity_x=gravity_x,
             x_limit=None,  # the soft limit dissipates
         )
-        coarse = float(drift(params.replace(dt=0.001, substeps=1)))
-        fine = float(drift(params.replace(dt=0.001, substeps=2)))
-        assert fine < 1e-9 and coarse / fine > 12, (gravity_x, coarse, fine)
+        coarse = np.asarray(largest_drift(params.replace(dt=0.001, substeps=1)))
+        fine = np.asarray(largest_drift(params.replace(dt=0.001, substeps=2)))
+        assert fine.max() < 2e-8, (gravity_x, fine.max())
+        assert np.median(coarse / fine) > 14, (gravity_x, coarse / fine)
 
 
 @pytest.mark.parametrize(("integrator", "order"), [("euler", 1), ("semi_implicit", 1), ("rk4", 4)])
@@ -282,7 +299,8 @@ def test_one_step_at_the_slider_limit_matches_mujoco(mujoco_env, x64, jit_step):
 def test_lqr_of_the_model_balances_mujocos_env(mujoco_env, x64):
     """A discrete LQR of rlcart's linearised double pendulum (Q = I, r = 1 per unit action)
     balances Gymnasium's InvertedDoublePendulum-v5 itself: 5 of MuJoCo's resets, every
-    episode all 1,000 steps, a return within 1 of the 9,360 maximum."""
+    episode all 1,000 steps, a return within 2 of the 9,360 maximum (the transient from
+    MuJoCo's reset noise costs 0.07 to 0.88 of it: measured over 300 resets)."""
     gain, _ = dp.lqr(dp.DoublePendulumParams())
     a, b = dp.linearize(dp.DoublePendulumParams())
     assert np.abs(np.linalg.eigvals(a)).max() > 1.5  # upright is unstable
@@ -298,4 +316,4 @@ def test_lqr_of_the_model_balances_mujocos_env(mujoco_env, x64):
             total += reward
             if terminated or truncated:
                 break
-        assert steps == 1000 and not terminated and total > 9359.0, (episode, steps, total)
+        assert steps == 1000 and not terminated and total > 9358.0, (episode, steps, total)
