@@ -317,18 +317,21 @@ def test_start_streams_are_uniform_and_independent():
 
     u = np.asarray(jax.jit(jax.vmap(starts))(keys))  # [env, episode, coordinate]
     flat = u.reshape(-1, 4)
-    np.testing.assert_allclose(flat.mean(0), 0.5, atol=0.005)
-    np.testing.assert_allclose(flat.var(0), 1 / 12, rtol=0.02)
+    np.testing.assert_allclose(flat.mean(0), 0.5, atol=0.005)  # 4.4 sigma
+    np.testing.assert_allclose(flat.var(0), 1 / 12, rtol=0.02)  # 5.7 sigma
     counts = np.stack([np.histogram(flat[:, j], bins=16, range=(0, 1))[0] for j in range(4)])
     expected = len(flat) / 16
     chi2 = ((counts - expected) ** 2 / expected).sum(1)
-    assert np.all(chi2 < 40), chi2  # 15 degrees of freedom: P(chi2 > 40) ~ 5e-4
+    # Each bound is one a true U(0, 1) stream fails once in a million draws or less, so it
+    # holds for any seed: 15 degrees of freedom, P(chi2 > 60) ~ 2e-7.
+    assert np.all(chi2 < 60), chi2
     pairs = {
         "coordinates": (flat[:, 0], flat[:, 1]),
         "episodes": (u[:, :-1, 0].ravel(), u[:, 1:, 0].ravel()),
         "envs": (u[:-1, :, 2].ravel(), u[1:, :, 2].ravel()),
     }
     for name, (a, b) in pairs.items():
-        assert abs(np.corrcoef(a, b)[0, 1]) < 0.01, name
+        # independent: the sample correlation is N(0, 1 / n); 5 sigma
+        assert abs(np.corrcoef(a, b)[0, 1]) < 5 / np.sqrt(len(a)), name
     assert len(np.unique(flat, axis=0)) == len(flat)
     np.testing.assert_array_equal(np.asarray(starts(keys[7])), u[7])
