@@ -78,7 +78,10 @@ def test_one_step_equals_the_jax_step_including_resets():
 @pytest.mark.parametrize("overrides", [{}, {"integrator": "semi_implicit", "substeps": 3}])
 def test_rollouts_agree_and_every_reset_is_a_fresh_start(overrides):
     fast, slow, params = _pair(**overrides)
-    pol = lambda o: (o[:, 1] + o[:, 2] > 0).astype(jnp.int32)  # episodes of about 10 steps
+    # Each env pushes one way all along (episodes of about 10 steps): an action read from
+    # the observation could flip where the two steps differ in the last bit, and the
+    # trajectories would part for that reason alone.
+    action = jnp.arange(N, dtype=jnp.int32) % 2
 
     def run(venv):
         def go(key):
@@ -86,7 +89,7 @@ def test_rollouts_agree_and_every_reset_is_a_fresh_start(overrides):
 
             def body(carry, _):
                 obs, state = carry
-                obs, state, _, term, trunc, info = venv.step(None, state, pol(obs), params)
+                obs, state, _, term, trunc, info = venv.step(None, state, action, params)
                 return (obs, state), (obs, term | trunc, info["final_obs"])
 
             return jax.lax.scan(body, (obs, state), None, 60)[1]
