@@ -115,16 +115,33 @@ def test_apg_window_gradient_matches_finite_differences(x64):
     obs, vstate = venv.reset(seeding.key(1), params)
     policy = network.init(seeding.key(1), obs[:1])
     policy = jax.tree.map(lambda p: 0.1 * p.astype(jnp.float64), policy)
+    # The reward's -0.01 |force| has a kink at force 0, where a policy near zero crosses it
+    # (down to 2e-6 from it in 40 draws, and within eps on some): the output bias of 0.5
+    # pushes every action to about 0.46, and the premise is checked on the window's actions.
+    last = policy["params"]["Dense_1"]
+    last["bias"] = last["bias"] + 0.5
     stats = EpisodeStats.zeros(8)
     obs_norm = ObsNorm.identity(4).updated(obs)  # standardised inputs, as in training
 
     def loss(p):
         policy_params = (p, obs_norm)
         key = seeding.key(2)
-        return window_loss(act, venv, params, config, policy_params, vstate, obs, stats, key)[0]
+        return window_loss(act, venv, params, config, policy_params, vstate, obs, stats, key)
 
-    check_grads(loss, (policy,), order=1, modes=("fwd", "rev"), atol=1e-6, rtol=1e-6, eps=1e-6)
-    grad = jax.grad(loss)(policy)
+    seen = loss(policy)[1][3]  # the observations after each step
+    actions = act((policy, obs_norm), jnp.concatenate([obs[None], seen[:-1]]), None, True)
+    eps = 1e-6
+    assert float(jnp.abs(actions).min()) > 1e3 * eps  # every force clear of the kink
+    check_grads(
+        lambda p: loss(p)[0],
+        (policy,),
+        order=1,
+        modes=("fwd", "rev"),
+        atol=1e-6,
+        rtol=1e-6,
+        eps=eps,
+    )
+    grad = jax.grad(lambda p: loss(p)[0])(policy)
     assert float(jnp.sqrt(sum(jnp.sum(g**2) for g in jax.tree.leaves(grad)))) > 1e-3
 
 
