@@ -15,8 +15,10 @@ from rlcart.toolbox.diagnostics import gradient_diagnostics
 @pytest.fixture(scope="module")
 def setup():
     with jax.enable_x64(True):
-        # Wide limits: the diagnostics follow the dynamics, not the episode rules.
-        venv, params = rlcart.make_vec("balance", 32, theta_limit=100.0, x_limit=1e6)
+        # Wide limits: the diagnostics follow the dynamics, not the episode rules. 256 starts:
+        # the mean gradient's growth from 64 to 128 steps is 4.4x or more for 200 draws of
+        # them (median 5.3); 32 starts' mean swung with the draw, down to 2.1x.
+        venv, params = rlcart.make_vec("balance", 256, theta_limit=100.0, x_limit=1e6)
         yield venv, params
 
 
@@ -54,9 +56,11 @@ def test_bad_horizons(setup):
 @pytest.fixture(scope="module")
 def double():
     with jax.enable_x64(True):
-        # Euler, one substep: the seam is under test, not the integrator (a quicker compile).
+        # Semi-implicit Euler at MuJoCo's 10 ms (its own integrator): a quicker compile than
+        # RK4. Explicit Euler at 50 ms was quicker still, but it gains energy: falling, some
+        # starts overflowed within 3 s, and LQR lost some others (7 of 300 draws).
         venv, params = rlcart.make_vec(
-            "inverted_double_pendulum_v5", 8, integrator="euler", substeps=1
+            "inverted_double_pendulum_v5", 8, integrator="semi_implicit", substeps=5
         )
         yield venv, params
 
@@ -71,7 +75,7 @@ def state_policy(w, obs):
 def test_double_pendulum(double, x64):
     """Through the systems seam: one step's Jacobian with no force is the linearisation's
     A at each start; falling with no force the Jacobian grows a hundredfold in 3 s, and
-    under LQR it stays bounded."""
+    under LQR it stays bounded (measured over 300 draws: at least 530-fold, at most 2.9)."""
     venv, params = double
     # One program for both policies (compiled once; eagerly, each piece would compile).
     diagnose = jax.jit(
