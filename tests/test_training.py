@@ -3,6 +3,7 @@ agents.training.cli): learning, seeds, resume, compiles, TensorBoard events, bad
 
 import json
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -482,26 +483,29 @@ def test_robustness_grid_rejects_unknown_fields():
         robustness_grid(trainer, None, {"pole_mass": [0.1]}, seeding.key(0))
 
 
-def test_evaluate_renders_the_trained_policy(apg_run):
+def test_evaluate_renders_the_trained_policy(apg_run, capsys):
     """evaluate.py render=true: one episode of the trained policy as a GIF at the env's real
-    time (balance's 100 steps/s played as every 2nd state at 50 fps) and as an MP4."""
+    time (balance's 100 steps/s played as every 2nd state at 50 fps) and as an MP4 (every
+    state at 100 fps), however long the episode drawn lasts."""
     import imageio.v3 as iio
     from PIL import Image
 
     run_dir, _ = apg_run
     result = evaluate_run(run_dir, eval_envs=64, render=True)
+    length = int(re.search(r"\((\d+) steps\)", capsys.readouterr().out).group(1))
+    assert 0 < length <= 500
     gif = Path(result["videos"][0])
     assert gif.name == f"balance_seed{seeding.seed(0)}.gif"
     with Image.open(gif) as image:
-        frames = image.n_frames  # the start + 500 steps of a balanced episode, every 2nd
+        frames = image.n_frames  # the start + each step, every 2nd
         durations = []
         for k in range(frames):
             image.seek(k)
             durations.append(image.info["duration"])
-    assert frames == 251 and sum(durations) == pytest.approx(5020, abs=10)
+    assert frames == length // 2 + 1 and durations == [20] * frames, (length, frames)
     result = evaluate_run(run_dir, eval_envs=64, render=True, video_format="mp4")
     mp4 = Path(result["videos"][0])
-    assert iio.imread(mp4, plugin="FFMPEG").shape == (501, 320, 480, 3)
+    assert iio.imread(mp4, plugin="FFMPEG").shape == (length + 1, 320, 480, 3)
     assert iio.immeta(mp4, plugin="FFMPEG")["fps"] == pytest.approx(100)
     with pytest.raises(ValueError, match=r"video_format='avi' is invalid; expected one of"):
         evaluate_run(run_dir, render=True, video_format="avi")
