@@ -65,6 +65,13 @@ def _rlcart_steps(integrator, run):
     return step(state, jnp.asarray(run["action"], jnp.int32), params)
 
 
+def _clear_of_the_limits(states: np.ndarray, margin: float) -> np.ndarray:
+    """Per state [..., 4]: more than `margin` from CartPole-v1's termination limits."""
+    gym_env = gymnasium.make("CartPole-v1").unwrapped
+    limits = np.array([gym_env.x_threshold, gym_env.theta_threshold_radians])
+    return np.all(np.abs(np.abs(states[:, [0, 2]]) - limits) > margin, axis=1)
+
+
 @pytest.mark.parametrize("dtype, tol", [("float64", 1e-12), ("float32", 1e-5)])
 def test_each_step_matches_gymnasium(gym_run, dtype, tol):
     integrator, runs = gym_run
@@ -77,7 +84,12 @@ def test_each_step_matches_gymnasium(gym_run, dtype, tol):
         err = np.abs(ours - run["next"]).max()
         assert err < tol, f"{policy}: max state error {err:.3g} over {len(ours)} steps"
         np.testing.assert_array_equal(np.asarray(reward), run["reward"])
-        np.testing.assert_array_equal(np.asarray(term), run["term"])
+        # Termination compares where the next state lies clear of the limits by more than
+        # the tolerance: closer, rounding within it may fall on either side (measured: 15
+        # steps of 800,000 lie that close in float32, over 20 seeds).
+        clear = _clear_of_the_limits(run["next"], tol)
+        assert clear.mean() > 0.99, clear.mean()
+        np.testing.assert_array_equal(np.asarray(term)[clear], run["term"][clear])
         np.testing.assert_array_equal(np.asarray(trunc), run["trunc"])
         assert episodes >= 10, f"{policy}: only {episodes} episodes"
         truncations += int(run["trunc"].sum())
