@@ -75,6 +75,9 @@ def test_two_processes_train_identical_parameters(tmp_path, run_script):
             p.kill()
     for p, (out, err) in zip(procs, outputs, strict=True):
         assert p.returncode == 0, out[-2000:] + err[-3000:]
+    # Both processes apply the same all-reduced gradient to the same parameters in the same
+    # program, so they agree bit for bit whatever the seed; and a sum of two shards is the
+    # same in either order, so the one-process run below agrees with them too.
     sums = [_checksum(out) for out, _ in outputs]
     assert sums[0] == sums[1]
     summary = json.loads((run_dir / "summary.json").read_text())
