@@ -70,9 +70,11 @@ def test_td_lambda_targets_match_a_python_loop():
     for n in range(envs):
         want = _lambda_return_loop(reward[:, n], next_value[:, n], done[:, n], gamma, lam)
         np.testing.assert_allclose(got[:, n], want, rtol=1e-5, atol=1e-5)
-    # lambda = 0: one-step TD targets; lambda = 1 and no episode end: the discounted return.
+    # lambda = 0: one-step TD targets. In float32 each of the two terms (|x| < 5) rounds by
+    # up to 3e-7, so the bound is absolute: where they cancel (a target of 0.01 from terms
+    # of 1, as seed offset 555 drew), a relative one fails on the last bit.
     np.testing.assert_allclose(
-        td_lambda_targets(window, gamma, 0.0), reward + gamma * next_value, rtol=1e-6
+        td_lambda_targets(window, gamma, 0.0), reward + gamma * next_value, rtol=0, atol=1e-6
     )
 
 
