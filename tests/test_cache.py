@@ -6,8 +6,10 @@ wrong one); a bad entry is compiled again; `cache_dir=null` turns both off. Outc
 read from summary.json's `programs` (JAX's cache-hit and cache-miss events, the store's
 outcome), not from times."""
 
+import ast
 import json
 import os
+import pickle
 from pathlib import Path
 
 import jax
@@ -16,6 +18,7 @@ import pytest
 import seeding
 
 from agents.hparams import data_fields
+from agents.training import programs as programs_lib
 from agents.training.cli import compose_config
 from agents.training.config import TrainConfig, default_cache_dir, parse_config
 from agents.training.programs import ProgramStore, static_config
@@ -57,20 +60,38 @@ def _outcomes(summary, kind: str = "cache") -> set[str]:
     return {program[kind] for program in summary["programs"].values()}
 
 
+def _key_kind(entry: Path) -> str:
+    """ "config" or "lowered": which key a store entry holds, read from the entry itself."""
+    body = entry.read_bytes()[len(programs_lib._MAGIC) + programs_lib._DIGEST_SIZE :]
+    return ast.literal_eval(pickle.loads(body)["key"])[0]
+
+
+def _entries(cache: Path) -> dict[tuple[str, str], Path]:
+    """The store's entries by (program, key kind), for a store that holds one config."""
+    entries = {}
+    for path in sorted((cache / "programs").glob("*.bin")):
+        entries[path.name.split("-")[0], _key_kind(path)] = path
+    return entries
+
+
 def test_second_process_compiles_from_the_cache(tmp_path, run_script):
     cache = tmp_path / "cache"
     first = _train(run_script, tmp_path / "first", f"cache_dir={cache}")
-    entries = sorted(p.name for p in cache.iterdir())
+    # The store is the run's one cache: JAX's own holds nothing (programs.open_store).
+    assert sorted(p.name for p in cache.iterdir()) == ["programs"]
     stored = sorted(p.name for p in (cache / "programs").iterdir())
     assert set(first["programs"]) == {"init", "chunk", "evaluate"}
-    assert _outcomes(first) == _outcomes(first, "store") == {"miss"} and entries
-    assert [name.split("-")[0] for name in stored] == ["chunk", "evaluate", "init"]
+    assert _outcomes(first) == _outcomes(first, "store") == {"miss"}
+    # Each program under its config key and under its lowered text.
+    first_entries = _entries(cache)
+    assert sorted(first_entries) == [
+        (name, kind) for name in ("chunk", "evaluate", "init") for kind in ("config", "lowered")
+    ]
 
     # The same config: every program loaded from the store, nothing lowered or compiled.
     second = _train(run_script, tmp_path / "second", f"cache_dir={cache}")
     assert _outcomes(second) == _outcomes(second, "store") == {"hit"}
     assert {program["lower_s"] for program in second["programs"].values()} == {0.0}
-    assert sorted(p.name for p in cache.iterdir()) == entries  # nothing new to write
     assert sorted(p.name for p in (cache / "programs").iterdir()) == stored
     assert second["policy_checksum"] == first["policy_checksum"]
 
@@ -78,7 +99,6 @@ def test_second_process_compiles_from_the_cache(tmp_path, run_script):
     # the cache, and the result of the same numbers trained without it.
     changed = _train(run_script, tmp_path / "changed", f"cache_dir={cache}", base=NUMBERS)
     assert _outcomes(changed) == _outcomes(changed, "store") == {"hit"}
-    assert sorted(p.name for p in cache.iterdir()) == entries
     assert sorted(p.name for p in (cache / "programs").iterdir()) == stored
     fresh = _train(run_script, tmp_path / "changed_uncached", "cache_dir=null", base=NUMBERS)
     assert _outcomes(fresh) == {"off"}
@@ -90,7 +110,6 @@ def test_second_process_compiles_from_the_cache(tmp_path, run_script):
     static = _train(run_script, tmp_path / "static", f"cache_dir={cache}", base=STATIC)
     for name in ("init", "chunk"):
         assert static["programs"][name]["cache"] == static["programs"][name]["store"] == "miss"
-    assert set(entries) < {p.name for p in cache.iterdir()}
     assert set(stored) < {p.name for p in (cache / "programs").iterdir()}
     uncached = _train(run_script, tmp_path / "uncached", "cache_dir=null", base=STATIC)
     assert _outcomes(uncached) == _outcomes(uncached, "store") == {"off"}
@@ -98,17 +117,19 @@ def test_second_process_compiles_from_the_cache(tmp_path, run_script):
     assert uncached["final_eval"] == static["final_eval"]
 
     # Bad entries (one overwritten, one that others could write): each refused with a
-    # warning naming it and removed, the program compiled again (from JAX's cache), and the
+    # warning naming it and removed, the program found by its lowered text instead, and the
     # result the first run's.
-    programs = cache / "programs"
-    (programs / stored[0]).write_bytes(b"not a program")
-    (programs / stored[1]).chmod(0o666)
+    overwritten = first_entries["chunk", "config"]
+    shared = first_entries["evaluate", "config"]
+    overwritten.write_bytes(b"not a program")
+    shared.chmod(0o666)
     again = _train(run_script, tmp_path / "again", f"cache_dir={cache}")
-    for name in stored[:2]:
-        assert any(name in line and "not loaded" in line for line in again["stderr"]), name
-        assert not (programs / name).exists()
-    assert again["programs"][stored[2].split("-")[0]]["store"] == "hit"
+    for path in (overwritten, shared):
+        assert any(path.name in line and "not loaded" in line for line in again["stderr"])
+    assert again["programs"]["init"]["store"] == "hit"
     assert again["policy_checksum"] == first["policy_checksum"]
+    # written again, from this run
+    assert _key_kind(overwritten) == _key_kind(shared) == "config"
 
 
 def test_default_cache_dir_follows_xdg_cache_home(monkeypatch, tmp_path):
@@ -197,3 +218,134 @@ def test_numbers_the_store_key_leaves_out_lower_to_the_same_programs(agent):
     for name in ("init", "chunk", "evaluate"):
         assert programs[0][name] == programs[1][name], name
     assert keys[0] == keys[1]
+
+
+def _flip_bit(path: Path, bit: int) -> None:
+    data = bytearray(path.read_bytes())
+    data[bit // 8] ^= 1 << (bit % 8)
+    path.write_bytes(bytes(data))
+
+
+def test_damaged_and_misplaced_entries_never_change_the_result(tmp_path, run_script):
+    """As an attacker of the store would: a bit flipped inside a stored chunk, and another
+    config's entries (agent.horizon=5, log_every=1) copied under this config's names. Each
+    run equals the uncached run (policy checksum, evaluation), saying what it refused."""
+    reference = _train(run_script, tmp_path / "reference", "cache_dir=null")
+    cache, other = tmp_path / "cache", tmp_path / "other"
+    _train(run_script, tmp_path / "first", f"cache_dir={cache}")
+    entries = _entries(cache)
+    _train(run_script, tmp_path / "horizon", f"cache_dir={other}", "agent.horizon=5")
+    horizon = _entries(other)
+
+    def same_as_reference(summary):
+        assert summary["policy_checksum"] == reference["policy_checksum"]
+        assert summary["final_eval"] == reference["final_eval"]
+        assert summary["env_steps"] == reference["env_steps"]
+
+    chunk = entries["chunk", "config"]
+    _flip_bit(chunk, 8 * chunk.stat().st_size // 2)  # inside the pickled executable
+    damaged = _train(run_script, tmp_path / "damaged", f"cache_dir={cache}")
+    assert any(chunk.name in line and "sha256" in line for line in damaged["stderr"])
+    same_as_reference(damaged)
+
+    # Another config's chunk under both of this chunk's names: refused, compiled here.
+    for kind in ("config", "lowered"):
+        entries["chunk", kind].write_bytes(horizon["chunk", kind].read_bytes())
+    misplaced = _train(run_script, tmp_path / "misplaced", f"cache_dir={cache}")
+    refused = [line for line in misplaced["stderr"] if "another key's program" in line]
+    assert len(refused) == 2, misplaced["stderr"]
+    assert misplaced["programs"]["chunk"]["store"] == "miss"
+    same_as_reference(misplaced)
+
+    for path in (other / "programs").iterdir():
+        path.unlink()
+    _train(run_script, tmp_path / "log_every", f"cache_dir={other}", "log_every=1")
+    log_every = _entries(other)
+    for name in ("chunk", "evaluate"):
+        entries[name, "config"].write_bytes(log_every[name, "config"].read_bytes())
+    swapped = _train(run_script, tmp_path / "swapped", f"cache_dir={cache}")
+    assert sum("another key's program" in line for line in swapped["stderr"]) == 2
+    same_as_reference(swapped)
+
+
+def test_a_changed_total_steps_loads_its_programs_from_the_store(tmp_path, run_script):
+    """APG's programs do not depend on total_steps, which its store key holds: the first run
+    with another total_steps finds them by their lowered text (lowered, not compiled), and
+    the second by its own key (not even lowered)."""
+    cache = tmp_path / "cache"
+    _train(run_script, tmp_path / "first", f"cache_dir={cache}")
+    longer = "total_steps=1280"
+    found = _train(run_script, tmp_path / "found", f"cache_dir={cache}", longer)
+    assert _outcomes(found, "store") == {"hit"}
+    assert all(program["lower_s"] > 0 for program in found["programs"].values())
+    second = _train(run_script, tmp_path / "second", f"cache_dir={cache}", longer)
+    assert _outcomes(second, "store") == {"hit"}
+    assert {program["lower_s"] for program in second["programs"].values()} == {0.0}
+    uncached = _train(run_script, tmp_path / "uncached", "cache_dir=null", longer)
+    assert second["policy_checksum"] == found["policy_checksum"] == uncached["policy_checksum"]
+
+
+def test_any_flipped_bit_or_another_keys_entry_is_refused_and_removed(tmp_path):
+    """An entry's magic, digest, key and program: one bit flipped anywhere (64 places across
+    it, its first and last byte among them), or another key's entry under its name, and the
+    store refuses it with a warning and removes it; the intact entry loads and runs."""
+    from rlcart.folders import private_folder
+
+    store = ProgramStore(private_folder(tmp_path / "programs"), "a static config")
+    device = jax.devices()[0]
+    x, y = jnp.arange(8.0), jnp.arange(4.0)
+    program = jax.jit(lambda v: jnp.sin(v) * 3.0)
+    key, other = store.key("f", (x,)), store.key("f", (y,))
+    payload = store.serialize(program.lower(x).compile())
+    store.write(other, store.serialize(program.lower(y).compile()))
+    path = tmp_path / "programs" / key.file_name
+
+    def fails():
+        raise AssertionError("a loaded program's first call failed")
+
+    store.write(key, payload)
+    size = path.stat().st_size
+    loaded = store.load(key, device, fails)
+    assert loaded is not None
+    assert jnp.array_equal(loaded(x), program(x))
+    for bit in sorted({0, 8 * size - 1, *seeding.rng(3).integers(0, 8 * size, 62)}):
+        store.write(key, payload)
+        _flip_bit(path, int(bit))
+        with pytest.warns(UserWarning, match="not loaded .*; removed, compiling it"):
+            assert store.load(key, device, fails) is None, bit
+        assert not path.exists(), bit
+    path.write_bytes((tmp_path / "programs" / other.file_name).read_bytes())
+    path.chmod(0o600)
+    with pytest.warns(UserWarning, match="another key's program"):
+        assert store.load(key, device, fails) is None
+    assert not path.exists()
+
+
+def test_a_stored_program_whose_first_call_fails_is_dropped_and_compiled(tmp_path):
+    """An entry that loads but whose first call fails (as a program JAX loaded from its own
+    cache and then serialized does: "Function ... not found"): removed, the program compiled
+    here for that call, and stored in its place."""
+    from rlcart.folders import private_folder
+
+    store = ProgramStore(private_folder(tmp_path / "programs"), "a static config")
+    x = jnp.linspace(0.0, 1.0, 3)
+    key = store.key("f", (x,))
+    path = tmp_path / "programs" / key.file_name
+    store.write(key, b"a program")
+
+    def broken(x):
+        raise RuntimeError("Function copy_fusion not found")
+
+    rebuilt = []
+
+    def rebuild():
+        rebuilt.append(1)
+        return jax.jit(jnp.cos).lower(x).compile()
+
+    stored = programs_lib.Stored(broken, store, key, b"a program", rebuild)
+    with pytest.warns(UserWarning, match="its first call failed: Function copy_fusion not found"):
+        assert jnp.array_equal(stored(x), jnp.cos(x))
+    assert jnp.array_equal(stored(x), jnp.cos(x)) and rebuilt == [1]  # compiled once
+    assert path.is_file()
+    again = store.load(key, jax.devices()[0], rebuild)  # the rebuilt program, stored
+    assert jnp.array_equal(again(x), jnp.cos(x)) and rebuilt == [1]

@@ -23,10 +23,10 @@ from tqdm import tqdm
 from agents.base import AgentSpec, get_agent, registered_agents
 from agents.hparams import defaults, require
 from agents.training import checkpoint, rundir
+from agents.training import programs as programs_lib
 from agents.training.config import (
     TrainConfig,
     parse_config,
-    use_compilation_cache,
 )
 from agents.training.progress import Progress, process_age
 from agents.training.records import Evaluations
@@ -171,13 +171,12 @@ def _train(
     watch: Watchdog,
 ) -> dict:
     progress = Progress(start=time.perf_counter(), startup_s=process_age())
-    use_compilation_cache(config.cache_dir)  # before the first program, however small
+    store = programs_lib.open_store(config, spec, agent_config)  # before the first program
     trainer = Trainer(config, spec, agent_config)
     seed_keys = trainer.seed_keys()
     compile_start = time.perf_counter()
     programs: dict[str, dict] = {}
     with watch.waiting("compiling the programs and running the init (JAX's compile)"):
-        store = trainer.open_store()
         state, chunk, evaluate = trainer.compile(seed_keys, programs, store)
         evaluations = Evaluations(trainer, evaluate, run_dir, seed_keys, state, programs, store)
     compile_s = time.perf_counter() - compile_start

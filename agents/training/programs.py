@@ -1,10 +1,12 @@
 """Compiling the driver's programs ahead of time, and keeping them between processes.
 
 Each program (init, chunk, evaluate, ...) is lowered and compiled once per run for the
-exact arguments it will get. Two caches make a second process cheap:
+exact arguments it will get. One of two caches makes a second process cheap
+(`open_store` picks it):
 
 - JAX's persistent compilation cache (`cache_dir`) keeps what XLA compiled, keyed by the
-  lowered program: a hit skips XLA's compile but not Python's tracing and lowering.
+  lowered program: a hit skips XLA's compile but not Python's tracing and lowering. It
+  serves the runs the store cannot (several devices or processes).
 - The program store (`cache_dir`/programs) keeps the compiled executable itself
   (jax.experimental.serialize_executable), keyed by everything that shapes the program
   without tracing it (`ProgramStore.key`): the run's static configuration (every config
@@ -15,19 +17,25 @@ exact arguments it will get. Two caches make a second process cheap:
   executable without tracing, lowering or compiling; anything else misses and writes a new
   entry. tests/test_cache.py checks that numbers changed as data lower to the same program.
 
+A program the config key misses is lowered, and then looked up again by its lowered text
+(`ProgramStore.program_key`): a run that changes only what leaves the program alone (e.g.
+`total_steps` for APG) loads it without compiling, and its config key is written for the
+next run.
+
 A store entry is an executable, so its folder passes `rlcart.folders.private_folder` and
 every entry `private_file_exists` before it is read; a folder that fails turns the store off
-with one warning.
+with one warning. An entry holds its full key and a sha256 of its bytes, both checked before
+the bytes reach XLA; one that fails either check, or whose first call fails, is removed and
+its program compiled again (where it cannot be removed, it is ignored and reported once).
 """
 
 from __future__ import annotations
 
 import collections
 import concurrent.futures
-import contextlib
 import dataclasses
+import functools
 import hashlib
-import io
 import os
 import pickle
 import site
@@ -42,7 +50,7 @@ from jax.experimental import serialize_executable
 
 import rlcart
 from agents.hparams import data_fields
-from agents.training.config import LOOP_FIELDS
+from agents.training.config import LOOP_FIELDS, check_devices, use_compilation_cache
 from rlcart import native
 from rlcart.folders import private_file_exists, private_folder
 
@@ -51,7 +59,12 @@ try:  # jaxlib's CPU LAPACK kernels, which JAX sets up while lowering a linear-a
 except ImportError:  # moved: the store stays off rather than run a program without them
     initialize_lapack = None
 
-_FORMAT = 1  # bumped when an entry's layout changes
+_FORMAT = 2  # bumped when an entry's layout changes
+# An entry: _MAGIC, the sha256 of the rest, and the rest: a pickle of {"format", "key" (the
+# full key's text), "program" (the pickled executable)}. The pickle is read only once the
+# digest matches, so a damaged entry never reaches pickle or XLA.
+_MAGIC = b"rlcart compiled program\n"
+_DIGEST_SIZE = hashlib.sha256().digest_size
 
 # Outcomes of JAX's persistent compilation cache, counted from jax.monitoring's events in
 # the thread that compiles (programs compile side by side, each on a thread of its own).
@@ -68,17 +81,40 @@ def _count_cache_event(event: str, **kwargs) -> None:
 jax.monitoring.register_event_listener(_count_cache_event)
 
 
-def load(store: ProgramStore | None, name: str, args, timings: dict):
-    """Program `name` for `args` from `store`, or None (not held, or no store); a hit is
-    recorded in timings[name]."""
+def load(store: ProgramStore | None, name: str, args, timings: dict, rebuild):
+    """Program `name` for `args` from `store` by its config key, or None (not held, or no
+    store); a hit is recorded in timings[name]. `rebuild()` compiles it here, should the
+    stored program's first call fail."""
     if store is None or _device(args) is None:
         return None
     t0 = time.perf_counter()
-    compiled = store.load(store.key(name, args), args)
-    if compiled is not None:
+    program = store.load(store.key(name, args), _device(args), rebuild)
+    if program is not None:
         load_s = time.perf_counter() - t0
         timings[name] = {"lower_s": 0.0, "compile_s": load_s, "cache": "hit", "store": "hit"}
-    return compiled
+    return program
+
+
+def load_lowered(
+    store: ProgramStore | None,
+    name: str,
+    lowered,
+    device,
+    timings: dict,
+    rebuild,
+    options: dict | None = None,
+):
+    """Program `name`, lowered here (to be compiled with XLA `options`), from `store` by its
+    lowered text, on `device` (None: several devices, which the store does not keep), or
+    None; a hit is recorded in timings[name], which keeps the lowering's time."""
+    if store is None or device is None:
+        return None
+    t0 = time.perf_counter()
+    key = store.program_key(name, lowered, options)
+    program = store.load(key, device, rebuild)
+    if program is not None:
+        timings[name].update(compile_s=time.perf_counter() - t0, cache="hit", store="hit")
+    return program
 
 
 def lower(jitted, name: str, args, timings: dict):
@@ -109,6 +145,11 @@ def _compile(lowered, name: str, timings: dict, options: dict | None = None):
     return compiled
 
 
+def compile_here(jitted, name: str, args, timings: dict, options: dict | None = None):
+    """`jitted` lowered and compiled for `args` in this thread, bypassing the store."""
+    return _compile(lower(jitted, name, args, timings), name, timings, options)
+
+
 def compile_async(
     lowered, name: str, timings: dict, pool, options: dict | None = None
 ) -> concurrent.futures.Future:
@@ -133,6 +174,44 @@ def compile_after(
     return pool.submit(run)
 
 
+class Stored:
+    """A program loaded from the store (`key`, its entry's `payload`). Its first call is
+    waited for: where it fails (an entry that loaded but cannot run), the entry is removed,
+    the call runs the program `rebuild()` compiles here instead, and that one is stored in
+    its place. Other keys it should be kept under (`keep_as`) are written once its first
+    call has run."""
+
+    def __init__(self, compiled, store: ProgramStore, key: StoreKey, payload: bytes, rebuild):
+        self.key, self.payload = key, payload
+        self._program, self._store, self._rebuild = compiled, store, rebuild
+        self._checked, self._aliases = False, [key]
+
+    def keep_as(self, key: StoreKey) -> None:
+        """Keep this program under `key` too (at once if its first call has run)."""
+        if self._checked:
+            self._store.write(key, self.payload)
+        else:
+            self._aliases.append(key)
+
+    def __call__(self, *args):
+        if self._checked:
+            return self._program(*args)
+        try:
+            out = jax.block_until_ready(self._program(*args))
+        except Exception as err:  # noqa: BLE001 - whatever it was, compile the program here
+            self._store.drop(self.key, f"its first call failed: {err}")
+            self._program = self._rebuild()
+            out = self._program(*args)
+            self.payload = self._store.serialize(self._program)
+            for key in self._aliases if self.payload is not None else ():
+                self._store.write(key, self.payload)
+        else:
+            for key in self._aliases[1:]:
+                self._store.write(key, self.payload)
+        self._checked = True
+        return out
+
+
 class Pending:
     """A program that may still be compiling on a thread (a Future of it, or it):
     called, it waits for the compile once, hands the compiled program to `on_ready`, and
@@ -154,29 +233,77 @@ class Pending:
         return self.result()(*args)
 
 
-def keep(store: ProgramStore | None, name: str, args, compiled, timings: dict) -> None:
-    """Put program `name`, just compiled for `args`, into `store` (timings[name]["store"]
-    "miss"); nothing for one loaded from the store or without a store."""
-    if store is None or timings[name].get("store") == "hit" or _device(args) is None:
+def keep(
+    store: ProgramStore | None,
+    name: str,
+    args,
+    compiled,
+    timings: dict,
+    lowered=None,
+    options: dict | None = None,
+) -> None:
+    """Put program `name`, compiled (with XLA `options`) or loaded by its lowered text, for
+    `args` into `store` under its config key, and under its lowered text where `lowered` is
+    given (timings[name]["store"] "miss"); nothing for one loaded by its config key or
+    without a store."""
+    if store is None or _device(args) is None:
         return
-    timings[name]["store"] = "miss"
-    # Only what XLA compiled here: an executable JAX loaded from its own cache serializes
-    # without some of its functions (jaxlib 0.10.2 on a CPU: "Function ... not found" when
-    # the copy runs), so it is left to a run that compiles it.
-    if timings[name]["cache"] != "hit":
-        store.save(store.key(name, args), compiled)
+    config_key = store.key(name, args)
+    if isinstance(compiled, Stored):
+        if compiled.key != config_key:  # found by its lowered text: the config key too
+            compiled.keep_as(config_key)
+        return
+    if timings[name]["cache"] == "hit":  # from JAX's cache (open_store says why not kept)
+        timings[name]["store"] = "miss"
+        return
+    timings[name]["store"] = timings[name]["cache"] = "miss"  # the store is the run's cache
+    payload = store.serialize(compiled)
+    if payload is not None:
+        store.write(config_key, payload)
+        if lowered is not None:
+            store.write(store.program_key(name, lowered, options), payload)
 
 
 def compile_program(jitted, timings: dict, name: str, *args, store: ProgramStore | None = None):
     """`jitted` for `args` (ahead of time: the compiled program never retraces), from
-    `store` when it holds it, else lowered and compiled here and kept there;
-    timings[name] = {lower_s, compile_s, cache: "hit", "miss" or "off" (JAX's cache, or the
-    store's when it holds the program), store: "hit", "miss" or "off"}."""
-    compiled = load(store, name, args, timings)
+    `store` when it holds it (by its config key, else by its lowered text), else lowered
+    and compiled here and kept there; timings[name] = {lower_s, compile_s, cache: "hit",
+    "miss" or "off" (JAX's cache, or the store's when it holds the program), store: "hit",
+    "miss" or "off"}."""
+
+    build = functools.partial(compile_here, jitted, name, args, timings)
+    compiled = load(store, name, args, timings, build)
     if compiled is None:
-        compiled = _compile(lower(jitted, name, args, timings), name, timings)
-        keep(store, name, args, compiled, timings)
+        lowered = lower(jitted, name, args, timings)
+        compiled = load_lowered(store, name, lowered, _device(args), timings, build)
+        if compiled is None:
+            compiled = _compile(lowered, name, timings)
+        keep(store, name, args, compiled, timings, lowered)
     return compiled
+
+
+def open_store(config, spec, agent_config) -> ProgramStore | None:
+    """The program store of a training run (None: off), with JAX's persistent compilation
+    cache set to match: one of the two per run. With the store on, JAX's cache is off: an
+    executable JAX loaded from its own cache serializes without some of its functions
+    (jaxlib 0.10.2 on a CPU: "Function ... not found" when the copy runs), so such a program
+    could never enter the store; the store's lowered-text key does what JAX's cache would.
+    With the store off (several devices or processes, an agent from a notebook), JAX's cache
+    in `config.cache_dir`. Call it before the run's first program."""
+    cache_dir = config.cache_dir
+    if cache_dir is not None:
+        try:
+            private_folder(cache_dir)
+        except OSError as err:  # one warning for the folder, not one per cache
+            warnings.warn(
+                f"cache_dir={cache_dir!r}: {err}; the compilation cache is off for this run",
+                stacklevel=2,
+            )
+            cache_dir = None
+    static = static_config(config, spec, agent_config)
+    store = ProgramStore.open(cache_dir, spec, static, check_devices(config))
+    use_compilation_cache(None if store is not None else cache_dir)
+    return store
 
 
 def static_config(config, spec, agent_config) -> str:
@@ -273,7 +400,8 @@ def _in_source_file(obj) -> bool:
 def _device(args):
     """The one device that `args` live on, or None when they span several (the store keeps
     only programs on one device: several would need their assignment restored too)."""
-    devices = {d for x in jax.tree.leaves(args) for d in x.sharding.device_set}
+    shardings = [getattr(x, "sharding", None) for x in jax.tree.leaves(args)]
+    devices = {d for s in shardings if s is not None for d in s.device_set}
     return next(iter(devices)) if len(devices) == 1 else None
 
 
@@ -285,20 +413,44 @@ def _prepare_runtime() -> None:
     native.available()
 
 
+@dataclasses.dataclass(frozen=True)
+class StoreKey:
+    """What a stored program is for: `text` holds everything that shapes it (its entry's
+    name is a digest of it, and the entry holds it whole)."""
+
+    name: str
+    text: str
+
+    @property
+    def file_name(self) -> str:
+        return f"{self.name}-{hashlib.sha256(self.text.encode()).hexdigest()[:40]}.bin"
+
+
+class BadEntry(Exception):
+    """A store entry that is not the program its name says."""
+
+
 class ProgramStore:
     """Compiled programs kept in `folder` between processes (this module's docstring)."""
 
     def __init__(self, folder: Path, static: str):
         self.folder = folder
-        self.static = hashlib.sha256((environment_digest() + static).encode()).hexdigest()
+        self.static = static
+        self.environment = environment_digest()
+        self._ignored: set[Path] = set()  # entries that could not be removed: not read again
 
     @classmethod
-    def open(cls, cache_dir: str | None, spec, static: str) -> ProgramStore | None:
+    def open(
+        cls, cache_dir: str | None, spec, static: str, device_count: int = 1
+    ) -> ProgramStore | None:
         """The store in `cache_dir`/programs, or None (off): without a cache_dir, with
-        several processes, for an agent not defined in a source file (a notebook's cell or
-        a `python -c` script: its edits could not change the key), or when the folder
-        fails rlcart.folders' checks (one warning)."""
+        several processes or devices (it keeps programs for one device), for an agent not
+        defined in a source file (a notebook's cell or a `python -c` script: its edits
+        could not change the key), or when the folder fails rlcart.folders' checks (one
+        warning)."""
         if cache_dir is None or jax.process_count() > 1 or initialize_lapack is None:
+            return None
+        if device_count != 1:
             return None
         if not all(_in_source_file(obj) for obj in (spec.factory, spec.config_cls)):
             return None
@@ -312,49 +464,101 @@ class ProgramStore:
             return None
         return cls(folder, static)
 
-    def key(self, name: str, args) -> str:
-        """The entry's name: program `name` for `args` under this run's static config."""
-        digest = hashlib.sha256((self.static + name + _abstract(args)).encode())
-        return f"{name}-{digest.hexdigest()[:40]}"
+    def key(self, name: str, args) -> StoreKey:
+        """Program `name` for `args` under this run's static config (found without tracing)."""
+        return StoreKey(
+            name, repr(("config", self.environment, self.static, name, _abstract(args)))
+        )
 
-    def _path(self, key: str) -> Path:
-        return self.folder / f"{key}.bin"
+    def program_key(self, name: str, lowered, options: dict | None = None) -> StoreKey:
+        """Program `name` as lowered (its text, the tree of its arguments and results), to be
+        compiled with XLA `options`."""
+        text = hashlib.sha256(lowered.as_text().encode()).hexdigest()
+        # The arguments' types too: the text leaves out the arguments a program does not use,
+        # which the executable still takes.
+        types = (str(lowered.in_tree), repr(lowered.in_avals), repr(lowered.out_info))
+        parts = ("lowered", self.environment, name, text, types, sorted((options or {}).items()))
+        return StoreKey(name, repr(parts))
 
-    def load(self, key: str, args):
-        """The compiled program of entry `key`, or None when there is none or it cannot be
-        loaded (a warning; it is compiled again and replaced)."""
+    def _path(self, key: StoreKey) -> Path:
+        return self.folder / key.file_name
+
+    def load(self, key: StoreKey, device, rebuild) -> Stored | None:
+        """The program of entry `key` on `device`, or None when there is none or it is not
+        that program (removed with a warning: it is compiled again and replaced)."""
         path = self._path(key)
+        if path in self._ignored:
+            return None
         try:
             if not private_file_exists(path):
                 return None
-            blob, in_tree, out_tree = pickle.loads(path.read_bytes())
-            if in_tree != jax.tree.structure((args, {})):
-                return None
+            payload = self._verified(path.read_bytes(), key)
+            blob, in_tree, out_tree = pickle.loads(payload)
             _prepare_runtime()
-            return serialize_executable.deserialize_and_load(
-                blob, in_tree, out_tree, execution_devices=[_device(args)]
+            compiled = serialize_executable.deserialize_and_load(
+                blob, in_tree, out_tree, execution_devices=[device]
             )
         except Exception as err:  # noqa: BLE001 - any bad entry means: compile instead
-            warnings.warn(
-                f"compiled program {path} not loaded ({err}); removed, compiling it",
-                stacklevel=2,
-            )
-            with contextlib.suppress(OSError):
-                path.unlink()
+            self.drop(key, str(err))
             return None
+        return Stored(compiled, self, key, payload, rebuild)
 
-    def save(self, key: str, compiled) -> None:
-        """Write `compiled` as entry `key` (atomically: a reader sees all of it or none);
-        a program that cannot be serialized or written is not kept (a warning)."""
+    @staticmethod
+    def _verified(data: bytes, key: StoreKey) -> bytes:
+        """The pickled program of entry `data`, once its digest and its key are checked."""
+        head = len(_MAGIC) + _DIGEST_SIZE
+        if not data.startswith(_MAGIC) or len(data) < head:
+            raise BadEntry("not a program entry of this format")
+        body = data[head:]
+        if hashlib.sha256(body).digest() != data[len(_MAGIC) : head]:
+            raise BadEntry("its sha256 does not match its bytes: damaged")
+        entry = pickle.loads(body)
+        if entry.get("format") != _FORMAT:
+            raise BadEntry(f"format {entry.get('format')!r}, not {_FORMAT}")
+        if entry.get("key") != key.text:
+            raise BadEntry("it holds another key's program")
+        return entry["program"]
+
+    def drop(self, key: StoreKey, why: str) -> None:
+        """Remove entry `key`, which is not what its name says (a warning); where it cannot be
+        removed, it is ignored for the rest of this process (one warning)."""
         path = self._path(key)
         try:
-            with io.BytesIO() as buffer:
-                pickle.dump(serialize_executable.serialize(compiled), buffer)
-                data = buffer.getvalue()
+            path.unlink(missing_ok=True)
+        except OSError as err:
+            self._ignored.add(path)
+            warnings.warn(
+                f"compiled program {path} not loaded ({why}); it cannot be removed ({err}), "
+                f"so it is ignored: compiling it",
+                stacklevel=2,
+            )
+            return
+        warnings.warn(
+            f"compiled program {path} not loaded ({why}); removed, compiling it", stacklevel=2
+        )
+
+    def serialize(self, compiled) -> bytes | None:
+        """`compiled` as an entry's program, or None where it cannot be serialized (a
+        warning: it is not kept)."""
+        try:
+            return pickle.dumps(serialize_executable.serialize(compiled))
+        except Exception as err:  # noqa: BLE001 - the run goes on; the next one compiles
+            warnings.warn(f"compiled program {compiled} not kept ({err})", stacklevel=2)
+            return None
+
+    def write(self, key: StoreKey, payload: bytes) -> None:
+        """Write entry `key` holding `payload` (atomically: a reader sees all of it or
+        none); one that cannot be written is not kept (a warning)."""
+        path = self._path(key)
+        if path in self._ignored:
+            return
+        body = pickle.dumps({"format": _FORMAT, "key": key.text, "program": payload})
+        data = _MAGIC + hashlib.sha256(body).digest() + body
+        try:
             partial = path.with_name(f".{path.name}.{os.getpid()}")
             fd = os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
             with os.fdopen(fd, "wb") as file:
                 file.write(data)
             os.replace(partial, path)
-        except Exception as err:  # noqa: BLE001 - the run goes on; the next one compiles
+        except OSError as err:  # the run goes on; the next one compiles
             warnings.warn(f"compiled program {path} not kept ({err})", stacklevel=2)

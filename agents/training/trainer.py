@@ -27,7 +27,7 @@ from agents.training.config import (
     TrainConfig,
     check_devices,
 )
-from agents.training.programs import ProgramStore, static_config
+from agents.training.programs import ProgramStore
 
 
 def first_seed(tree):
@@ -250,11 +250,6 @@ class Trainer:
 
         return jax.jit(run)
 
-    def open_store(self) -> ProgramStore | None:
-        """The program store of config.cache_dir for this run's static config (None: off)."""
-        static = static_config(self.config, self.spec, self.agent_config)
-        return ProgramStore.open(self.config.cache_dir, self.spec, static)
-
     def compile(self, seed_keys, timings: dict, store: ProgramStore | None = None):
         """(initial state, chunk, evaluate), compiled ahead of time for the state's shapes and
         shardings (the env batch split across devices), or loaded from `store`; they cannot
@@ -277,35 +272,66 @@ class Trainer:
             ) from err
         finally:
             pool.shutdown(wait=False)  # the evaluation's compile may still run on it
-        programs_lib.keep(store, "init", (data, seed_keys), built["init"], timings)
-        programs_lib.keep(store, "chunk", (data, state), built["chunk"], timings)
+        lowered, options = built.pop("lowered"), {"init": programs_lib.ONCE}
+        for name, args in (("init", (data, seed_keys)), ("chunk", (data, state))):
+            programs_lib.keep(
+                store, name, args, built[name], timings, lowered.get(name), options.get(name)
+            )
         eval_args = (data, state, seed_keys, index)
         evaluate = programs_lib.Pending(
             built["evaluate"],
-            lambda compiled: programs_lib.keep(store, "evaluate", eval_args, compiled, timings),
+            lambda compiled: programs_lib.keep(
+                store, "evaluate", eval_args, compiled, timings, lowered.get("evaluate")
+            ),
         )
         return state, functools.partial(built["chunk"], data), functools.partial(evaluate, data)
 
     def _programs(self, data, seed_keys, index, timings, store, pool):
-        """(initial state, {name: compiled}): each program from `store`, or lowered here and
-        compiled on `pool`, the chunk and the evaluation lowered for the state's shapes
+        """(initial state, {name: compiled, "lowered": {name: lowered}}): each program from
+        `store` (by its config key, else by its lowered text), or lowered here and compiled
+        on `pool`, the chunk and the evaluation lowered for the state's shapes
         (jax.eval_shape) while the init compiles."""
-        found = {"init": programs_lib.load(store, "init", (data, seed_keys), timings)}
+        init_fn, chunk_fn, eval_fn = self.init_fn(), self.chunk_fn(None), self.chunk_eval_fn()
+        device = jax.devices()[0] if self.device_count == 1 else None  # the store keeps these
+
+        def rebuild(jitted, name, args, options=None):
+            # For a stored program whose first call failed: compiled here instead.
+            return lambda: programs_lib.compile_here(jitted, name, args, timings, options)
+
+        once = programs_lib.ONCE
+        init_args = (data, seed_keys)
+        found = {
+            "init": programs_lib.load(
+                store, "init", init_args, timings, rebuild(init_fn, "init", init_args, once)
+            ),
+            "lowered": {},
+        }
         state = None
         if found["init"] is not None:
             state = found["init"](data, seed_keys)
-            found["chunk"] = programs_lib.load(store, "chunk", (data, state), timings)
+            args = (data, state)
+            found["chunk"] = programs_lib.load(
+                store, "chunk", args, timings, rebuild(chunk_fn, "chunk", args)
+            )
             args = (data, state, seed_keys, index)
-            found["evaluate"] = programs_lib.load(store, "evaluate", args, timings)
+            found["evaluate"] = programs_lib.load(
+                store, "evaluate", args, timings, rebuild(eval_fn, "evaluate", args)
+            )
             if None not in found.values():
                 return state, found
             abstract, shardings = state, None  # the store holds programs on one device
         else:
-            init_fn = self.init_fn()
-            lowered = programs_lib.lower(init_fn, "init", (data, seed_keys), timings)
-            found["init"] = programs_lib.compile_async(
-                lowered, "init", timings, pool, programs_lib.ONCE
-            )
+            lowered = programs_lib.lower(init_fn, "init", init_args, timings)
+            found["lowered"]["init"] = lowered
+            found["init"] = programs_lib.load_lowered(
+                store,
+                "init",
+                lowered,
+                device,
+                timings,
+                rebuild(init_fn, "init", init_args, once),
+                once,
+            ) or programs_lib.compile_async(lowered, "init", timings, pool, once)
             abstract, shardings = jax.eval_shape(init_fn, data, seed_keys), None
             if self.device_count > 1:  # the chunk keeps the state's shardings: the init's
                 shardings = found["init"].result().output_shardings
@@ -316,15 +342,25 @@ class Trainer:
                     abstract,
                     shardings,
                 )
+                chunk_fn = self.chunk_fn(shardings)
         if found.get("chunk") is None:
-            chunk_fn = self.chunk_fn(shardings)
-            lowered = programs_lib.lower(chunk_fn, "chunk", (data, abstract), timings)
-            found["chunk"] = programs_lib.compile_async(lowered, "chunk", timings, pool)
+            args = (data, abstract)
+            lowered = programs_lib.lower(chunk_fn, "chunk", args, timings)
+            found["lowered"]["chunk"] = lowered
+            found["chunk"] = programs_lib.load_lowered(
+                store, "chunk", lowered, device, timings, rebuild(chunk_fn, "chunk", args)
+            ) or programs_lib.compile_async(lowered, "chunk", timings, pool)
         if found.get("evaluate") is None:
             args = (data, abstract, seed_keys, index)
-            lowered = programs_lib.lower(self.chunk_eval_fn(), "evaluate", args, timings)
+            lowered = programs_lib.lower(eval_fn, "evaluate", args, timings)
+            found["lowered"]["evaluate"] = lowered
             chunk = found["chunk"]
-            if isinstance(chunk, concurrent.futures.Future):
+            found["evaluate"] = programs_lib.load_lowered(
+                store, "evaluate", lowered, device, timings, rebuild(eval_fn, "evaluate", args)
+            )
+            if found["evaluate"] is not None:
+                pass
+            elif isinstance(chunk, concurrent.futures.Future):
                 found["evaluate"] = programs_lib.compile_after(
                     lowered, "evaluate", timings, pool, chunk
                 )
