@@ -19,7 +19,7 @@ cli.store_train_schemas()
 
 @hydra.main(config_path="configs", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    run_dir = cli.run_dir()
+    run_dir = cli.run_dir(cfg)
 
     def job():
         plain = cli.plain(cfg)

@@ -10,6 +10,7 @@ defaults:
   - env: balance
   - _self_
   - optional tuned: ${agent}_${env}   # per agent-and-task defaults (configs/tuned/)
+  - override hydra/job_logging: stdout   # no train.log: Hydra writes nothing into a run
 
 distributed:            # several processes or hosts: jax.distributed.initialize before JAX starts
   enabled: false        # the fields left null are found from Slurm / Open MPI / Kubernetes
@@ -18,12 +19,14 @@ distributed:            # several processes or hosts: jax.distributed.initialize
   process_id: ${oc.env:RLCART_PROCESS_ID,null}
 run_dir: runs/${now:%Y-%m-%d_%H-%M-%S}_${hydra:runtime.choices.agent}_${hydra:runtime.choices.env}
 
+# Hydra's own output goes nowhere (no .hydra/ folder, no log file), and its run directory is
+# the working one: the run makes `run_dir` itself once its config is checked and the folder
+# is free, so a refused run (a bad value, a folder in use, a changed resume) writes nothing.
+# A multirun's jobs each get Hydra's folder under hydra.sweep.dir.
 hydra:
-  callbacks:
-    run_dir_check:         # a run_dir that is a file or unwritable: one line, status 2
-      _target_: agents.training.cli.RunDirCheck
   run:
-    dir: ${run_dir}
+    dir: .
+  output_subdir: null
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}

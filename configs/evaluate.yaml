@@ -3,12 +3,13 @@
 defaults:
   - evaluate_schema
   - _self_
+  - override hydra/job_logging: stdout   # no evaluate.log
 
+# Hydra writes nothing: evaluate.py writes eval.json (and videos) into `run_dir` once it has
+# found a run there, and nothing anywhere when it has not.
 hydra:
-  callbacks:
-    run_dir_check:         # a run_dir that is a file or unwritable: one line, status 2
-      _target_: agents.training.cli.RunDirCheck
   run:
-    dir: ${run_dir}/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+    dir: .
+  output_subdir: null
   job:
     chdir: false

@@ -3,7 +3,9 @@ lock, a resume's allowed changes) and training that diverges."""
 
 import json
 import os
+import shutil
 import signal
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -323,8 +325,8 @@ def test_diverging_physics_ends_with_a_message_and_strict_json(tmp_path, overrid
 
 
 def test_a_run_dir_that_is_a_file_is_refused_in_one_line(tmp_path):
-    """By the library, and by train.py and evaluate.py before Hydra would make the
-    directory (agents.training.cli.RunDirCheck)."""
+    """By the library, and by train.py and evaluate.py (Hydra makes no directory of its
+    own: configs/config.yaml)."""
     path = tmp_path / "a_file"
     path.write_text("not a run")
     with pytest.raises(ValueError, match=r"run_dir='.*a_file' is a file; expected a directory"):
@@ -338,3 +340,69 @@ def test_a_run_dir_that_is_a_file_is_refused_in_one_line(tmp_path):
         assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
         assert f"error: run_dir={str(run_dir)!r}" in done.stderr and "a file" in done.stderr
     assert path.read_text() == "not a run"
+
+
+def _tree(folder: Path) -> dict[str, bytes | None]:
+    """Every path under `folder` with its bytes (None for a folder)."""
+    return {
+        str(p.relative_to(folder)): None if p.is_dir() else p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+    }
+
+
+def test_a_refused_run_changes_nothing_in_its_run_dir(tmp_path):
+    """A second run into a folder a live run holds, a bad value into an existing run, and a
+    resume that changes what is trained: each ends in one line with status 2, and the run
+    directory is byte for byte what it was (no Hydra record rewritten, no log)."""
+    run_dir = tmp_path / "run"
+    done = _script("train.py", *TINY, "eval_envs=16", "progress=false", f"run_dir={run_dir}")
+    assert done.returncode == 0, done.stderr[-2000:]
+    before = _tree(run_dir)
+    assert "config.json" in before and not any(".hydra" in p or p.endswith(".log") for p in before)
+    cases = {
+        "in use by process": ("total_steps=1600",),
+        "config.num_envs=0 is invalid": ("num_envs=0", "overwrite=true"),
+        "resume=true in": ("resume=true", "agent.horizon=10"),
+    }
+    lock = run_dir / ".lock"
+    for message, overrides in cases.items():
+        if message == "in use by process":  # a live holder: this test's own process
+            lock.write_text(json.dumps({"host": socket.gethostname(), "pid": os.getpid()}))
+        refused = _script("train.py", *TINY, "progress=false", *overrides, f"run_dir={run_dir}")
+        lock.unlink(missing_ok=True)
+        errors = [line for line in refused.stderr.splitlines() if line.startswith("error: ")]
+        assert refused.returncode == 2 and len(errors) == 1 and message in errors[0], refused.stderr
+        assert _tree(run_dir) == before, message
+
+
+def test_the_default_command_path_is_checked_and_warns_of_nothing(tmp_path):
+    """As a user runs them, from a fresh working directory with the default run_dir:
+    train.py trains with no Python warning and Hydra leaves nothing of its own (no .hydra/,
+    no log), evaluate.py and plot.py on that run warn of nothing either; with `runs` a
+    file, train.py ends in one line, status 2."""
+    work = tmp_path / "work"
+    work.mkdir()
+
+    def script(name, *args):
+        return _run_script(name, *args, cwd=work, timeout=300)
+
+    done = script("train.py", *TINY, "eval_envs=16", "progress=false")
+    assert done.returncode == 0 and "Warning" not in done.stderr, done.stderr[-3000:]
+    (run_dir,) = (work / "runs").iterdir()
+    assert sorted(p.name for p in run_dir.iterdir()) == [
+        "checkpoints", "config.json", "summary.json", "tensorboard"
+    ]  # fmt: skip
+    assert sorted(p.name for p in work.iterdir()) == ["runs"]
+    evaluated = script("evaluate.py", f"run_dir={run_dir}", "eval_envs=16")
+    assert evaluated.returncode == 0 and "Warning" not in evaluated.stderr, evaluated.stderr
+    plotted = script("plot.py", f"runs=[{run_dir}]", f"out={tmp_path / 'curves.png'}")
+    assert plotted.returncode == 0 and "Warning" not in plotted.stderr, plotted.stderr
+    missing = script("evaluate.py", f"run_dir={work / 'missing'}")
+    assert missing.returncode == 2 and "has no config.json" in missing.stderr
+    assert not (work / "missing").exists()
+    shutil.rmtree(work / "runs")
+    (work / "runs").write_text("a file where the runs go")
+    refused = script("train.py", *TINY, "progress=false")
+    errors = [line for line in refused.stderr.splitlines() if line.strip()]
+    assert refused.returncode == 2 and len(errors) == 1, refused.stderr
+    assert errors[0].startswith("error: run_dir=") and "is inside a file" in errors[0]

@@ -23,13 +23,12 @@ from typing import Any
 from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
-from hydra.experimental.callback import Callback
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 import rlcart
 from agents.base import get_agent, registered_agents
 from agents.hparams import defaults
-from agents.training import rundir
 from agents.training.config import ENV_FIELDS, TrainConfig
 from agents.training.rundir import Interrupted
 
@@ -93,28 +92,12 @@ def plain(cfg: DictConfig) -> dict[str, Any]:
     return out
 
 
-def run_dir() -> Path:
-    """This Hydra run's output directory (train.py's `run_dir`)."""
-    return Path(HydraConfig.get().runtime.output_dir)
-
-
-class RunDirCheck(Callback):
-    """Hydra callback (`hydra.callbacks` in configs/config.yaml and evaluate.yaml): the
-    directory Hydra is about to create is checked first, so a run_dir that is a file, or
-    one that cannot be created or written, ends the command in one line with status 2
-    instead of Hydra's traceback."""
-
-    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        target = Path(config.hydra.run.dir)
-        named = config.get("run_dir")
-        try:
-            if named is not None and Path(named).exists() and not Path(named).is_dir():
-                raise ValueError(f"run_dir={str(named)!r} is a file; expected a run directory")
-            key = "run_dir" if named is not None and Path(named) == target else "hydra.run.dir"
-            rundir.usable(target, key)
-        except ValueError as err:
-            print(f"error: {err}", file=sys.stderr)
-            sys.exit(2)
+def run_dir(cfg: DictConfig) -> Path:
+    """This job's run directory: `run_dir`, or in a multirun Hydra's folder for the job."""
+    hydra_config = HydraConfig.get()
+    if hydra_config.mode == RunMode.MULTIRUN:
+        return Path(hydra_config.runtime.output_dir)
+    return Path(cfg.run_dir).absolute()
 
 
 def exit_on_error(job: Callable[[], Any], *quiet_loggers: str) -> Any:

@@ -43,6 +43,8 @@ def load_run(run_dir: Path, **changes):
     run_dir if it is not a train.py run directory with a checkpoint."""
     run_dir = Path(run_dir)
     config_path = run_dir / "config.json"
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ValueError(f"run_dir={str(run_dir)!r} is a file; expected a train.py run directory")
     if not config_path.is_file():
         raise ValueError(
             f"run_dir={str(run_dir)!r} has no config.json; expected a train.py run directory"
