@@ -312,7 +312,9 @@ def test_diverging_physics_ends_with_a_message_and_strict_json(tmp_path, overrid
     assert "Traceback" not in trained.stderr and "error: training diverged: " in trained.stderr
     summary = _summary(run_dir)
     assert summary["non_finite_values"] > 0 and summary["final_eval"]["return_mean"] == [None]
-    assert summary["skipped_updates"] == summary["updates"] > 0
+    # every update of the first chunk skipped: the run stops there, not at its budget
+    assert summary["skipped_updates"] == summary["updates"] == 2 and summary["diverged"]
+    assert summary["env_steps"] < 5120
     for path in checkpoint.files(run_dir / "checkpoints"):
         assert _all_finite(checkpoint.state_dict(path)), path.name
     evaluated = _script("evaluate.py", f"run_dir={run_dir}", f"cache_dir={cache}")
@@ -406,3 +408,25 @@ def test_the_default_command_path_is_checked_and_warns_of_nothing(tmp_path):
     errors = [line for line in refused.stderr.splitlines() if line.strip()]
     assert refused.returncode == 2 and len(errors) == 1, refused.stderr
     assert errors[0].startswith("error: run_dir=") and "is inside a file" in errors[0]
+
+
+def test_values_that_fail_in_float32_are_refused_or_stop_at_the_first_chunk(tmp_path):
+    """pole1_mass=1e39 is inf in float32, the dtype the programs compute in: refused by name
+    before anything is compiled or written. pole1_length=1e30 is finite but blows up every
+    step's dynamics: every update of the first chunk is skipped, and the run stops there
+    with "training diverged" instead of spending its budget."""
+    double = ("env=inverted_double_pendulum_v5", "num_envs=16", "agent.horizon=5")
+    double += ("total_steps=8000", "log_every=2", "eval_envs=16", "progress=false")
+    double += (seeding.seed_arg(), "cache_dir=null")
+    refused = _script(
+        "train.py", *double, "env.overrides.pole1_mass=1e39", f"run_dir={tmp_path / 'a'}"
+    )
+    assert refused.returncode == 2, refused.stderr[-2000:]
+    assert "error: DoublePendulumParams.pole1_mass=1e+39 is not finite in float32" in refused.stderr
+    assert not (tmp_path / "a").exists()
+    run_dir = tmp_path / "b"
+    stopped = _script("train.py", *double, "env.overrides.pole1_length=1e30", f"run_dir={run_dir}")
+    assert stopped.returncode == 2, stopped.stderr[-2000:]
+    assert "error: training diverged: every one of the first chunk's 2 updates" in stopped.stderr
+    summary = _summary(run_dir)
+    assert summary["updates"] == summary["skipped_updates"] == 2 and summary["env_steps"] == 160

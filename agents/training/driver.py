@@ -67,7 +67,11 @@ def _train_chunk(chunk, state, c: int, trainer: Trainer, progress: Progress, tra
     steps = (c * config.log_every + np.arange(1, config.log_every + 1)) * trainer.steps_per_update
     progress.env_steps = int(steps[-1])
     if "train/skipped_updates" in metrics:  # a running count: its last value, worst seed
-        progress.skipped_updates = int(np.max(metrics["train/skipped_updates"][..., -1]))
+        counts = metrics["train/skipped_updates"][..., -1]
+        progress.skipped_updates = int(np.max(counts))
+        # Every update of a fresh run's first chunk skipped, in every seed: nothing it could
+        # do with the rest of its budget would train (a physics override that blows up).
+        progress.diverged = c == 0 and int(np.min(counts)) >= config.log_every
     tracker.scalars(metrics, steps)
     rate = config.log_every * trainer.steps_per_update / dt
     tracker.scalar_once("perf/env_steps_per_s", rate, progress.env_steps)
@@ -144,6 +148,14 @@ def train(
             f"continue, run the same command with resume=true run_dir={run_dir}",
             128 + int(signals.received),
         )
+    if summary["diverged"]:
+        raise ValueError(
+            f"training diverged: every one of the first chunk's {config.log_every} updates had "
+            "a non-finite gradient and was skipped, in every seed, so the run stopped there "
+            f"(the final evaluation's return is {summary['final_eval']['return_mean']}); "
+            f"summary.json in {str(run_dir)!r} records it. Check the physics overrides (e.g. "
+            "a large dt, a huge mass or length) and the step size"
+        )
     final = summary["final_eval"]
     if not all(math.isfinite(v) for v in final["return_mean"]):
         skipped = summary.get("skipped_updates")
@@ -206,7 +218,7 @@ def _train(
             with watch.waiting(f"the evaluation after chunk {c}"):
                 evaluations(state, c, progress)
         stop = config.stop_when_solved and _stop_met(config, progress)
-        stop = stop or signals.received is not None
+        stop = stop or signals.received is not None or progress.diverged
         if (config.checkpoint_every and (c + 1) % config.checkpoint_every == 0) or is_last or stop:
             with watch.waiting(f"writing the checkpoint after chunk {c}"):
                 tracker.flush()  # the events up to this checkpoint are on disk before it is
@@ -222,6 +234,7 @@ def _train(
     summary["interrupted"] = None if signals.received is None else signals.received.name
     summary["checkpoint"] = progress.checkpoint
     summary["skipped_updates"] = progress.skipped_updates
+    summary["diverged"] = progress.diverged
     summary["updates"] = (progress.last_chunk + 1) * config.log_every
     sessions = [
         {**(hparams or {}), **{f"agent.{k}": v for k, v in combination.items()}, "seed": seed}

@@ -39,6 +39,7 @@ class Progress:
     final_eval: dict | None = None
     run_id: str = dataclasses.field(default_factory=lambda: uuid.uuid4().hex)
     skipped_updates: int | None = None  # updates skipped for non-finite gradients (if counted)
+    diverged: bool = False  # every update of the first chunk skipped, for every seed
     checkpoint: str | None = None  # the last checkpoint this process wrote
 
     def elapsed(self) -> float:

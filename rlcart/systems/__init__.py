@@ -136,17 +136,32 @@ def check_values(params, *, positive=(), non_negative=(), optional=()):
         value = getattr(params, name)
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ValueError(f"{cls}.{name}={value!r} is invalid; expected an integer >= 1")
+    # As the programs will see them: in float32 (float64 with JAX's x64 mode on), where a
+    # value such as 1e39 becomes inf and 1e-50 becomes 0.
+    dtype = jax.dtypes.canonicalize_dtype(np.float64)
     for field in dataclasses.fields(params):
         name, value = field.name, getattr(params, field.name)
         if not field.metadata.get("pytree_node", True) or (value is None and name in optional):
             continue
         if value is None:
             raise ValueError(f"{cls}.{name}=None is invalid; expected a number")
-        for v in _concrete_floats(f"{cls}.{name}", value) or ():
+        for given in _concrete_floats(f"{cls}.{name}", value) or ():
+            if not math.isfinite(given):
+                raise ValueError(f"{cls}.{name}={given!r} is not finite; expected a finite number")
+            with np.errstate(over="ignore"):
+                v = float(np.asarray(given, dtype))
             if not math.isfinite(v):
-                raise ValueError(f"{cls}.{name}={v!r} is not finite; expected a finite number")
+                raise ValueError(
+                    f"{cls}.{name}={given!r} is not finite in {dtype.name}, the dtype the "
+                    f"programs compute in; expected a magnitude below {np.finfo(dtype).max:.3g}"
+                )
+            if name in positive and v <= 0 < given:
+                raise ValueError(
+                    f"{cls}.{name}={given!r} is 0 in {dtype.name}, the dtype the programs "
+                    f"compute in; expected a value of at least {np.finfo(dtype).tiny:.3g}"
+                )
             if name in positive and v <= 0:
-                raise ValueError(f"{cls}.{name}={v!r} is invalid; expected a value > 0")
+                raise ValueError(f"{cls}.{name}={given!r} is invalid; expected a value > 0")
             if name in non_negative and v < 0:
-                raise ValueError(f"{cls}.{name}={v!r} is invalid; expected a value >= 0")
+                raise ValueError(f"{cls}.{name}={given!r} is invalid; expected a value >= 0")
     return params
