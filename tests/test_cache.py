@@ -10,6 +10,7 @@ import ast
 import json
 import os
 import pickle
+import warnings
 from pathlib import Path
 
 import jax
@@ -349,3 +350,25 @@ def test_a_stored_program_whose_first_call_fails_is_dropped_and_compiled(tmp_pat
     assert path.is_file()
     again = store.load(key, jax.devices()[0], rebuild)  # the rebuilt program, stored
     assert jnp.array_equal(again(x), jnp.cos(x)) and rebuilt == [1]
+
+
+def test_an_entry_that_cannot_be_removed_is_ignored_and_reported_once(tmp_path, monkeypatch):
+    from rlcart.folders import private_folder
+
+    store = ProgramStore(private_folder(tmp_path / "programs"), "a static config")
+    x = jnp.zeros(3)
+    key = store.key("f", (x,))
+    store.write(key, b"not the program")  # a sound entry holding a payload that is no program
+
+    def refuse(self, missing_ok=False):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(Path, "unlink", refuse)
+    with pytest.warns(
+        UserWarning, match=r"cannot be removed \(.*Permission denied\), so it is ign"
+    ):
+        assert store.load(key, jax.devices()[0], None) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # reported once: not read, nor warned of, again
+        assert store.load(key, jax.devices()[0], None) is None
+        store.write(key, b"another")  # nor written over
