@@ -1,6 +1,7 @@
 """Runs that survive faults: signals mid-run, a run directory that belongs to one run (its
 lock, a resume's allowed changes) and training that diverges."""
 
+import functools
 import json
 import os
 import shutil
@@ -80,8 +81,8 @@ def _finished(proc: subprocess.Popen, run_dir: Path) -> tuple[int, str]:
     return proc.returncode, run_dir.with_suffix(".err").read_text()
 
 
-def _script(script: str, *args: str) -> subprocess.CompletedProcess:
-    return _run_script(script, *args, cwd=ROOT, timeout=300)
+def _script(script: str, *args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    return _run_script(script, *args, cwd=cwd, timeout=300)
 
 
 def _struck(point: str, run_dir: Path, cache: Path) -> subprocess.CompletedProcess:
@@ -384,10 +385,7 @@ def test_the_default_command_path_is_checked_and_warns_of_nothing(tmp_path):
     file, train.py ends in one line, status 2."""
     work = tmp_path / "work"
     work.mkdir()
-
-    def script(name, *args):
-        return _run_script(name, *args, cwd=work, timeout=300)
-
+    script = functools.partial(_script, cwd=work)
     done = script("train.py", *TINY, "eval_envs=16", "progress=false")
     assert done.returncode == 0 and "Warning" not in done.stderr, done.stderr[-3000:]
     (run_dir,) = (work / "runs").iterdir()

@@ -16,6 +16,7 @@ import seeding
 from gymnasium.envs.classic_control import CartPoleEnv
 from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
+from test_parity import _clear_of_the_limits
 
 import rlcart
 from rlcart.adapters.gym import ENV_IDS, GymEnv, GymVectorEnv, register_gymnasium_envs
@@ -89,16 +90,6 @@ def test_cartpole_matches_gymnasium_in_float64():
         assert [len(rows), rows[-1][5][2]] == [40 * EPISODES_PER_SEED, True]
 
 
-def _clear_of_the_limits(rows, margin: float) -> bool:
-    """Whether every Gymnasium state of `rows` lies more than `margin` from the termination
-    limits (|x| = 2.4, |theta| = 12 degrees): where one lies closer, rounding within the
-    tolerance may end one episode a step before the other."""
-    gym_env = CartPoleEnv()
-    limits = np.array([gym_env.x_threshold, gym_env.theta_threshold_radians])
-    states = np.abs(np.array([row[0] for row in rows])[:, [0, 2]])
-    return bool(np.all(np.abs(states - limits) > margin))
-
-
 def test_cartpole_matches_gymnasium_in_float32():
     # float32 rounds each state component (|s| < 4) by up to 2.4e-7 a step, and the pole's
     # unstable mode (about 4 1/s) grows that by e^0.08 a step: episodes are cut at 40 steps
@@ -113,7 +104,9 @@ def test_cartpole_matches_gymnasium_in_float32():
     checked = 0
     for seed in range(seeding.seed(0), seeding.seed(2 * len(SEEDS))):
         rows = _both_episodes(seed, max_steps=40)
-        if _clear_of_the_limits(rows, 2e-5):
+        # Where a Gymnasium state lies within the tolerance of a termination limit,
+        # rounding within it may end one episode a step before the other.
+        if np.all(_clear_of_the_limits(np.array([row[0] for row in rows]), 2e-5)):
             _check_parity(rows, state_tol=2e-5, obs_tol=2e-5)
             checked += 1
         if checked == len(SEEDS):

@@ -85,10 +85,11 @@ def load(store: ProgramStore | None, name: str, args, timings: dict, rebuild):
     """Program `name` for `args` from `store` by its config key, or None (not held, or no
     store); a hit is recorded in timings[name]. `rebuild()` compiles it here, should the
     stored program's first call fail."""
-    if store is None or _device(args) is None:
+    device = None if store is None else _device(args)
+    if device is None:
         return None
     t0 = time.perf_counter()
-    program = store.load(store.key(name, args), _device(args), rebuild)
+    program = store.load(store.key(name, args), device, rebuild)
     if program is not None:
         load_s = time.perf_counter() - t0
         timings[name] = {"lower_s": 0.0, "compile_s": load_s, "cache": "hit", "store": "hit"}

@@ -29,6 +29,9 @@ from agents.training.config import (
 )
 from agents.training.programs import ProgramStore
 
+# XLA options per program, where not XLA's defaults: the init runs once (programs.ONCE).
+_OPTIONS = {"init": programs_lib.ONCE}
+
 
 def first_seed(tree):
     return jax.tree.map(lambda x: x[0], tree)
@@ -272,10 +275,10 @@ class Trainer:
             ) from err
         finally:
             pool.shutdown(wait=False)  # the evaluation's compile may still run on it
-        lowered, options = built.pop("lowered"), {"init": programs_lib.ONCE}
+        lowered = built.pop("lowered")
         for name, args in (("init", (data, seed_keys)), ("chunk", (data, state))):
             programs_lib.keep(
-                store, name, args, built[name], timings, lowered.get(name), options.get(name)
+                store, name, args, built[name], timings, lowered.get(name), _OPTIONS.get(name)
             )
         eval_args = (data, state, seed_keys, index)
         evaluate = programs_lib.Pending(
@@ -298,7 +301,7 @@ class Trainer:
             # For a stored program whose first call failed: compiled here instead.
             return lambda: programs_lib.compile_here(jitted, name, args, timings, options)
 
-        once = programs_lib.ONCE
+        once = _OPTIONS["init"]
         init_args = (data, seed_keys)
         found = {
             "init": programs_lib.load(
@@ -358,14 +361,15 @@ class Trainer:
             found["evaluate"] = programs_lib.load_lowered(
                 store, "evaluate", lowered, device, timings, rebuild(eval_fn, "evaluate", args)
             )
-            if found["evaluate"] is not None:
-                pass
-            elif isinstance(chunk, concurrent.futures.Future):
-                found["evaluate"] = programs_lib.compile_after(
-                    lowered, "evaluate", timings, pool, chunk
-                )
-            else:
-                found["evaluate"] = programs_lib.compile_async(lowered, "evaluate", timings, pool)
+            if found["evaluate"] is None:  # after the chunk's compile where that still runs
+                if isinstance(chunk, concurrent.futures.Future):
+                    found["evaluate"] = programs_lib.compile_after(
+                        lowered, "evaluate", timings, pool, chunk
+                    )
+                else:
+                    found["evaluate"] = programs_lib.compile_async(
+                        lowered, "evaluate", timings, pool
+                    )
         done = {
             name: program.result() if isinstance(program, concurrent.futures.Future) else program
             for name, program in found.items()
