@@ -167,7 +167,8 @@ def test_vec_env_with_randomized_params():
         one = jax.tree.map(lambda leaf, i=i: leaf[i] if jnp.ndim(leaf) else leaf, batch)
         single = jax.tree.map(lambda leaf, i=i: leaf[i], state.env)
         expect, *_ = venv.env.transition(single, action[i], one)
-        np.testing.assert_allclose(nxt.theta_dot[i], expect.theta_dot, rtol=1e-6)
+        # float32, batched and single round apart; theta_dot may lie near 0: absolute too
+        np.testing.assert_allclose(nxt.theta_dot[i], expect.theta_dot, rtol=1e-6, atol=1e-6)
     step = jax.vmap(venv.env.step, in_axes=(0, 0, 0, 0))
     keys = jax.random.split(seeding.key(4), N)
     out = step(keys, state.env, action, batch)
@@ -264,7 +265,10 @@ def test_policy_rollout_equals_a_loop_of_transitions():
         for i in range(4):
             p_i = jax.tree.map(lambda leaf, i=i: leaf[i], batch)
             force = venv.env.task.force(p_i, action[i])
-            np.testing.assert_allclose(traj.force[t, i], force, rtol=1e-6)
+            # An absolute bound too, as for the reward: the jitted rollout and this eager loop
+            # round differently in float32, and where the policy's sum cancels to a force of
+            # 0.008 N (offset 386 drew one), 9e-9 N apart is 1e-6 of it.
+            np.testing.assert_allclose(traj.force[t, i], force, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(traj.reward[t], reward, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(traj.state.theta[t], state.theta, rtol=1e-6, atol=1e-6)
         np.testing.assert_array_equal(traj.alive[t], alive)

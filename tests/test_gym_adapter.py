@@ -589,7 +589,8 @@ def test_vector_action_wrappers_on_a_continuous_task():
         envs.reset(seed=seeding.seed(0))
         obs[name] = envs.step(action)[0]
     np.testing.assert_array_equal(obs["clip"], obs["plain"])
-    np.testing.assert_allclose(obs["rescale"], obs["plain"], rtol=1e-6)
+    # the rescaled action may be 1 within a float32 ulp, and x or x_dot near 0: absolute too
+    np.testing.assert_allclose(obs["rescale"], obs["plain"], rtol=1e-6, atol=1e-6)
 
 
 @pytest.mark.parametrize(
