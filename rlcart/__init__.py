@@ -1,29 +1,52 @@
 """rlcart: a massively parallel, differentiable cart-pole world in JAX.
 
-`import rlcart` loads the core (parameters, physics, tasks, the functional and batched envs,
-domain randomisation, closed-loop rollouts). The toolbox (`rlcart.toolbox`: sensitivity,
+`import rlcart` loads the core (the systems and their tasks, the functional and batched envs,
+domain randomisation, closed-loop rollouts): the cart-pole's names (`CartPoleParams`,
+`CartPoleState`, `physics_step`, ...) are `rlcart.systems.cartpole`'s, the double
+pendulum's are in `rlcart.systems.double_pendulum`. The toolbox (`rlcart.toolbox`: sensitivity,
 trajectory optimisation and MPC, LQR, system identification, gradient diagnostics) and the
 adapters (`rlcart.adapters`: Gymnasium, rendering) need optax, gymnasium or PIL; their names
 below resolve on first use, so `rlcart.lqr`, `rlcart.sysid.fit` and
 `rlcart.render.render` work without importing anything by hand.
 
-The Gymnasium ids (`rlcart/CartPole-v1`, `rlcart/Balance-v0`, `rlcart/SwingUp-v0`) are
+Every task's Gymnasium id (`Task.gym_id`: `rlcart/CartPole-v1`, `rlcart/Balance-v0`, ...) is
 registered by `import rlcart.adapters.gym`, and by `import rlcart` when gymnasium is already
 imported (so `gymnasium.make("rlcart:rlcart/CartPole-v1")` works too).
 """
 
 import importlib
 import sys
+import warnings
 
 from rlcart import native
 from rlcart.closed_loop import Trajectory, policy_rollout
-from rlcart.env import Env, EnvState, Task
+from rlcart.env import Env, Task
 from rlcart.math import sincos
-from rlcart.params import FIELD_NAMES, INTEGRATORS, STATIC_FIELDS, EnvParams, make_params, validate
-from rlcart.physics import CartPoleState, accelerations, energy, physics_step, state_vector
 from rlcart.randomize import randomize
+from rlcart.systems import System
+from rlcart.systems.cartpole import (
+    FIELD_NAMES,
+    STATIC_FIELDS,
+    CartPoleEnvState,
+    CartPoleParams,
+    CartPoleState,
+    accelerations,
+    energy,
+    state_vector,
+    validate,
+)
+from rlcart.systems.cartpole import SYSTEM as CARTPOLE
+from rlcart.systems.cartpole import step as physics_step
+from rlcart.systems.double_pendulum import SYSTEM as DOUBLE_PENDULUM
+from rlcart.systems.double_pendulum import DoublePendulumParams
+from rlcart.systems.integrators import INTEGRATORS
 from rlcart.tasks import get_task, make, register, registered
 from rlcart.vec import VecEnv, VecState, make_vec, use_cpu_cores
+
+make_params = CARTPOLE.make_params
+
+# Names of earlier releases: still importable, with a warning naming today's.
+_RENAMED = {"EnvParams": "CartPoleParams", "EnvState": "CartPoleEnvState"}
 
 # Toolbox and adapter names, resolved on first use: name -> the module that defines it.
 _LAZY_NAMES = {
@@ -54,13 +77,17 @@ _LAZY_MODULES = {
 }
 
 __all__ = [
+    "CARTPOLE",
+    "DOUBLE_PENDULUM",
     "FIELD_NAMES",
     "INTEGRATORS",
     "STATIC_FIELDS",
+    "CartPoleEnvState",
+    "CartPoleParams",
     "CartPoleState",
+    "DoublePendulumParams",
     "Env",
-    "EnvParams",
-    "EnvState",
+    "System",
     "Task",
     "Trajectory",
     "VecEnv",
@@ -86,7 +113,13 @@ __all__ = [
 
 
 def __getattr__(name: str):
-    """A toolbox or adapter name, imported on first use (PEP 562)."""
+    """A toolbox or adapter name, imported on first use (PEP 562); a renamed name, with a
+    DeprecationWarning."""
+    if name in _RENAMED:
+        warnings.warn(
+            f"rlcart.{name} is now rlcart.{_RENAMED[name]}", DeprecationWarning, stacklevel=2
+        )
+        return globals()[_RENAMED[name]]
     if name in _LAZY_MODULES:
         value = importlib.import_module(_LAZY_MODULES[name])
     elif name in _LAZY_NAMES:

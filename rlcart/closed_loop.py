@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from rlcart.env import EnvState
-from rlcart.params import EnvParams
+from rlcart.systems import Params
 from rlcart.vec import VecEnv
 
 
@@ -47,7 +47,7 @@ class Trajectory(NamedTuple):
 
 def policy_rollout(
     venv: VecEnv,
-    params: EnvParams,
+    params: Params,
     policy: Callable[[jax.Array], jax.Array],
     state: EnvState,
     horizon: int,

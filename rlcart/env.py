@@ -9,10 +9,10 @@ no Python branch; `info["final_obs"]` is the observation the episode ended on (a
 gymnax's name, `info["final_observation"]`). Nothing here
 applies `stop_gradient`: observation, reward and next state are differentiable in the
 action, the state and every physics parameter. A reset is a `jnp.where`, so no gradient
-flows from the new episode into the old one. A step whose next state is not finite, or
-beyond `DIVERGED_AT` in the system's size (the cart-pole's |x| + |x_dot| + |theta| +
-|theta_dot|: the integration diverged),
-counts as a termination, so the auto-reset replaces it.
+flows from the new episode into the old one (`auto_reset`, which every batched path uses
+too). A step whose next state is not finite, or beyond `DIVERGED_AT` in the system's size
+(`System.size`: the integration diverged), counts as a termination, so the auto-reset
+replaces it.
 """
 
 from __future__ import annotations
@@ -24,55 +24,22 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import struct
 
 from rlcart import spaces
-from rlcart.params import EnvParams, validate
-from rlcart.physics import CartPoleState, physics_step, state_vector
-from rlcart.systems import System
+from rlcart.systems import Params, System
 
-# |x| + |x_dot| + |theta| + |theta_dot| at which a state has diverged: far beyond any
-# cart-pole (metres, m/s, radians, rad/s), where float32 keeps no digit of the angle.
+# The sum of a state's coordinates' and velocities' magnitudes (`System.size`) at which it
+# has diverged: far beyond any cart-pole or double pendulum (metres, m/s, radians, rad/s),
+# where float32 keeps no digit of an angle.
 DIVERGED_AT = 1e8
 
-
-@struct.dataclass
-class EnvState:
-    """One env's state (or a batch: every field with the same leading shape).
-
-    `time` counts the steps taken in the current episode.
-    """
-
-    x: jax.Array
-    x_dot: jax.Array
-    theta: jax.Array
-    theta_dot: jax.Array
-    time: jax.Array
-
-    @classmethod
-    def from_physics(cls, s: CartPoleState, time=0) -> EnvState:
-        """An env state at `time` (default 0) from a physical state."""
-        return cls(s.x, s.x_dot, s.theta, s.theta_dot, jnp.zeros_like(s.x, jnp.int32) + time)
-
-    def physics(self) -> CartPoleState:
-        return CartPoleState(self.x, self.x_dot, self.theta, self.theta_dot)
+EnvState = Any  # a system's env state: an instance of its `System.state_cls`
 
 
-def _cartpole_size(state: EnvState) -> jax.Array:
-    return jnp.abs(state.x) + jnp.abs(state.x_dot) + jnp.abs(state.theta) + jnp.abs(state.theta_dot)
-
-
-# The cart-pole: Gymnasium's analytic model (rlcart.physics) with EnvParams.
-CARTPOLE = System(
-    name="cartpole",
-    params_cls=EnvParams,
-    state_cls=EnvState,
-    step=physics_step,
-    size=_cartpole_size,
-    validate=validate,
-    vector=state_vector,
-    from_vector=lambda x: CartPoleState(*jnp.moveaxis(x, -1, 0)),
-)
+def never_terminated(params, next_state) -> jax.Array:
+    """The termination of a task that nothing ends early (its episodes last `max_steps`)."""
+    del params
+    return jnp.zeros(jnp.shape(next_state.time), bool)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,18 +47,21 @@ class Task:
     """What turns the physics into an RL problem. Every function is pure and per-env.
 
     Attributes:
-      name: the registry name.
-      default_params: the task's parameters (its system's `params_cls`: `EnvParams` for
-        the cart-pole).
+      name: the registry name (`rlcart.make(name)`, `train.py env=name`).
+      system: the mechanical system the task runs on (`rlcart.systems.System`).
+      default_params: the task's parameters (an instance of `system.params_cls`).
       num_actions: 0 for a continuous action in [-1, 1] (shape () or (1,)), else the
         number of discrete actions (shape ()).
       obs_size: length of the observation vector.
       force: (params, action) -> force in newtons.
       observation: (state) -> [obs_size] observation.
       reward: (params, state, force, next_state) -> scalar reward.
-      terminated: (params, next_state) -> bool.
-      sample_start: (key, params) -> the system's physical state (a CartPoleState for the
-        cart-pole) of one env, the reset distribution.
+      terminated: (params, next_state) -> bool (`never_terminated` where nothing ends an
+        episode early).
+      sample_start: (key, params) -> the system's physical state of one env, the reset
+        distribution.
+      gym_id: the task's Gymnasium id (`gymnasium.make(gym_id)` once
+        `rlcart.adapters.gym` is imported); None: `rlcart/<name>`.
       obs_high: (params) -> [obs_size] floats, the symmetric bound of the observation that
         adapters give their observation space (inf where unbounded; params may be per env,
         the bound then covers every env); None: unbounded.
@@ -100,35 +70,38 @@ class Task:
         seeds must give another library's starts (the Gymnasium adapter); None: adapters
         draw a JAX key from the Generator and use `sample_start`.
       success: (params, states) -> [N] bool, whether each evaluation episode succeeded,
-        from the states after each of its steps (an EnvState of [T, N] leaves: the full
+        from the states after each of its steps (an env state of [T, N] leaves: the full
         horizon from a reset, no reset inside, the steps after a termination included);
         None: success is reaching `max_steps` without terminating.
       solved: ((metric, threshold), ...): an evaluation is "solved" when every metric
         ("success", "return_mean" or "length_mean") is >= its threshold; () for never.
       compare_lqr: evaluations also report the policy's quadratic balance cost against
         LQR's (for tasks that balance about upright).
-      system: the mechanical system the task runs on (`rlcart.systems.System`; default
-        the cart-pole).
     """
 
     name: str
+    system: System
     default_params: Any
     num_actions: int
     obs_size: int
-    force: Callable[[EnvParams, Any], jax.Array]
+    force: Callable[[Params, Any], jax.Array]
     observation: Callable[[Any], jax.Array]
-    reward: Callable[[EnvParams, Any, jax.Array, Any], jax.Array]
-    terminated: Callable[[EnvParams, Any], jax.Array]
+    reward: Callable[[Params, Any, jax.Array, Any], jax.Array]
+    terminated: Callable[[Params, Any], jax.Array]
     sample_start: Callable[[jax.Array, Any], Any]
-    obs_high: Callable[[EnvParams], Sequence[float]] | None = None
-    host_start: Callable[[np.random.Generator, EnvParams], np.ndarray] | None = None
-    success: Callable[[EnvParams, Any], jax.Array] | None = None
+    gym_id: str | None = None
+    obs_high: Callable[[Params], Sequence[float]] | None = None
+    host_start: Callable[[np.random.Generator, Params], np.ndarray] | None = None
+    success: Callable[[Params, Any], jax.Array] | None = None
     solved: tuple[tuple[str, float], ...] = ()
     compare_lqr: bool = False
-    system: System = CARTPOLE
+
+    @property
+    def gymnasium_id(self) -> str:
+        return self.gym_id or f"rlcart/{self.name}"
 
 
-def _select(pred, on_true, on_false):
+def select(pred, on_true, on_false):
     """Tree-wise `where`, broadcasting `pred` [B] against leaves [B, ...]."""
 
     def pick(a, b):
@@ -136,6 +109,17 @@ def _select(pred, on_true, on_false):
         return jnp.where(p, a, b)
 
     return jax.tree.map(pick, on_true, on_false)
+
+
+def auto_reset(done, fresh: EnvState, next_state: EnvState, observe) -> tuple[jax.Array, EnvState]:
+    """The auto-reset, the one place where a finished episode gives way to a fresh start:
+    (obs, state) with `fresh` (an env state at time 0) where `done` [B] holds and
+    `next_state` elsewhere; `observe` turns a state into its observation. A `jnp.where`,
+    so no gradient flows from the new episode into the old one. `Env.step`, `VecEnv` and
+    the Gymnasium adapter's vector env (in each of its autoreset modes) all reset here.
+    """
+    state = select(done, fresh, next_state)
+    return observe(state), state
 
 
 @dataclasses.dataclass(frozen=True)
@@ -167,18 +151,18 @@ class Env:
     # --- gymnax's interface (PureJaxRL-style code runs on an Env unchanged) -------------
 
     @property
-    def default_params(self) -> EnvParams:
+    def default_params(self) -> Params:
         """The task's default parameters (gymnax's `env.default_params`)."""
         return self.task.default_params
 
-    def action_space(self, params: EnvParams | None = None):
+    def action_space(self, params: Params | None = None):
         """gymnax-style: Discrete(num_actions) (`.n`), or Box(-1, 1, (1,)) for a
         continuous task; `.sample(key)`, `.contains(x)` (`rlcart.spaces`: gymnax's own
         classes where gymnax is installed)."""
         del params
         return spaces.action_space(self.task)
 
-    def observation_space(self, params: EnvParams | None = None):
+    def observation_space(self, params: Params | None = None):
         """gymnax-style Box [obs_size] float32, bounded by the task's `obs_high`."""
         return spaces.observation_space(
             self.task, self.default_params if params is None else params
@@ -198,7 +182,7 @@ class Env:
                 f"{' or '.join(str(a) for a in accepted)} ({kind})"
             )
 
-    def check_params(self, params: EnvParams, batch_shape: tuple[int, ...] = ()) -> None:
+    def check_params(self, params: Params, batch_shape: tuple[int, ...] = ()) -> None:
         """Raise ValueError (at trace time, on the host) if a leaf of `params` is neither a
         scalar (shared) nor of shape `batch_shape` (one value per env)."""
         expected = self.system.params_cls
@@ -222,19 +206,23 @@ class Env:
         """[obs_size] observation of one env's state."""
         return self.task.observation(state)
 
-    def force(self, action, params: EnvParams) -> jax.Array:
+    def force(self, action, params: Params) -> jax.Array:
         """The force in newtons of one env's `action` (shape () or (1,))."""
         return self.task.force(params, jnp.reshape(action, ()))
 
-    def reset(self, key: jax.Array, params: EnvParams | None = None) -> tuple[jax.Array, EnvState]:
+    def reset(self, key: jax.Array, params: Params | None = None) -> tuple[jax.Array, EnvState]:
         """A fresh episode from the task's reset distribution: (obs, state). `params`
         None: the task's defaults (as gymnax's envs and wrappers pass it)."""
         params = self.default_params if params is None else params
         self.check_params(params)
-        state = self.system.state_cls.from_physics(self.task.sample_start(key, params))
+        state = self.fresh_start(key, params)
         return self.observation(state), state
 
-    def transition(self, state: EnvState, action, params: EnvParams | None = None):
+    def fresh_start(self, key: jax.Array, params: Params):
+        """An env state at time 0 drawn from the task's reset distribution."""
+        return self.system.state_cls.from_physics(self.task.sample_start(key, params))
+
+    def transition(self, state: EnvState, action, params: Params | None = None):
         """One step with no reset: (next_state, reward, terminated, truncated)."""
         params = self.default_params if params is None else params
         self.check_action(action)
@@ -242,8 +230,8 @@ class Env:
         force = self.force(action, params)
         next_state = self.system.step(params, state, force).replace(time=state.time + 1)
         reward = self.task.reward(params, state, force, next_state)
-        # A state that is not finite, or so large that no cart-pole reaches it (float32
-        # then carries no digit of the angle), has diverged (too large a dt or force): it
+        # A state that is not finite, or so large that no system reaches it (float32
+        # then carries no digit of an angle), has diverged (too large a dt or force): it
         # ends its episode, so the auto-reset puts a fresh start in its place rather than
         # carrying NaN on. One sum, so the check costs nothing in the fused step; that
         # step's reward is left as computed.
@@ -252,16 +240,14 @@ class Env:
         truncated = next_state.time >= params.max_steps
         return next_state, reward, terminated, truncated
 
-    def step(self, key: jax.Array, state: EnvState, action, params: EnvParams | None = None):
+    def step(self, key: jax.Array, state: EnvState, action, params: Params | None = None):
         """(obs, state, reward, terminated, truncated, info) with auto-reset from `key`;
         `params` None: the task's defaults."""
         params = self.default_params if params is None else params
         next_state, reward, terminated, truncated = self.transition(state, action, params)
         final_obs = self.observation(next_state)
-        obs_reset, state_reset = self.reset(key, params)
         done = terminated | truncated
-        state = _select(done, state_reset, next_state)
-        obs = _select(done, obs_reset, final_obs)
+        obs, state = auto_reset(done, self.fresh_start(key, params), next_state, self.observation)
         # gymnax 1.x's wrappers read the same array as info["final_observation"].
         info = {"final_obs": final_obs, "final_observation": final_obs}
         return obs, state, reward, terminated, truncated, info

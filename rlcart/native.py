@@ -3,7 +3,7 @@
 XLA compiles `VecEnv`'s step into more than twenty kernels on a CPU (its fusion heuristics
 split the shared sin/cos and accelerations across kernels), and at 4,096 envs each step
 costs more in kernel launches and memory traffic than in arithmetic. For the common case,
-Gymnasium's CartPole-v1 (`rlcart.tasks.CARTPOLE_V1`'s functions, Euler or semi-implicit
+Gymnasium's CartPole-v1 (`rlcart.systems.cartpole.CARTPOLE_V1`'s functions, Euler or semi-implicit
 Euler, no optional physics term, float32, integer actions), `VecEnv` on a CPU instead calls
 one C++ kernel per device per step that computes the same float32 operations in the same
 order, env by env (`tests/test_native.py` checks it against the JAX step). Everything else,
@@ -41,9 +41,14 @@ import numpy as np
 
 from rlcart.env import Task
 from rlcart.folders import UnsafeFolder, private_file_exists, private_folder, user_cache_dir
-from rlcart.params import EnvParams
-from rlcart.physics import inertia_factor
-from rlcart.tasks import CARTPOLE_V1, GYMNASIUM_START
+from rlcart.systems.cartpole import (
+    CARTPOLE_V1,
+    GYMNASIUM_START,
+    CartPoleEnvState,
+    CartPoleParams,
+    CartPoleState,
+    inertia_factor,
+)
 
 TARGET = "rlcart_cartpole_step"
 SOURCE = Path(__file__).with_name("csrc") / "cartpole_step.cc"
@@ -199,10 +204,11 @@ _FLOAT_FIELDS = (
 )
 
 
-def supports(task: Task, params: EnvParams, state_dtype, action_dtype) -> bool:
+def supports(task: Task, params, state, action_dtype) -> bool:
     """Whether the kernel computes this step: CartPole-v1's task functions, Euler or
     semi-implicit Euler, no optional physics term, float32 state and parameters, an
-    integer action. (Whether it is built is `available()`.)"""
+    integer action; `state` is the env state (another system's params and state are not
+    read). (Whether it is built is `available()`.)"""
     v1 = CARTPOLE_V1
     same_task = all(
         getattr(task, f) is getattr(v1, f)
@@ -212,15 +218,15 @@ def supports(task: Task, params: EnvParams, state_dtype, action_dtype) -> bool:
         same_task
         and params.integrator in ("euler", "semi_implicit")
         and all(getattr(params, name) is None for name in _OPTIONAL)
-        and jnp.dtype(state_dtype) == jnp.float32
+        and jnp.dtype(state.x.dtype) == jnp.float32
         and jnp.issubdtype(action_dtype, jnp.integer)
         and all(jnp.result_type(getattr(params, f)) == jnp.float32 for f in _FLOAT_FIELDS)
     )
 
 
-def _param_rows(params: EnvParams) -> jax.Array:
+def _param_rows(params: CartPoleParams) -> jax.Array:
     """[10] (shared) or [n, 10] (per env): the constants in the kernel's order, combined
-    exactly as `rlcart.physics.accelerations` and `_euler` combine them."""
+    exactly as `rlcart.systems.cartpole.accelerations` and its Euler step combine them."""
     values = [
         params.gravity,
         params.cart_mass + params.pole_mass,
@@ -239,15 +245,21 @@ def _param_rows(params: EnvParams) -> jax.Array:
 
 
 def cartpole_step(
-    env, start, start_used, starts_drawn, key_words, action, params: EnvParams, instance: int = 0
+    env,
+    start,
+    start_used,
+    starts_drawn,
+    key_words,
+    action,
+    params: CartPoleParams,
+    instance: int = 0,
 ):
     """The kernel's auto-resetting step of n envs (arguments as `VecState`'s fields, the
     start-stream keys as their [n, 2] words, `action` [n] integers). Returns (obs [n, 4],
-    env fields (x, x_dot, theta, theta_dot, time), start fields (x, x_dot, theta,
-    theta_dot), start_used, starts_drawn, reward, terminated, truncated, final_obs [n, 4],
-    sums [2]): `sums` is the reward summed over the n envs and the count of episodes that
-    ended (terminated or truncated), as float32 (exact counts below 2**24 envs); under
-    `vmap`, one pair per batch element.
+    env (a CartPoleEnvState), start (a CartPoleState), start_used, starts_drawn, reward,
+    terminated, truncated, final_obs [n, 4], sums [2]): `sums` is the reward summed over the
+    n envs and the count of episodes that ended (terminated or truncated), as float32
+    (exact counts below 2**24 envs); under `vmap`, one pair per batch element.
 
     `instance` tells apart copies of the call in one program; the kernel ignores it. XLA's
     CPU runtime keeps one pool of call frames, under a lock, per call in the program,
@@ -266,7 +278,7 @@ def cartpole_step(
         input_output_aliases={i: i + 1 for i in range(11)},
     )
     action = jnp.clip(action, 0, 1).astype(jnp.int32)  # as cartpole_v1's force clips it
-    return call(
+    out = call(
         env.x,
         env.x_dot,
         env.theta,
@@ -288,6 +300,7 @@ def cartpole_step(
         start_high=np.float32(GYMNASIUM_START),
         instance=np.int64(instance),
     )
+    return (out[0], CartPoleEnvState(*out[1:6]), CartPoleState(*out[6:10]), *out[10:])
 
 
 def main() -> None:

@@ -7,8 +7,7 @@ from collections.abc import Mapping
 import jax
 import jax.numpy as jnp
 
-from rlcart.params import EnvParams
-from rlcart.systems import system_of
+from rlcart.systems import Params, system_of
 
 
 def _check_ranges(params, ranges: Mapping[str, tuple[float, float]]) -> None:
@@ -34,11 +33,11 @@ def _check_ranges(params, ranges: Mapping[str, tuple[float, float]]) -> None:
 
 def randomize(
     key: jax.Array,
-    params: EnvParams,
+    params: Params,
     ranges: Mapping[str, tuple[float, float]],
     num_envs: int,
-) -> EnvParams:
-    """`params` (EnvParams, or another system's parameters) with each field in `ranges`
+) -> Params:
+    """`params` (any system's parameters) with each field in `ranges`
     drawn per env from U(low, high).
 
     Returns parameters in which every leaf has shape [num_envs]: the fields in `ranges`

@@ -44,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import os
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -52,10 +53,9 @@ from flax import struct
 from jax.sharding import Mesh, PartitionSpec
 
 from rlcart import native
-from rlcart.env import CARTPOLE, Env, EnvState, _select
-from rlcart.params import EnvParams
-from rlcart.physics import CartPoleState
+from rlcart.env import Env, EnvState, auto_reset, select
 from rlcart.streams import COUNTER
+from rlcart.systems import Params
 from rlcart.tasks import make
 
 _AXIS = "envs"
@@ -68,13 +68,13 @@ class VecState:
     `env_keys` [N] are the per-env start-stream keys (`rlcart.streams.COUNTER`)."""
 
     env: EnvState  # the system's env state (`Task.system.state_cls`)
-    start: CartPoleState  # its physical state
+    start: Any  # its physical state (what `Task.sample_start` draws)
     start_used: jax.Array
     starts_drawn: jax.Array
     env_keys: jax.Array
 
 
-def params_axes(params: EnvParams):
+def params_axes(params: Params):
     """vmap in_axes for `params`: 0 for per-env leaves (ndim >= 1), None for shared ones."""
     return jax.tree.map(lambda leaf: 0 if jnp.ndim(leaf) > 0 else None, params)
 
@@ -208,7 +208,7 @@ class VecEnv:
         fresh = self._draw(state.env_keys, state.starts_drawn, params)
         used = state.start_used
         return state.replace(
-            start=_select(used, fresh, state.start),
+            start=select(used, fresh, state.start),
             start_used=jnp.zeros_like(used),
             starts_drawn=state.starts_drawn + used,
         )
@@ -224,8 +224,7 @@ class VecEnv:
     def _native_applies(self, state: VecState, action_dtype, params) -> bool:
         return (
             self.native
-            and self.env.system is CARTPOLE
-            and native.supports(self.env.task, params, state.env.x.dtype, action_dtype)
+            and native.supports(self.env.task, params, state.env, action_dtype)
             and native.available()
         )
 
@@ -247,8 +246,7 @@ class VecEnv:
                 params,
                 instance,
             )
-            obs, env, start = out[0], EnvState(*out[1:6]), CartPoleState(*out[6:10])
-            used, drawn, reward, terminated, truncated, final_obs, step_sums = out[10:]
+            obs, env, start, used, drawn, reward, terminated, truncated, final_obs, step_sums = out
             state = VecState(env, start, used, drawn, state.env_keys)
             info = {"final_obs": final_obs} | ({"step_sums": step_sums} if sums else {})
             return obs, state, reward, terminated, truncated, info
@@ -277,11 +275,9 @@ class VecEnv:
             lambda b: b,
             buffers,
         )
-        state = buffers.replace(
-            env=_select(done, self.env.system.state_cls.from_physics(buffers.start), next_state),
-            start_used=buffers.start_used | done,
-        )
-        obs = self.observation(state.env)
+        fresh = self.env.system.state_cls.from_physics(buffers.start)
+        obs, env = auto_reset(done, fresh, next_state, self.observation)
+        state = buffers.replace(env=env, start_used=buffers.start_used | done)
         info = {"final_obs": self.observation(next_state)}
         if sums:  # both in one reduction of [2, n]
             info["step_sums"] = jnp.stack([reward, done.astype(reward.dtype)]).sum(1)
@@ -300,7 +296,7 @@ class VecEnv:
             lambda a: PartitionSpec(_AXIS) if a == 0 else PartitionSpec(), params_axes(params)
         )
 
-    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, VecState]:
+    def reset(self, key: jax.Array, params: Params) -> tuple[jax.Array, VecState]:
         """(obs [N, obs_size], state) for N fresh episodes; later resets also draw from
         `key` (env i's k-th start from fold_in(key_i, k), key_i the COUNTER key made from
         fold_in(key, i))."""
@@ -313,7 +309,7 @@ class VecEnv:
         reset = self._sharded(self._local_reset, (spec, self._params_spec(params)), spec)
         return reset(env_keys, params)
 
-    def step(self, key: jax.Array, state: VecState, action: jax.Array, params: EnvParams):
+    def step(self, key: jax.Array, state: VecState, action: jax.Array, params: Params):
         """(obs, state, reward, terminated, truncated, info) for all N envs, each [N, ...],
         auto-resetting the finished ones. `key` is accepted for gymnax's signature; the
         starts come from the key given to `reset`, so they never depend on batching."""
@@ -324,7 +320,7 @@ class VecEnv:
         step = self._sharded(self._local_step, (spec, spec, self._params_spec(params)), spec)
         return step(state, action, params)
 
-    def rollout(self, policy, obs, state: VecState, params: EnvParams, steps: int):
+    def rollout(self, policy, obs, state: VecState, params: Params, steps: int):
         """`steps` auto-resetting steps of `policy` (obs [n, obs_size] -> actions [n], env
         by env: it sees one device's slice of the batch) from (obs, state), the whole
         `lax.scan` inside one `shard_map`, so the devices meet once, after the loop.
@@ -388,7 +384,7 @@ class VecEnv:
         )
         return run(obs, state, params)
 
-    def transition(self, state: EnvState, action: jax.Array, params: EnvParams):
+    def transition(self, state: EnvState, action: jax.Array, params: Params):
         """N steps with no reset: (next_state, reward, terminated, truncated), each [N]."""
         self.env.check_action(action, (self.num_envs,))
         self.env.check_params(params, (self.num_envs,))
@@ -398,14 +394,12 @@ class VecEnv:
         """[N, obs_size] observations of N env states."""
         return jax.vmap(self.env.observation)(state)
 
-    def force(self, action: jax.Array, params: EnvParams) -> jax.Array:
+    def force(self, action: jax.Array, params: Params) -> jax.Array:
         """[N] forces in newtons of the actions for N envs ([N] or [N, 1])."""
         return self._vmap(self.env.force, params, action)
 
 
-def make_vec(
-    name: str, num_envs: int, params: EnvParams | None = None, *, devices=None, **overrides
-):
+def make_vec(name: str, num_envs: int, params: Params | None = None, *, devices=None, **overrides):
     """(VecEnv, params) for task `name`: `rlcart.make` batched over `num_envs` envs."""
     env, params = make(name, params, **overrides)
     return VecEnv(env, num_envs, devices), params

@@ -251,22 +251,24 @@ def test_observation_reward_and_termination_are_mujocos(mujoco_env, x64, jit_ste
         base.set_state(q0[k], v0[k])
         obs, reward, term, _, _ = base.step(np.array([action]))
         state = dp.DoublePendulumState(jnp.asarray(q0[k]), jnp.asarray(v0[k]))
-        nxt = jit_step(params, state, dp.force(action))
+        nxt = jit_step(params, state, dp.force(params, action))
         done = dp.terminated(params, nxt)
         np.testing.assert_allclose(dp.observation(nxt), obs, atol=1e-9)
         assert bool(done) == term
-        assert float(dp.reward(params, nxt, done)) == pytest.approx(reward, abs=1e-9)
+        assert float(dp.reward(params, state, None, nxt)) == pytest.approx(reward, abs=1e-9)
         site = base.data.site_xpos[0][[0, 2]]
         np.testing.assert_allclose(dp.tip(params, nxt.sensed()), site, atol=1e-12)
         assert np.abs(np.asarray(dp.tip(params, nxt.q)) - site).max() > 1e-9  # not the same
         ended += term
     assert 0 < ended < len(q0)  # both kinds of step were checked
     upright = dp.DoublePendulumState(jnp.zeros(3), jnp.zeros(3))
-    assert float(dp.reward(params, upright, False)) == pytest.approx(9.36)
+    assert float(dp.reward(params, None, None, upright)) == pytest.approx(9.36)
 
 
 def test_start_distribution_is_mujocos():
-    starts = jax.vmap(dp.sample_start)(jax.random.split(seeding.key(8), 4096))
+    starts = jax.vmap(lambda k: dp.sample_start(k, dp.DoublePendulumParams()))(
+        jax.random.split(seeding.key(8), 4096)
+    )
     q, v = np.asarray(starts.q), np.asarray(starts.v)
     assert np.abs(q).max() <= 0.1 and abs(q.std() - 0.2 / np.sqrt(12)) < 0.002
     assert abs(v.mean()) < 0.005 and abs(v.std() - 0.1) < 0.003
@@ -285,7 +287,7 @@ def test_one_step_at_the_slider_limit_matches_mujoco(mujoco_env, x64, jit_step):
     v0 = rng.uniform(-1.0, 1.0, (n, 3)) + np.stack([side, 0 * side, 0 * side], -1)
     actions = side * rng.uniform(-1.0, 1.0, n)
     state = dp.DoublePendulumState(jnp.asarray(q0), jnp.asarray(v0))
-    ours = jit_step(params, state, dp.force(jnp.asarray(actions)))
+    ours = jit_step(params, state, dp.force(params, jnp.asarray(actions)))
     hits, worst = 0, 0.0
     q, v, limit, limited = mj.double_step_from(mujoco_env, q0, v0, actions)
     for k in range(n):

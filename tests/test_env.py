@@ -42,13 +42,14 @@ def test_reset_and_step_shapes(balance):
 
 def test_auto_reset_keeps_final_obs(balance):
     env, params = balance
-    state = rlcart.EnvState(*(jnp.asarray(v) for v in (0.0, 0.0, 0.205, 2.0)), jnp.asarray(7))
+    start = (jnp.asarray(v) for v in (0.0, 0.0, 0.205, 2.0))
+    state = rlcart.CartPoleEnvState(*start, jnp.asarray(7))
     obs, new, _, term, trunc, info = env.step(seeding.key(3), state, jnp.asarray(0.0), params)
     assert term and not trunc
     assert info["final_obs"][2] > params.theta_limit  # the episode ended there
     assert new.time == 0 and np.all(np.abs(np.asarray(obs)) <= 0.05)  # a fresh start
     # Truncation at max_steps, with the same reset.
-    state = rlcart.EnvState(*(jnp.asarray(0.0) for _ in range(4)), jnp.asarray(499))
+    state = rlcart.CartPoleEnvState(*(jnp.asarray(0.0) for _ in range(4)), jnp.asarray(499))
     _, new, _, term, trunc, _ = env.step(seeding.key(3), state, jnp.asarray(0.0), params)
     assert trunc and not term and new.time == 0
 
@@ -209,7 +210,7 @@ def test_swingup_success_means_held_upright_for_the_last_second():
     theta[-last:, 3] = 0.1
     x[-1, 3] = 4.1  # leaves the track at the end
     theta[-last:, 4] = np.linspace(-np.pi, np.pi, last)  # swings through upright
-    states = rlcart.EnvState(
+    states = rlcart.CartPoleEnvState(
         x=jnp.asarray(x),
         x_dot=jnp.zeros((steps, 6)),
         theta=jnp.asarray(theta),

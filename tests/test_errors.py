@@ -26,7 +26,7 @@ import rlcart
         ),
         (
             lambda: rlcart.make("balance", pole_lenght=1.0),
-            r"unknown EnvParams field 'pole_lenght'.*pole_half_length",
+            r"unknown CartPoleParams field 'pole_lenght'.*pole_half_length",
         ),
         (lambda: rlcart.make("balance", cart_mass=0.0), r"cart_mass=0.0 .*expected a value > 0"),
         (lambda: rlcart.make("balance", pole_mass=-1.0), r"pole_mass=-1.0 .*> 0"),
@@ -42,23 +42,25 @@ import rlcart
         (lambda: rlcart.make("balance", pole_mass=[0.1, 0.2]), r"an array of one value per env"),
         (lambda: rlcart.make_vec("balance", 0), r"num_envs=0 .*integer >= 1"),
         (
-            lambda: rlcart.randomize(seeding.key(0), rlcart.EnvParams(), {"mass": (1, 2)}, 4),
+            lambda: rlcart.randomize(seeding.key(0), rlcart.CartPoleParams(), {"mass": (1, 2)}, 4),
             r"unknown randomized field 'mass'.*cart_mass",
         ),
         (
             lambda: rlcart.randomize(
-                seeding.key(0), rlcart.EnvParams(), {"pole_mass": (0.3, 0.1)}, 4
+                seeding.key(0), rlcart.CartPoleParams(), {"pole_mass": (0.3, 0.1)}, 4
             ),
             r"pole_mass.*low <= high",
         ),
         (
             lambda: rlcart.randomize(
-                seeding.key(0), rlcart.EnvParams(), {"pole_mass": (-0.1, 0.1)}, 4
+                seeding.key(0), rlcart.CartPoleParams(), {"pole_mass": (-0.1, 0.1)}, 4
             ),
             r"pole_mass=-0.1 .*> 0",
         ),
         (
-            lambda: rlcart.randomize(seeding.key(0), rlcart.EnvParams(), {"substeps": (1, 2)}, 4),
+            lambda: rlcart.randomize(
+                seeding.key(0), rlcart.CartPoleParams(), {"substeps": (1, 2)}, 4
+            ),
             r"'substeps' is static",
         ),
     ],

@@ -54,7 +54,7 @@ STATE0 = (0.1, 0.3, 0.08, -0.2)
 
 
 def _state():
-    return rlcart.EnvState(*(jnp.asarray(v) for v in STATE0), jnp.asarray(0, jnp.int32))
+    return rlcart.CartPoleEnvState(*(jnp.asarray(v) for v in STATE0), jnp.asarray(0, jnp.int32))
 
 
 def _rollout_return(env, params, state, actions, key):
@@ -71,12 +71,12 @@ def _scalar_functions(env, key):
     """The paths under test as functions of (params, physical state, actions)."""
 
     def step_fn(params, phys, actions):
-        state = rlcart.EnvState(*phys, jnp.asarray(0, jnp.int32))
+        state = rlcart.CartPoleEnvState(*phys, jnp.asarray(0, jnp.int32))
         obs, nxt, reward, *_ = env.step(key, state, actions[0], params)
         return jnp.sum(obs) + reward + nxt.theta_dot
 
     def rollout_fn(params, phys, actions):
-        state = rlcart.EnvState(*phys, jnp.asarray(0, jnp.int32))
+        state = rlcart.CartPoleEnvState(*phys, jnp.asarray(0, jnp.int32))
         return _rollout_return(env, params, state, actions, key)
 
     return {"step": step_fn, "rollout": rollout_fn}

@@ -180,9 +180,9 @@ def test_make_passes_params_overrides():
     obs, _ = env.reset(seed=seeding.seed(0))
     ends = [env.step(np.zeros(1, np.float32))[3] for _ in range(7)]
     assert ends == [False] * 6 + [True]
-    with pytest.raises(ValueError, match=r"unknown EnvParams field 'pole_lenght'.*pole_mass"):
+    with pytest.raises(ValueError, match=r"unknown CartPoleParams field 'pole_lenght'.*pole_mass"):
         gymnasium.make("rlcart/Balance-v0", pole_lenght=1.0)
-    with pytest.raises(ValueError, match=r"unknown EnvParams field 'pole_lenght'"):
+    with pytest.raises(ValueError, match=r"unknown CartPoleParams field 'pole_lenght'"):
         gymnasium.make_vec("rlcart/Balance-v0", num_envs=2, pole_lenght=1.0)
     with pytest.raises(ValueError, match=r"pole_mass=-1.0 .*> 0"):
         gymnasium.make("rlcart/Balance-v0", pole_mass=-1.0)

@@ -14,7 +14,7 @@ import seeding
 
 import rlcart
 from rlcart import native
-from rlcart.env import EnvState
+from rlcart.systems.cartpole import CartPoleEnvState
 
 N = 512
 
@@ -36,7 +36,7 @@ def _random_state(venv, params, key, n=N):
     _, state = venv.reset(seeding.key(0), params)
     k = jax.random.split(key, 5)
     u = lambda i, a: jax.random.uniform(k[i], (n,), minval=-a, maxval=a)
-    env = EnvState(u(0, 2.6), u(1, 2.0), u(2, 0.25), u(3, 2.0), jnp.full(n, 498, jnp.int32))
+    env = CartPoleEnvState(u(0, 2.6), u(1, 2.0), u(2, 0.25), u(3, 2.0), jnp.full(n, 498, jnp.int32))
     return state.replace(env=env)
 
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import rlcart
-from rlcart.physics import energy, physics_step
+from rlcart.systems.cartpole import energy
+from rlcart.systems.cartpole import step as physics_step
 
 
 def _integrate(params, state, steps, force=0.0):

@@ -58,7 +58,7 @@ def gym_run(request):
 def _rlcart_steps(integrator, run):
     env, params = rlcart.make("cartpole_v1", integrator=integrator)
     s = run["state"]
-    state = rlcart.EnvState(
+    state = rlcart.CartPoleEnvState(
         *(jnp.asarray(s[:, i]) for i in range(4)), jnp.asarray(run["time"], jnp.int32)
     )
     step = jax.jit(jax.vmap(env.transition, in_axes=(0, 0, None)))

@@ -40,7 +40,8 @@ def _state(x, theta, time=None):
     x, theta = jnp.asarray(x, jnp.float32), jnp.asarray(theta, jnp.float32)
     if time is None:
         return rlcart.CartPoleState(x, jnp.zeros_like(x), theta, jnp.zeros_like(theta))
-    return rlcart.EnvState(x, jnp.zeros_like(x), theta, jnp.zeros_like(theta), jnp.asarray(time))
+    zero = jnp.zeros_like(x)
+    return rlcart.CartPoleEnvState(x, zero, theta, jnp.zeros_like(theta), jnp.asarray(time))
 
 
 def _colour_at(image, row, col):

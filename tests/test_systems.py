@@ -33,9 +33,9 @@ def mujoco_env():
 
 def test_each_task_names_its_system():
     assert rlcart.get_task(TASK).system is dp.SYSTEM
-    assert rlcart.get_task("balance").system is rlcart.env.CARTPOLE
+    assert rlcart.get_task("balance").system is rlcart.CARTPOLE
     assert system_of(dp.DoublePendulumParams()) is dp.SYSTEM
-    assert system_of(rlcart.EnvParams()) is rlcart.env.CARTPOLE
+    assert system_of(rlcart.CartPoleParams()) is rlcart.CARTPOLE
     env, params = rlcart.make(TASK, pole1_mass=4.0)
     assert isinstance(params, dp.DoublePendulumParams) and params.pole1_mass == 4.0
     assert env.obs_size == 9 and env.num_actions == 0 and params.max_steps == 1000
@@ -59,8 +59,8 @@ def test_bad_parameters_are_named(overrides, message):
 
 def test_an_env_refuses_another_systems_params():
     env, _ = rlcart.make(TASK)
-    with pytest.raises(ValueError, match="params is EnvParams; expected DoublePendulumParams"):
-        env.reset(jax.random.key(0), rlcart.EnvParams())
+    with pytest.raises(ValueError, match="params is CartPoleParams; expected DoublePendulumParams"):
+        env.reset(jax.random.key(0), rlcart.CartPoleParams())
 
 
 def test_env_steps_as_gymnasium(mujoco_env, x64):
@@ -177,10 +177,10 @@ def test_double_swingup_starts_hanging_and_scores_the_upright_tip():
     assert not np.any(term) and not np.any(trunc) and np.all(np.asarray(reward) < -5.0)
     env, params = rlcart.make("double_swingup")
     up = dp.DoublePendulumState.at(jnp.zeros(3), jnp.zeros(3))
-    assert float(dp.swingup_reward(params, up)) == 0.0
+    assert float(dp.swingup_reward(params, None, None, up)) == 0.0
     down = dp.DoublePendulumState.at(jnp.asarray([0.5, np.pi, 0.0]), jnp.zeros(3))
     expected = -(0.01 * 0.5**2 + 2.4**2)
-    assert float(dp.swingup_reward(params, down)) == pytest.approx(expected, rel=1e-6)
+    assert float(dp.swingup_reward(params, None, None, down)) == pytest.approx(expected, rel=1e-6)
 
 
 def test_double_swingup_success_means_both_poles_held_up_for_the_last_second():

@@ -297,7 +297,7 @@ def test_no_recompile_after_first_chunk():
         (("eval_envs=-3",), r"config.eval_envs=-3"),
         (
             ("env.train_overrides.max_steps=0",),
-            r"env.train_overrides: EnvParams.max_steps=0 is invalid; expected an integer >= 1",
+            r"env.train_overrides: CartPoleParams.max_steps=0 is invalid; expected an integer >= 1",
         ),
         (
             ("num_envs=100000000",),

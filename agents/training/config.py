@@ -83,8 +83,8 @@ class TrainConfig:
     """Run-level settings: the top-level keys of train.py's config, and the env group."""
 
     env: str = "balance"  # registered task name (env.name)
-    env_overrides: tuple[tuple[str, Any], ...] = ()  # EnvParams keyword overrides
-    # EnvParams overrides of the training envs only, on top of env_overrides (e.g. shorter
+    env_overrides: tuple[tuple[str, Any], ...] = ()  # the system's parameter overrides
+    # parameter overrides of the training envs only, on top of env_overrides (e.g. shorter
     # episodes, so more starts are seen); evaluation and the solved bar keep the task's.
     train_overrides: tuple[tuple[str, Any], ...] = ()
     randomize: tuple[tuple[str, tuple[float, float]], ...] = ()  # per-env U(low, high) physics

@@ -79,7 +79,7 @@ def lqr_act(env_params):
 def record_episode(env: rlcart.Env, env_params, act, policy_params, key: jax.Array):
     """One deterministic episode from `env.reset(key)`, for rendering.
 
-    Returns (states, forces, length): an EnvState of [max_steps + 1] (the start, then each
+    Returns (states, forces, length): an env state of [max_steps + 1] (the start, then each
     step's state; past `length` the states are not part of the episode), forces
     [max_steps] in newtons (0 after termination) and the episode's length in steps.
     """

@@ -310,7 +310,7 @@ def open_store(config, spec, agent_config) -> ProgramStore | None:
 def static_config(config, spec, agent_config) -> str:
     """What of a run's configuration shapes its programs: every field except the numbers
     that enter them as data (the seed, the agent's data fields, the physics overrides of
-    EnvParams leaves, the randomisation ranges and swept values, whose names stay) and those
+    parameter leaves, the randomisation ranges and swept values, whose names stay) and those
     that only steer the host's loop. A changed leaf's shape shows in the arguments."""
     static = rlcart.get_task(config.env).system.static_fields
     blanked = dataclasses.replace(

@@ -9,7 +9,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from agents.training.evaluation import evaluate
-from rlcart.params import check_field_names
 
 
 def robustness_grid(trainer, state, grid: dict[str, list[float]], key: jax.Array) -> dict:
@@ -20,7 +19,7 @@ def robustness_grid(trainer, state, grid: dict[str, list[float]], key: jax.Array
     """
     if len(grid) != 2 or not all(len(v) >= 1 for v in grid.values()):
         raise ValueError(f"grid={grid!r} is invalid; expected two fields with values each")
-    check_field_names(grid, "grid field")
+    trainer.task.system.check_field_names(grid, "grid field")
     (name_a, values_a), (name_b, values_b) = grid.items()
     a, b = np.meshgrid(np.asarray(values_a, float), np.asarray(values_b, float), indexing="ij")
     policy = jax.tree.map(lambda x: x[0], trainer.agent.policy_params(state))

@@ -119,7 +119,7 @@ class Trainer:
         """The run's numbers that enter every program as runtime values, not constants, so
         that a run changing only them compiles nothing new: {"agent": the agent config's
         data fields (agents.hparams.data_fields; a swept one [num_members], the others
-        scalars), "env": the nominal EnvParams (evaluation), "train": the training envs'
+        scalars), "env": the nominal parameters (evaluation), "train": the training envs'
         (per env when randomised)}. The seeds enter as the programs' keys. With several
         devices, each is replicated on every device of the env mesh."""
         values = {}

@@ -2,18 +2,22 @@
 
     import rlcart.adapters.gym  # registers the ids below with Gymnasium
     env = gymnasium.make("rlcart/CartPole-v1")                   # GymEnv
-    env = gymnasium.make("rlcart/Balance-v0", pole_mass=0.2)      # EnvParams overrides
+    env = gymnasium.make("rlcart/Balance-v0", pole_mass=0.2)      # parameter overrides
     envs = gymnasium.make_vec("rlcart/CartPole-v1", num_envs=64)  # GymVectorEnv
 
-| id                   | task          | action space              | observation [size]         |
-|----------------------|---------------|---------------------------|----------------------------|
-| `rlcart/CartPole-v1` | `cartpole_v1` | Discrete(2)               | x, x_dot, theta, theta_dot |
-| `rlcart/Balance-v0`  | `balance`     | Box(-1, 1, (1,), float32) | x, x_dot, theta, theta_dot |
-| `rlcart/SwingUp-v0`  | `swingup`     | Box(-1, 1, (1,), float32) | x, x_dot, sin, cos, theta_dot |
-| `rlcart/InvertedDoublePendulum-v5` | `inverted_double_pendulum_v5` | Box | 9 |
+| id                                 | task                          | observation    |
+|------------------------------------|-------------------------------|----------------|
+| `rlcart/CartPole-v1`               | `cartpole_v1`                 | x, x_dot, theta, theta_dot |
+| `rlcart/Balance-v0`                | `balance`                     | the same       |
+| `rlcart/SwingUp-v0`                | `swingup`                     | x, x_dot, sin, cos, w |
+| `rlcart/InvertedPendulum-v5`       | `inverted_pendulum_v5`        | x, theta, x_dot, theta_dot |
+| `rlcart/InvertedDoublePendulum-v5` | `inverted_double_pendulum_v5` | MuJoCo's 9     |
+| `rlcart/DoubleSwingUp-v0`          | `double_swingup`              | MuJoCo's 9     |
 
-The double pendulum's action is Box(-1, 1, (1,), float32) (times the gear, 500 N) and its
-observation MuJoCo's 9: x, the hinges' sines and cosines, the velocities, the limit force.
+CartPole-v1's action space is Discrete(2), every other's Box(-1, 1, (1,), float32) (the
+double pendulum's times the gear, 500 N); the double pendulum's observation is MuJoCo's 9:
+x, the hinges' sines and cosines, the velocities, the limit force (w is theta_dot).
+Every task has an id (`Task.gym_id`, else `rlcart/<name>`), plugged-in tasks too.
 
 Importing this module registers the ids (`register_gymnasium_envs`, idempotent), and so
 does `import rlcart` when gymnasium is already imported. Gymnasium's module syntax,
@@ -52,47 +56,52 @@ from gymnasium import logger, spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from rlcart import tasks as tasks_lib
 from rlcart.env import Env, EnvState, Task
-from rlcart.params import EnvParams
 from rlcart.spaces import observation_high
-from rlcart.tasks import get_task, make
+from rlcart.systems import Params
+from rlcart.tasks import get_task, make, registered
 
-ENV_IDS: dict[str, str] = {
-    "rlcart/CartPole-v1": "cartpole_v1",
-    "rlcart/Balance-v0": "balance",
-    "rlcart/SwingUp-v0": "swingup",
-    "rlcart/InvertedDoublePendulum-v5": "inverted_double_pendulum_v5",
-}
+# Every registered task's Gymnasium id (`Task.gymnasium_id`) -> the task's name, kept up to
+# date as tasks are registered (built in, imported or through entry points).
+ENV_IDS: dict[str, str] = {}
 RENDER_MODES = ("rgb_array",)
 _SEED_LIMIT = 2**32
 
 
+def _register_with_gymnasium(task: Task) -> bool:
+    """Register `task`'s id with Gymnasium (`make` and `make_vec`) unless it is there."""
+    env_id = task.gymnasium_id
+    ENV_IDS[env_id] = task.name
+    if env_id in gymnasium.registry:
+        return False
+    # Gymnasium's reward_threshold is the mean return that solves the env (where the
+    # return alone decides it).
+    solved_return = len(task.solved) == 1 and task.solved[0][0] == "return_mean"
+    gymnasium.register(
+        id=env_id,
+        entry_point="rlcart.adapters.gym:GymEnv",
+        vector_entry_point="rlcart.adapters.gym:GymVectorEnv",
+        kwargs={"task": task.name},
+        reward_threshold=task.solved[0][1] if solved_return else None,
+    )
+    return True
+
+
 def register_gymnasium_envs() -> tuple[str, ...]:
-    """Register the ids in `ENV_IDS` with Gymnasium (`make` and `make_vec`); ids already in
-    `gymnasium.registry` are left alone. Returns the ids this call registered."""
-    added = []
-    for env_id, name in ENV_IDS.items():
-        if env_id in gymnasium.registry:
-            continue
-        task = get_task(name)
-        # Gymnasium's reward_threshold is the mean return that solves the env (where the
-        # return alone decides it).
-        solved_return = len(task.solved) == 1 and task.solved[0][0] == "return_mean"
-        gymnasium.register(
-            id=env_id,
-            entry_point="rlcart.adapters.gym:GymEnv",
-            vector_entry_point="rlcart.adapters.gym:GymVectorEnv",
-            kwargs={"task": name},
-            reward_threshold=task.solved[0][1] if solved_return else None,
-        )
-        added.append(env_id)
-    return tuple(added)
+    """Register every registered task's id with Gymnasium (`make` and `make_vec`); ids
+    already in `gymnasium.registry` are left alone. Returns the ids this call registered.
+    Tasks registered later get theirs as they are registered."""
+    tasks = [get_task(name) for name in registered()]
+    added = tuple(task.gymnasium_id for task in tasks if _register_with_gymnasium(task))
+    tasks_lib.on_register(_register_with_gymnasium)
+    return added
 
 
 # --- spaces ---------------------------------------------------------------------------
 
 
-def observation_space(task: Task, params: EnvParams) -> spaces.Box:
+def observation_space(task: Task, params: Params) -> spaces.Box:
     """Box [obs_size] float32, symmetric: `task.obs_high(params)`, unbounded (inf) where the
     task sets no bound (every component when `obs_high` is None)."""
     high = observation_high(task, params)
@@ -131,11 +140,11 @@ def as_action(space: spaces.Space, action: Any) -> np.ndarray:
 #
 # A jitted call costs a few microseconds per argument buffer, more than the cart-pole step
 # itself, so the adapters pass the state and the parameters packed: the physical state as
-# one [4] (or [N, 4]) array and every float field of EnvParams stacked in one [k] (or
+# one [4] (or [N, 4]) array and every float field of the parameters stacked in one [k] (or
 # [N, k]) array, and each step returns one array to copy to the host.
 
 
-def _flatten_params(params: EnvParams) -> tuple[jax.Array, Any]:
+def _flatten_params(params: Params) -> tuple[jax.Array, Any]:
     """(values, treedef): the leaves of `params` as floats stacked on the last axis, [k], or
     [N, k] when some leaf is per env [N]; `_unflatten_params` inverts it inside `jit`."""
     leaves, treedef = jax.tree.flatten(params)
@@ -144,8 +153,8 @@ def _flatten_params(params: EnvParams) -> tuple[jax.Array, Any]:
     return jnp.stack([jnp.broadcast_to(leaf, shape) for leaf in leaves], axis=-1), treedef
 
 
-def _unflatten_params(values: jax.Array, treedef: Any) -> EnvParams:
-    """EnvParams from one env's `values` [k]."""
+def _unflatten_params(values: jax.Array, treedef: Any) -> Params:
+    """The parameters from one env's `values` [k]."""
     return jax.tree.unflatten(treedef, [values[i] for i in range(values.shape[-1])])
 
 
@@ -312,7 +321,7 @@ def _vec_fns(env: Env, treedef: Any) -> _VecFns:
     return _VecFns(packing, jax.jit(reset), jax.jit(step), jax.jit(step_next), jax.jit(observe))
 
 
-def _render(params: EnvParams, state: EnvState, force) -> np.ndarray:
+def _render(params: Params, state: EnvState, force) -> np.ndarray:
     """[*batch, 400, 600, 3] uint8 frames of `state` under `force` (newtons, [*batch]),
     labelled with the step count."""
     # Imported here, not at the top: PIL is loaded only by envs that render.
@@ -343,7 +352,7 @@ class GymEnv(gymnasium.Env):
     Args:
       task: the rlcart task name ("cartpole_v1", "balance", "swingup" or a registered one).
       render_mode: None or "rgb_array" (`render()` -> [400, 600, 3] uint8).
-      params: base `EnvParams` (default: the task's); `**overrides` replace its fields, as
+      params: base parameters (default: the task's); `**overrides` replace its fields, as
         in `rlcart.make` (ValueError naming an unknown field).
 
     Observations are [obs_size] float32 numpy arrays, rewards Python floats; `state` is the
@@ -356,7 +365,7 @@ class GymEnv(gymnasium.Env):
         self,
         task: str = "cartpole_v1",
         render_mode: str | None = None,
-        params: EnvParams | None = None,
+        params: Params | None = None,
         **overrides,
     ):
         _check_render_mode(render_mode)
@@ -518,7 +527,7 @@ class GymVectorEnv(VectorEnv):
         num_envs: int = 1,
         task: str = "cartpole_v1",
         render_mode: str | None = None,
-        params: EnvParams | None = None,
+        params: Params | None = None,
         max_episode_steps: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         **overrides,

@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from rlcart.tasks import MUJOCO_CTRL_MAX, MUJOCO_GEAR
+from rlcart.systems.cartpole import MUJOCO_CTRL_MAX, MUJOCO_GEAR
 
 __all__ = [
     "DOUBLE_ENV_ID",
@@ -87,7 +87,7 @@ def _slider_limit(model, slider: int) -> dict[str, float]:
 
 
 def model_params(env=None) -> dict[str, float]:
-    """rlcart EnvParams values of the compiled MuJoCo model: the masses (body_mass), the
+    """rlcart CartPoleParams values of the compiled MuJoCo model: the masses (body_mass), the
     distance from the hinge to the pole's centre of mass and its tilt off the pole's axis
     (body_ipos), the pole's inertia about the hinge's axis through its centre of mass
     (body_inertia in the body_iquat frame), the joints' damping, gravity, gear x ctrl range
@@ -218,13 +218,13 @@ def model_step(params=None):
     import jax
     import jax.numpy as jnp
 
-    from rlcart.env import EnvState
+    from rlcart.systems.cartpole import CartPoleEnvState
     from rlcart.tasks import make
 
     env, params = make(TASK, params)
 
     def step(state, action):
-        s = EnvState(*state, jnp.asarray(0, jnp.int32))
+        s = CartPoleEnvState(*state, jnp.asarray(0, jnp.int32))
         n = env.transition(s, action, params)[0]
         return jnp.stack([n.x, n.x_dot, n.theta, n.theta_dot])
 

@@ -11,7 +11,8 @@ about the pivot at the top-centre of the cart, (x, cart_height), and its tip is 
 pivot + 2 * pole_half_length * (sin(theta), cos(theta)): theta = 0 is upright and
 theta > 0 leans to +x. `Camera` maps world to pixel coordinates; `camera(params, ...)`
 chooses one that shows the whole track and the pole in every direction, hanging down too.
-The double pendulum (`rlcart.systems.double_pendulum`) is drawn the same way with its
+Each system says what is drawn of it (`System.drawing_sizes` and `drawing_pose`): the
+double pendulum (`rlcart.systems.double_pendulum`) is drawn the same way with its
 second pole from the first one's tip, at the absolute angle theta1 + theta2 and
 `tip_length` long; its slider limit is `x_limit` (none drawn when it is None) and its
 force arrow is scaled by the motor's gear.
@@ -35,8 +36,7 @@ import numpy as np
 from flax import struct
 from PIL import Image, ImageDraw, ImageFont
 
-from rlcart.params import EnvParams
-from rlcart.systems import double_pendulum, system_of
+from rlcart.systems import Params, system_of
 
 BACKGROUND = (255, 255, 255)
 TRACK = (90, 90, 90)
@@ -90,10 +90,21 @@ def _max_leaf(value) -> float:
     return float(np.max(np.asarray(value, np.float64)))
 
 
+def _drawing(params):
+    """(drawing_sizes, drawing_pose) of the system whose parameters `params` are."""
+    system = system_of(params)
+    if system.drawing_sizes is None or system.drawing_pose is None:
+        raise ValueError(
+            f"render: the system {system.name!r} has no drawing (System.drawing_sizes and "
+            "drawing_pose are None)"
+        )
+    return system.drawing_sizes, system.drawing_pose
+
+
 def _reach(params) -> tuple[float, float]:
     """(track, pole): the largest |x| a cart reaches (its limit, or 1 m with none) and the
     poles' whole length, over per-env values."""
-    sizes = _GEOMETRY[system_of(params).name][0](params)
+    sizes = _drawing(params)[0](params)
     limit = _max_leaf(sizes["x_limit"][0])
     pole = _max_leaf(sizes["pole_length"][0]) + _max_leaf(sizes["pole2_length"][0])
     return (limit if math.isfinite(limit) else 1.0), pole
@@ -271,60 +282,6 @@ def _broadcast(value, batch_shape, name: str) -> np.ndarray:
         ) from err
 
 
-# What a frame draws of each system: its sizes (params) and its pose (a state), each a
-# _Frame field -> (value, the name an error gives it); the pose also gives the batch shape.
-
-
-def _cartpole_sizes(params: EnvParams) -> dict:
-    return {
-        "pole_length": (2.0 * np.asarray(params.pole_half_length), "params.pole_half_length"),
-        "pole2_length": (0.0, "no second pole"),
-        "force_max": (params.force_max, "params.force_max"),
-        "x_limit": (params.x_limit, "params.x_limit"),
-    }
-
-
-def _cartpole_pose(state) -> tuple[tuple, dict]:
-    batch_shape = np.shape(state.x)
-    if np.shape(state.theta) != batch_shape:
-        raise ValueError(
-            f"render: state.x has shape {batch_shape} but state.theta has shape "
-            f"{np.shape(state.theta)}; every field must have the same batch shape"
-        )
-    pose = {"x": (state.x, "state.x"), "theta": (state.theta, "state.theta")}
-    return batch_shape, pose | {"theta2": (0.0, "no second pole")}
-
-
-def _double_sizes(params) -> dict:
-    limit = np.inf if params.x_limit is None else params.x_limit
-    return {
-        "pole_length": (params.pole1_length, "params.pole1_length"),
-        "pole2_length": (params.tip_length, "params.tip_length"),
-        "force_max": (double_pendulum.GEAR, "the gear"),
-        "x_limit": (limit, "params.x_limit"),
-    }
-
-
-def _double_pose(state) -> tuple[tuple, dict]:
-    q = np.asarray(state.q)
-    if q.ndim == 0 or q.shape[-1] != 3:
-        raise ValueError(
-            f"render: a double pendulum's state.q has shape {q.shape}; expected [..., 3] "
-            "(x, theta1, theta2)"
-        )
-    return q.shape[:-1], {
-        "x": (q[..., 0], "state.q[..., 0]"),
-        "theta": (q[..., 1], "state.q[..., 1]"),
-        "theta2": (q[..., 1] + q[..., 2], "state.q"),
-    }
-
-
-_GEOMETRY = {
-    "cartpole": (_cartpole_sizes, _cartpole_pose),
-    "double_pendulum": (_double_sizes, _double_pose),
-}
-
-
 def _frames(force, batch_shape, fields: dict) -> _Frame:
     """The flat [N] float32 per-frame inputs of a state of `batch_shape`; `fields`: the
     sizes and the pose."""
@@ -336,7 +293,7 @@ def _frames(force, batch_shape, fields: dict) -> _Frame:
     return _Frame(force=flat(0.0 if force is None else force, "force"), **drawn)
 
 
-def _labels(params: EnvParams, state, force, time, batch_shape) -> list[str] | None:
+def _labels(params: Params, state, force, time, batch_shape) -> list[str] | None:
     """One label per frame (flat), or None when there is no time to show."""
     if time is None:
         time = getattr(state, "time", None)
@@ -356,7 +313,7 @@ def _labels(params: EnvParams, state, force, time, batch_shape) -> list[str] | N
 
 
 def render(
-    params: EnvParams,
+    params: Params,
     state,
     *,
     force=None,
@@ -369,7 +326,7 @@ def render(
     Args:
       params: the env's parameters; leaves may be scalars or per-env values that broadcast
         against the batch (e.g. [B] from `rlcart.randomize` with states [T, B]).
-      state: an `EnvState` or `CartPoleState` (anything with x and theta) whose fields share
+      state: a `CartPoleEnvState` or `CartPoleState` (anything with x and theta) whose fields share
         a leading batch shape: scalars give [H, W, 3], [T] gives [T, H, W, 3], [T, B] gives
         [T, B, H, W, 3]. For a double pendulum (`DoublePendulumParams`), its env state or
         physical state, `q` [*batch, 3].
@@ -383,7 +340,7 @@ def render(
         its world -> pixel mapping.
     """
     cam = camera(params, width, height)
-    sizes, pose = _GEOMETRY[system_of(params).name]
+    sizes, pose = _drawing(params)
     batch_shape, fields = pose(state)
     images = _draw_all(cam, _frames(force, batch_shape, fields | sizes(params)))
     labels = _labels(params, state, force, time, batch_shape)
@@ -392,7 +349,7 @@ def render(
     return images.reshape(batch_shape + (height, width, 3))
 
 
-def video_fps(params: EnvParams) -> float:
+def video_fps(params: Params) -> float:
     """Frames per second that play a rollout in the env's real time: 1 / params.dt (dt is
     the time of one env step, all substeps together)."""
     dts = np.unique(np.asarray(params.dt, np.float64))

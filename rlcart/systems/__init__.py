@@ -6,13 +6,20 @@ carries its physical state and the episode clock, and its step. Env, VecEnv, the
 the training driver reach the physics only through it, so a new system is one more module
 and a `System`.
 
-- The cart-pole (`rlcart.env.CARTPOLE`): `rlcart.params.EnvParams`, `rlcart.physics`,
-  `rlcart.env.EnvState`.
+Each system is one module with the same shape: its parameters class, its physical state,
+its env state (the physical state's fields and `time`), its `step`, its `SYSTEM`, and its
+tasks, registered when the module is imported:
+
+- `rlcart.systems.cartpole`: Gymnasium's analytic cart-pole (`CartPoleParams`); the tasks
+  balance, swingup, cartpole_v1 and inverted_pendulum_v5.
 - `rlcart.systems.double_pendulum`: two poles on a cart, the model of MuJoCo's
-  InvertedDoublePendulum-v5 (Gymnasium), with Euler, semi-implicit Euler and RK4
-  (`rlcart.systems.integrators`).
-- `rlcart.systems.slider_limit`: MuJoCo's soft slider limit in closed form, which both
-  systems' MuJoCo tasks use.
+  InvertedDoublePendulum-v5 (`DoublePendulumParams`); the tasks
+  inverted_double_pendulum_v5 and double_swingup.
+
+Both integrate with `rlcart.systems.integrators` (Euler, semi-implicit Euler, RK4), and both
+MuJoCo models use `rlcart.systems.slider_limit`, MuJoCo's soft slider limit in closed form.
+A system from another package has the same shape and registers its tasks through the
+`rlcart.tasks` entry point (`rlcart.tasks`; docs/adding_a_system.md).
 """
 
 from __future__ import annotations
@@ -26,6 +33,8 @@ import jax
 import numpy as np
 
 from rlcart.systems.integrators import INTEGRATORS
+
+Params = Any  # a system's parameters: an instance of its `System.params_cls`
 
 _BY_PARAMS: dict[type, System] = {}
 
@@ -57,6 +66,12 @@ class System:
       vector: (env_state) -> [..., n] its coordinates and velocities (the state vector of
         the system's LQR and linearisation).
       from_vector: (x [..., n]) -> the physical state (`state_cls.from_physics` takes it).
+      drawing_sizes: (params) -> what `rlcart.render` draws of the system's size, as a
+        cart with up to two poles: {"pole_length", "pole2_length" (0: one pole),
+        "force_max" (the force an arrow of full length stands for), "x_limit" (inf: no
+        limit drawn)}, each (value, the name an error gives it); None: not drawable.
+      drawing_pose: (state) -> (batch shape, {"x", "theta", "theta2"}): the cart's
+        position and the poles' absolute angles, each (value, the name an error gives it).
     """
 
     name: str
@@ -67,6 +82,8 @@ class System:
     validate: Callable[[Any], Any]
     vector: Callable[[Any], Any]
     from_vector: Callable[[Any], Any]
+    drawing_sizes: Callable[[Any], dict] | None = None
+    drawing_pose: Callable[[Any], tuple[tuple, dict]] | None = None
 
     def __post_init__(self):
         _BY_PARAMS[self.params_cls] = self

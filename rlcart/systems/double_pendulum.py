@@ -15,6 +15,10 @@ action clipped to [-1, 1]). Every float field of `DoublePendulumParams` is a
 differentiable leaf; `integrator` and `substeps` are static. The defaults are MuJoCo's:
 5 RK4 steps of 0.01 s per env step (`adapters.mujoco.double_pendulum_params` reads them from
 the compiled model), MuJoCo's soft slider limit (acting at |x| > 0.99) included.
+
+The tasks (registered when this module is imported): `inverted_double_pendulum_v5`,
+Gymnasium's InvertedDoublePendulum-v5, and `double_swingup`, from hanging to both poles
+upright.
 """
 
 from __future__ import annotations
@@ -25,10 +29,13 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
+from rlcart.env import Task, never_terminated
 from rlcart.systems import System, check_values, slider_limit
 from rlcart.systems.integrators import integrate
+from rlcart.tasks import register
 
 
 def capsule(radius: float, length: float, density: float = 1000.0) -> tuple[float, float]:
@@ -309,8 +316,9 @@ GEAR = 500.0  # the slider motor: force = GEAR * clip(action, -1, 1) newtons
 FALLEN_BELOW = 1.0  # m: the episode ends when the tip is at or below this height
 
 
-def force(action) -> jax.Array:
+def force(params: DoublePendulumParams, action) -> jax.Array:
     """The slider's force in newtons of an action (clipped to [-1, 1], as MuJoCo does)."""
+    del params
     return GEAR * jnp.clip(action, -1.0, 1.0)
 
 
@@ -330,21 +338,25 @@ def terminated(params: DoublePendulumParams, state: DoublePendulumState) -> jax.
     return tip(params, state.sensed())[1] <= FALLEN_BELOW
 
 
-def reward(params: DoublePendulumParams, next_state: DoublePendulumState, done) -> jax.Array:
-    """ALIVE_BONUS unless the step ended the episode, minus the tip's distance penalty
-    0.01 x_tip^2 + (z_tip - 2)^2 and the hinges' velocity penalty 1e-3 w1^2 + 5e-3 w2^2
-    (unclipped; w2 relative to pole 1): at most 9.36 a step, upright and still. The tip at
-    the sensed positions, as Gymnasium reads it from MuJoCo's site."""
+def reward(params: DoublePendulumParams, state, force, next_state) -> jax.Array:
+    """Gymnasium's reward as it is, alive bonus included (returns compare with published
+    ones): ALIVE_BONUS unless the step ended the episode (`terminated`), minus the tip's
+    distance penalty 0.01 x_tip^2 + (z_tip - 2)^2 and the hinges' velocity penalty
+    1e-3 w1^2 + 5e-3 w2^2 (unclipped; w2 relative to pole 1): at most 9.36 a step, upright
+    and still. The tip at the sensed positions, as Gymnasium reads it from MuJoCo's site."""
+    del state, force
+    done = terminated(params, next_state)
     x_tip, z_tip = tip(params, next_state.sensed())
     v = next_state.v
     penalty = 0.01 * x_tip**2 + (z_tip - 2.0) ** 2 + 1e-3 * v[..., 1] ** 2 + 5e-3 * v[..., 2] ** 2
     return jnp.where(done, 0.0, ALIVE_BONUS) - penalty
 
 
-def sample_start(key: jax.Array, dtype=None) -> DoublePendulumState:
-    """MuJoCo's reset: every joint's position U(-0.1, 0.1), every velocity 0.1 N(0, 1)."""
+def sample_start(key: jax.Array, params: DoublePendulumParams) -> DoublePendulumState:
+    """MuJoCo's reset: every joint's position U(-0.1, 0.1), every velocity 0.1 N(0, 1), in
+    the dtype of `params.dt`."""
     key_q, key_v = jax.random.split(key)
-    dtype = dtype or jnp.zeros(()).dtype
+    dtype = jnp.result_type(params.dt)
     q = jax.random.uniform(key_q, (3,), dtype, -RESET_NOISE, RESET_NOISE)
     v = RESET_NOISE * jax.random.normal(key_v, (3,), dtype)
     return DoublePendulumState.at(q, v)
@@ -352,23 +364,24 @@ def sample_start(key: jax.Array, dtype=None) -> DoublePendulumState:
 
 # --- double swing-up: from hanging to both poles upright ---------------------------------
 
-SWINGUP_HOLD_STEPS = 20  # the last second of the episode (50 ms steps)
+DOUBLE_SWINGUP_HOLD_STEPS = 20  # the last second of the episode (50 ms steps)
 SWINGUP_UPRIGHT = 0.1  # rad: both poles' absolute angles held within this of upright
 
 
-def hanging_start(key: jax.Array, dtype=None) -> DoublePendulumState:
+def hanging_start(key: jax.Array, params: DoublePendulumParams) -> DoublePendulumState:
     """MuJoCo's reset noise about both poles hanging: pole 1 at pi (pole 2 straight on
     from it, so also down), every position U(-0.1, 0.1) about that, every velocity
     0.1 N(0, 1)."""
-    state = sample_start(key, dtype)
+    state = sample_start(key, params)
     return DoublePendulumState.at(state.q.at[..., 1].add(math.pi), state.v)
 
 
-def swingup_reward(params: DoublePendulumParams, next_state: DoublePendulumState):
+def swingup_reward(params: DoublePendulumParams, state, force, next_state) -> jax.Array:
     """minus InvertedDoublePendulum-v5's penalties, measured from the upright tip: the
     tip's distance 0.01 x_tip^2 + (z_tip - height)^2 (height = pole1_length + tip_length)
     and the hinges' velocities 1e-3 w1^2 + 5e-3 w2^2. 0 upright and still, about -5.8
     hanging; smooth everywhere, for gradients."""
+    del state, force
     x_tip, z_tip = tip(params, next_state.q)
     v = next_state.v
     height = params.pole1_length + params.tip_length
@@ -382,10 +395,11 @@ def upright(q) -> jax.Array:
     return (jnp.cos(q[..., 1]) >= limit) & (jnp.cos(q[..., 1] + q[..., 2]) >= limit)
 
 
-def swingup_success(states) -> jax.Array:
-    """[N]: both poles upright (`upright`) after every one of the last SWINGUP_HOLD_STEPS
-    steps, from the states [T, N] after each step of an episode."""
-    return jnp.all(upright(states.q[-SWINGUP_HOLD_STEPS:]), axis=0)
+def swingup_success(params: DoublePendulumParams, states) -> jax.Array:
+    """[N]: both poles upright (`upright`) after every one of the last
+    DOUBLE_SWINGUP_HOLD_STEPS steps, from the states [T, N] after each step of an episode."""
+    del params
+    return jnp.all(upright(states.q[-DOUBLE_SWINGUP_HOLD_STEPS:]), axis=0)
 
 
 # --- the env's state and the system -------------------------------------------------------
@@ -424,6 +438,30 @@ def _size(state: DoublePendulumEnvState) -> jax.Array:
     return jnp.sum(jnp.abs(state.q), -1) + jnp.sum(jnp.abs(state.v), -1)
 
 
+def _drawing_sizes(params: DoublePendulumParams) -> dict:
+    limit = np.inf if params.x_limit is None else params.x_limit
+    return {
+        "pole_length": (params.pole1_length, "params.pole1_length"),
+        "pole2_length": (params.tip_length, "params.tip_length"),
+        "force_max": (GEAR, "the gear"),
+        "x_limit": (limit, "params.x_limit"),
+    }
+
+
+def _drawing_pose(state) -> tuple[tuple, dict]:
+    q = np.asarray(state.q)
+    if q.ndim == 0 or q.shape[-1] != 3:
+        raise ValueError(
+            f"render: a double pendulum's state.q has shape {q.shape}; expected [..., 3] "
+            "(x, theta1, theta2)"
+        )
+    return q.shape[:-1], {
+        "x": (q[..., 0], "state.q[..., 0]"),
+        "theta": (q[..., 1], "state.q[..., 1]"),
+        "theta2": (q[..., 1] + q[..., 2], "state.q"),
+    }
+
+
 SYSTEM = System(
     name="double_pendulum",
     params_cls=DoublePendulumParams,
@@ -433,4 +471,49 @@ SYSTEM = System(
     validate=validate,
     vector=state_vector,
     from_vector=lambda x: DoublePendulumState.at(x[..., :3], x[..., 3:]),
+    drawing_sizes=_drawing_sizes,
+    drawing_pose=_drawing_pose,
+)
+
+
+# --- the tasks ----------------------------------------------------------------------------
+
+INVERTED_DOUBLE_PENDULUM_V5 = register(
+    Task(
+        name="inverted_double_pendulum_v5",
+        gym_id="rlcart/InvertedDoublePendulum-v5",
+        system=SYSTEM,
+        default_params=DoublePendulumParams(),
+        num_actions=0,
+        obs_size=OBS_SIZE,
+        force=force,
+        observation=observation,
+        reward=reward,
+        terminated=terminated,
+        sample_start=sample_start,
+        # Gymnasium's reward_threshold, with 99% of the episodes lasting their 1,000 steps:
+        # a mean of 9,100 alone lets 3% of them fall (they then score it in MuJoCo too).
+        solved=(("return_mean", 9100.0), ("success", 0.99)),
+    )
+)
+
+# MuJoCo's double pendulum (its 1 m slider, 500 N motor and soft limit) started hanging, for
+# 5 s (100 steps of 50 ms) with no termination. Success: both poles held within 0.1 rad of
+# upright over the last second.
+DOUBLE_SWINGUP = register(
+    Task(
+        name="double_swingup",
+        gym_id="rlcart/DoubleSwingUp-v0",
+        system=SYSTEM,
+        default_params=DoublePendulumParams(max_steps=100),
+        num_actions=0,
+        obs_size=OBS_SIZE,
+        force=force,
+        observation=observation,
+        reward=swingup_reward,
+        terminated=never_terminated,
+        sample_start=hanging_start,
+        success=swingup_success,
+        solved=(("success", 0.9),),
+    )
 )

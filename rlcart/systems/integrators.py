@@ -1,5 +1,6 @@
 """Euler, semi-implicit Euler and RK4 for a mechanical system in generalised coordinates:
-positions q and velocities v (arrays of one shape), and accelerations a(q, v).
+positions q and velocities v (arrays, or pytrees of arrays, of one structure), and
+accelerations a(q, v) of the same structure as v.
 
 - "euler": positions move with the old velocities (Gymnasium's "euler");
 - "semi_implicit": velocities first, then positions with the new ones (symplectic Euler);
@@ -21,30 +22,39 @@ import jax
 
 INTEGRATORS = ("euler", "semi_implicit", "rk4")
 
-Accelerations = Callable[[jax.Array, jax.Array], tuple[jax.Array, Any]]
+Accelerations = Callable[[Any, Any], tuple[Any, Any]]
+
+
+def _add(x, h, dx):
+    """x + h dx, leaf by leaf."""
+    return jax.tree.map(lambda a, b: a + h * b, x, dx)
 
 
 def _euler(accel: Accelerations, q, v, h):
     a, aux = accel(q, v)
-    return q + h * v, v + h * a, aux
+    return _add(q, h, v), _add(v, h, a), aux
 
 
 def _semi_implicit(accel: Accelerations, q, v, h):
     a, aux = accel(q, v)
-    v_next = v + h * a
-    return q + h * v_next, v_next, aux
+    v_next = _add(v, h, a)
+    return _add(q, h, v_next), v_next, aux
 
 
 def _rk4(accel: Accelerations, q, v, h):
     k1q, (k1v, _) = v, accel(q, v)
-    q2, v2 = q + (h / 2) * k1q, v + (h / 2) * k1v
+    q2, v2 = _add(q, h / 2, k1q), _add(v, h / 2, k1v)
     k2q, (k2v, _) = v2, accel(q2, v2)
-    q3, v3 = q + (h / 2) * k2q, v + (h / 2) * k2v
+    q3, v3 = _add(q, h / 2, k2q), _add(v, h / 2, k2v)
     k3q, (k3v, _) = v3, accel(q3, v3)
-    q4, v4 = q + h * k3q, v + h * k3v
+    q4, v4 = _add(q, h, k3q), _add(v, h, k3v)
     k4q, (k4v, aux) = v4, accel(q4, v4)
-    q_next = q + h * (k1q + 2 * k2q + 2 * k3q + k4q) / 6
-    v_next = v + h * (k1v + 2 * k2v + 2 * k3v + k4v) / 6
+
+    def combine(x, a, b, c, d):
+        return x + h * (a + 2 * b + 2 * c + d) / 6
+
+    q_next = jax.tree.map(combine, q, k1q, k2q, k3q, k4q)
+    v_next = jax.tree.map(combine, v, k1v, k2v, k3v, k4v)
     return q_next, v_next, aux
 
 

@@ -12,11 +12,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from rlcart.params import EnvParams
-from rlcart.physics import CartPoleState, physics_step, state_vector
+from rlcart.systems.cartpole import CartPoleParams, CartPoleState, state_vector
+from rlcart.systems.cartpole import step as physics_step
 
 
-def linearize(params: EnvParams, state: CartPoleState | None = None, force=0.0):
+def linearize(params: CartPoleParams, state: CartPoleState | None = None, force=0.0):
     """(A [4, 4], B [4, 1]) of one env step x' = A x + B u about (state, force), with the
     state ordered [x, x_dot, theta, theta_dot] and u in newtons. Default: upright at rest.
     """
@@ -80,7 +80,7 @@ def lqr_gain(a, b, q=None, r=None) -> tuple[jax.Array, jax.Array]:
     return jnp.linalg.solve(r + b.T @ p @ b, b.T @ p @ a), p
 
 
-def lqr(params: EnvParams, q=None, r=None) -> LQR:
+def lqr(params: CartPoleParams, q=None, r=None) -> LQR:
     """Discrete LQR about upright for `params` (default Q = I, R = 1, u in newtons)."""
     a, b = linearize(params)
     return LQR(*lqr_gain(a, b, q, r))

@@ -3,7 +3,7 @@
 Results are named pytrees like the article's `CartPoleState(x=..., ...)`: for the force, a
 `CartPoleState` of derivatives; for the initial state, a `CartPoleState` whose fields are
 `CartPoleState`s (d next.field / d state.other_field); for the parameters, a
-`CartPoleState` whose fields are `EnvParams` of derivatives. Forward mode is used where
+`CartPoleState` whose fields are `CartPoleParams` of derivatives. Forward mode is used where
 the inputs are few (the force, the 4 states, the parameters); reverse mode for the H forces
 of a rollout, where the 4 outputs are fewer than the inputs.
 """
@@ -15,8 +15,8 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from rlcart.params import EnvParams
-from rlcart.physics import CartPoleState, physics_step
+from rlcart.systems.cartpole import CartPoleParams, CartPoleState
+from rlcart.systems.cartpole import step as physics_step
 
 
 class Sensitivity(NamedTuple):
@@ -24,14 +24,14 @@ class Sensitivity(NamedTuple):
 
     force: Any  # CartPoleState of d out / d force; [H] leaves for a rollout
     state: Any  # CartPoleState (outputs) of CartPoleState (inputs)
-    params: Any  # CartPoleState (outputs) of EnvParams (inputs)
+    params: Any  # CartPoleState (outputs) of CartPoleParams (inputs)
 
 
 def _physics(state) -> CartPoleState:
     return CartPoleState(state.x, state.x_dot, state.theta, state.theta_dot)
 
 
-def rollout(params: EnvParams, state: CartPoleState, forces: jax.Array):
+def rollout(params: CartPoleParams, state: CartPoleState, forces: jax.Array):
     """Open-loop rollout: (final state, trajectory with [H] leaves) under forces [H]."""
 
     def body(s, force):
@@ -41,7 +41,7 @@ def rollout(params: EnvParams, state: CartPoleState, forces: jax.Array):
     return jax.lax.scan(body, _physics(state), forces)
 
 
-def step_sensitivity(params: EnvParams, state: CartPoleState, force) -> Sensitivity:
+def step_sensitivity(params: CartPoleParams, state: CartPoleState, force) -> Sensitivity:
     """Jacobians of one `physics_step` with respect to the force, the state and every
     physics parameter (forward mode)."""
     state = _physics(state)
@@ -53,7 +53,7 @@ def step_sensitivity(params: EnvParams, state: CartPoleState, force) -> Sensitiv
     )
 
 
-def rollout_sensitivity(params: EnvParams, state: CartPoleState, forces) -> Sensitivity:
+def rollout_sensitivity(params: CartPoleParams, state: CartPoleState, forces) -> Sensitivity:
     """Jacobians of the state after `len(forces)` steps with respect to each force
     (reverse mode; leaves [H]), the initial state and every parameter (forward mode)."""
     forces = jnp.asarray(forces)

@@ -17,12 +17,11 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from rlcart.params import EnvParams, check_field_names
-from rlcart.physics import CartPoleState, state_vector
+from rlcart.systems.cartpole import SYSTEM, CartPoleParams, CartPoleState, state_vector
 from rlcart.toolbox.sensitivity import rollout
 
 
-def simulate(params: EnvParams, start: jax.Array, forces: jax.Array) -> jax.Array:
+def simulate(params: CartPoleParams, start: jax.Array, forces: jax.Array) -> jax.Array:
     """States [H, 4] after each of the forces [H] (newtons) from start [4]."""
     return state_vector(rollout(params, CartPoleState(*start), forces)[1])
 
@@ -41,7 +40,7 @@ def _segments(observed: jax.Array, forces: jax.Array, segment: int):
 
 
 def fit(
-    params: EnvParams,
+    params: CartPoleParams,
     observed: jax.Array,
     forces: jax.Array,
     fields: Sequence[str] = ("cart_mass", "pole_mass", "pole_half_length"),
@@ -50,7 +49,7 @@ def fit(
     learning_rate: float = 0.02,
     method: str = "adam",
 ):
-    """(fitted EnvParams, loss per iteration) for trajectories observed [B, T+1, 4] under
+    """(fitted CartPoleParams, loss per iteration) for trajectories observed [B, T+1, 4] under
     forces [B, T] (newtons), starting the fields from their values in `params`.
 
     Every field in `fields` must be a positive number in `params` (a friction starts from a
@@ -61,7 +60,7 @@ def fit(
     """
     if method not in ("adam", "lbfgs"):
         raise ValueError(f"fit: method={method!r} is unknown; expected 'adam' or 'lbfgs'")
-    check_field_names(fields, "field to fit")
+    SYSTEM.check_field_names(fields, "field to fit")
     observed, forces = jnp.asarray(observed), jnp.asarray(forces)
     if (
         observed.ndim != 3
@@ -119,7 +118,7 @@ def fit(
 
 
 def excitation_data(
-    params: EnvParams,
+    params: CartPoleParams,
     key: jax.Array,
     num: int = 4,
     steps: int = 400,

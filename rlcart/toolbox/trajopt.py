@@ -22,8 +22,7 @@ import jax.numpy as jnp
 import optax
 
 from rlcart.env import Env
-from rlcart.params import EnvParams
-from rlcart.physics import CartPoleState, state_vector
+from rlcart.systems.cartpole import CartPoleParams, CartPoleState, state_vector
 from rlcart.toolbox.control import lqr
 from rlcart.toolbox.sensitivity import _physics, rollout
 
@@ -39,7 +38,7 @@ def _check_horizon(horizon: int) -> None:
         raise ValueError(f"horizon={horizon!r} is invalid; expected an integer >= 1")
 
 
-def plan_cost(params: EnvParams, state, z: jax.Array, cost: Callable) -> jax.Array:
+def plan_cost(params: CartPoleParams, state, z: jax.Array, cost: Callable) -> jax.Array:
     """cost(trajectory, forces) of the plan z [H] in units of force_max (|z| <= 1)."""
     forces = params.force_max * z
     _, trajectory = rollout(params, state, forces)
@@ -47,7 +46,7 @@ def plan_cost(params: EnvParams, state, z: jax.Array, cost: Callable) -> jax.Arr
 
 
 def optimize_forces(
-    params: EnvParams,
+    params: CartPoleParams,
     state,
     horizon: int = 100,
     cost: Callable = article_cost,
@@ -124,10 +123,10 @@ class MPC:
                 "non-negative state weights and r > 0"
             )
 
-    def init(self, params: EnvParams) -> jax.Array:
+    def init(self, params: CartPoleParams) -> jax.Array:
         return jnp.zeros(self.horizon, jnp.asarray(params.dt).dtype)
 
-    def act(self, params: EnvParams, state, plan: jax.Array):
+    def act(self, params: CartPoleParams, state, plan: jax.Array):
         """(force in newtons, the re-optimised plan shifted by one step for next time)."""
         cost = self.cost
         if cost is None:
