@@ -55,14 +55,21 @@ $(ANCHORS_STAMP): $(STAMP) $(ANCHORS_LOCK)
 test: setup $(ANCHORS_STAMP)
 	$(BIN)/python -m pytest
 
+# Every benchmark in bench/, each writing its JSON to bench/results/ (gymnax_rollout.py and
+# rollouts.py are sim_throughput.py's anchor side). seeds.py and compare_agents.py train
+# every tuned pair on several seeds: most of the time, with the defaults the docs quote.
+# The analyses in studies/ are not benchmarks: each docs page gives its command.
 bench: $(ANCHORS_STAMP)
 	$(BIN)/python bench/sim_throughput.py --anchor-python $(ANCHORS)/bin/python \
 		--out bench/results/sim_throughput.json
+	$(BIN)/python bench/adapter_throughput.py --out bench/results/adapter_throughput.json
 	$(BIN)/python bench/train_bench.py --anchor-python $(ANCHORS)/bin/python \
 		--out bench/results/train_bench.json
 	$(BIN)/python bench/sweep_cost.py --jobs ppo_cartpole_v1 --repeats 1 \
 		--out bench/results/sweep_cost.json
 	$(BIN)/python bench/mujoco_parity.py --out bench/results/mujoco_parity.json
+	$(BIN)/python bench/compare_agents.py --out bench/results/compare_agents.json
+	$(BIN)/python bench/seeds.py --out bench/results/seeds.json
 
 # The main job: APG on the article's balance task with 4096 envs (see README).
 train: setup

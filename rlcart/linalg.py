@@ -5,7 +5,7 @@ axis) into pieces on XLA's intra-op thread pool and block the pool thread that r
 until the pieces are done (`jax::ParallelBatchMap` in `jaxlib/cpu/lapack_kernels.cc`). When
 every pool thread is such a waiter, no thread is left to run the pieces, and the process
 waits for good with every XLA thread idle: on a 2-core machine, two devices each running
-a batched QR at once are enough (`bench/repro/lapack_deadlock.py` reproduces it in a few
+a batched QR at once are enough (`tests/repro/lapack_deadlock.py` reproduces it in a few
 hundred calls; so did `train.py agent=shac env=balance num_seeds=3 devices=all`, whose
 orthogonal initialisation is a QR vmapped over the seeds). jax's main branch turned the
 parallel path off in open-source builds on 2026-07-21 (commit 859992407d), after 0.11.0;

@@ -12,24 +12,27 @@ upright (the tasks' own reset distributions), float64:
 - the finite-time Lyapunov exponent log(norm) / (H dt), 1/s: a positive limit is chaos (or
   instability), a negative one a contracting closed loop.
 
-    python bench/chaos.py [--starts 64] [--out bench/results/chaos.json]
+    python studies/chaos.py [--starts 64] [--out studies/results/chaos.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from machine_info import machine, write_report
 
 jax.config.update("jax_enable_x64", True)
 
 import rlcart  # noqa: E402
 from rlcart.systems import double_pendulum as dp  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # bench/machine_info.py
+from machine_info import machine, write_report  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 HORIZONS = (1, 5, 10, 20, 50, 100, 200, 400)
@@ -92,7 +95,7 @@ def jacobian_norms(step, gain, x0, controlled: bool):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--starts", type=int, default=64)
-    parser.add_argument("--out", default="bench/results/chaos.json")
+    parser.add_argument("--out", default="studies/results/chaos.json")
     args = parser.parse_args()
     results = {}
     for system, build in (("single pole", single_pole), ("double pendulum", double_pole)):

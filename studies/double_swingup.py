@@ -15,7 +15,7 @@ gradient of the H-step return in its parameters, that gradient's signal-to-noise
 across the starts, and the closed loop's finite-time Lyapunov exponent, for H up to the
 episode's 100 steps (SHAC's and APG's windows here are 32).
 
-    python bench/double_swingup.py [--starts 8] [--restarts 2] [--iterations 100]
+    python studies/double_swingup.py [--starts 8] [--restarts 2] [--iterations 100]
         [--runs RUN_DIR ...] [--warm-start RUN_DIR]
 """
 
@@ -23,18 +23,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from machine_info import machine, write_report
 
 jax.config.update("jax_enable_x64", True)
 
 import rlcart  # noqa: E402
 from rlcart.systems import double_pendulum as dp  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # bench/machine_info.py
+from machine_info import machine, write_report  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = "double_swingup"
@@ -173,7 +176,7 @@ def main(argv=None):
         default=None,
         help="a train.py run of double_swingup: also iLQR from its policy's actions",
     )
-    parser.add_argument("--out", type=Path, default=ROOT / "bench/results/double_swingup.json")
+    parser.add_argument("--out", type=Path, default=ROOT / "studies/results/double_swingup.json")
     args = parser.parse_args(argv)
 
     env, params = rlcart.make(TASK)

@@ -24,13 +24,14 @@ SHAC's window (32 steps) and APG's (100) are marked in the figure: a gradient is
 over a window where its SNR stays near or above 1 and its norm does not grow
 exponentially.
 
-    python bench/gradient_horizons.py [--seeds 8] [--envs 32] [--figure PATH.png]
+    python studies/gradient_horizons.py [--seeds 8] [--envs 32] [--figure PATH.png]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -40,7 +41,6 @@ jax.config.update("jax_enable_x64", True)  # e^(rate t) over 25 s needs float64'
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from machine_info import machine, write_report  # noqa: E402
 
 import rlcart  # noqa: E402
 from agents.algorithms.apg import APGConfig, make_actor  # noqa: E402
@@ -48,6 +48,9 @@ from agents.algorithms.shac import SHACConfig  # noqa: E402
 from agents.parts import ObsNorm  # noqa: E402
 from rlcart.systems import double_pendulum as dp  # noqa: E402
 from rlcart.toolbox.diagnostics import gradient_diagnostics  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # bench/machine_info.py
+from machine_info import machine, write_report  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 HORIZONS = (1, 2, 4, 8, 16, 32, 64, 128, 256, 512)
@@ -217,7 +220,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=8)
     parser.add_argument("--envs", type=int, default=32, help="starts per seed")
     parser.add_argument("--horizons", type=int, nargs="+", default=list(HORIZONS))
-    parser.add_argument("--out", default="bench/results/gradient_horizons.json")
+    parser.add_argument("--out", default="studies/results/gradient_horizons.json")
     parser.add_argument("--figure", help="save the figure here (e.g. docs/media/...png)")
     args = parser.parse_args()
     results = run(args.seeds, args.envs, tuple(args.horizons))

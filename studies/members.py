@@ -9,20 +9,23 @@ evaluation; this reports each seed's own. A seed's evaluations, and so when it f
 meets the bar, do not depend on the others': its keys and its updates are its own.
 Seconds are shared by all the seeds of a run (one process trains them all).
 
-    python bench/members.py RUN_DIR ... [--out bench/results/FILE.json]
+    python studies/members.py RUN_DIR ... [--out studies/results/FILE.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
-from machine_info import machine, write_report
 
 from agents.training import plotting
 from rlcart.tasks import get_task
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # bench/machine_info.py
+from machine_info import machine, write_report  # noqa: E402
 
 
 def members(run_dir: Path, config: dict) -> list[dict]:

@@ -5,7 +5,7 @@ continuous practice: normalised observations, scaled rewards, no entropy bonus) 
 the winner, scored by the mean evaluation return of the trial's last three evaluations
 (1,024 episodes each). What it finds is `configs/tuned/ppo_swingup.yaml`.
 
-    python bench/ppo_swingup_sweep.py [--budget 5000000] [--out PATH.json]
+    python studies/ppo_swingup_sweep.py [--budget 5000000] [--out PATH.json]
 
 Prints a table per stage and writes every trial (overrides, final and best evaluation, the
 first env steps and seconds from the process start at which the evaluation return reached
@@ -22,9 +22,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from machine_info import machine, write_report
-
 from agents.training.plotting import load_curve
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # bench/machine_info.py
+from machine_info import machine, write_report  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 # Energy pumping (Astrom & Furuta, Automatica 2000) with an LQR catch, on swing-up's starts.
@@ -97,7 +98,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--budget", type=int, default=5_000_000, help="env steps per trial")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="bench/results/ppo_swingup_sweep.json")
+    parser.add_argument("--out", default="studies/results/ppo_swingup_sweep.json")
     args = parser.parse_args()
     best = trial(START, args.budget, args.seed)
     trials = [best]

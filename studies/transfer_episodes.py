@@ -10,23 +10,26 @@ With `--rate N` it also runs the policy from N of rlcart's own starts (MuJoCo's 
 distribution) and reports the fraction that end early: the failure rate that 100 MuJoCo
 episodes sample.
 
-    python bench/transfer_episodes.py RUN_DIR [RUN_DIR ...] [--episodes 100] [--rate 8192]
+    python studies/transfer_episodes.py RUN_DIR [RUN_DIR ...] [--episodes 100] [--rate 8192]
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from machine_info import machine, write_report
 
 import rlcart
 from agents.training.saved_run import load_run
 from rlcart.adapters.mujoco import DOUBLE_ENV_ID, run_policy
 from rlcart.systems import double_pendulum as dp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # bench/machine_info.py
+from machine_info import machine, write_report  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -73,7 +76,7 @@ def main() -> None:
     parser.add_argument("run_dirs", nargs="+", type=Path)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--rate", type=int, default=0, help="also this many rlcart starts")
-    parser.add_argument("--out", default="bench/results/transfer_episodes.json")
+    parser.add_argument("--out", default="studies/results/transfer_episodes.json")
     args = parser.parse_args()
     rows = {}
     for run_dir in args.run_dirs:

@@ -1,5 +1,5 @@
 """No batched LAPACK call in rlcart's programs (rlcart.linalg): jaxlib 0.10's CPU backend can
-deadlock when batched LAPACK calls run at once (bench/repro/lapack_deadlock.py). Checked on
+deadlock when batched LAPACK calls run at once (tests/repro/lapack_deadlock.py). Checked on
 the compiled programs, where the calls are: every LAPACK custom call takes one matrix."""
 
 import re

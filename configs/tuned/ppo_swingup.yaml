@@ -1,5 +1,5 @@
 # @package _global_
-# PPO on swingup, tuned in good faith by bench/ppo_swingup_sweep.py (bench/results/
+# PPO on swingup, tuned in good faith by studies/ppo_swingup_sweep.py (studies/results/
 # ppo_swingup_sweep.json): a greedy staged sweep, 15 trials of 5 M env steps each (seed 0,
 # about 60 s each here), scored by the mean evaluation return of the last three of about 20
 # evaluations. Searched, in order, each stage around the best so far: learning rate {3e-4,

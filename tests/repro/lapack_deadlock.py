@@ -13,7 +13,7 @@ iterations in each of three runs (`gdb -p PID -batch -ex 'thread apply all bt'` 
 disabled the parallel path in open-source builds on 2026-07-21 (commit 859992407d).
 
     XLA_FLAGS=--xla_force_host_platform_device_count=2 \
-        python bench/repro/lapack_deadlock.py [N] [--rlcart]
+        python tests/repro/lapack_deadlock.py [N] [--rlcart]
 
 Prints one line per 200 iterations; a hang stops the lines (kill it, or use `timeout`).
 """

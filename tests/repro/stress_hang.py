@@ -8,7 +8,7 @@ is installed) into `<workdir>/hang<i>.gdb.txt` before it is killed. Each run's w
 `rlcart/linalg.py` (jaxlib 0.10.2, AMD EPYC, 2 vCPUs) both of two `devices=all` runs hung
 and none of three single-device runs did.
 
-    python bench/repro/stress_hang.py [--runs 40] [--timeout 300] [--out FILE]
+    python tests/repro/stress_hang.py [--runs 40] [--timeout 300] [--out FILE]
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=40)
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds per run")
-    parser.add_argument("--out", default="bench/results/stress_hang.json")
+    parser.add_argument("--out", default="tests/repro/results/stress_hang.json")
     parser.add_argument("--workdir", default=None, help="keep run folders here")
     args = parser.parse_args()
     workdir = Path(args.workdir or tempfile.mkdtemp(prefix="rlcart-stress-"))
