@@ -8,8 +8,8 @@ waits for good with every XLA thread idle: on a 2-core machine, two devices each
 a batched QR at once are enough (`tests/repro/lapack_deadlock.py` reproduces it in a few
 hundred calls; so did `train.py agent=shac env=balance num_seeds=3 devices=all`, whose
 orthogonal initialisation is a QR vmapped over the seeds). jax's main branch turned the
-parallel path off in open-source builds on 2026-07-21 (commit 859992407d), after 0.11.0;
-Python 3.11's newest jaxlib is 0.10.2.
+parallel path off in open-source builds after 0.11.0 (docs/training.md), but Python 3.11's
+newest jaxlib is 0.10.2.
 
 `unbatched(fn)` makes `jax.vmap` of `fn` a loop of unbatched calls
 (`jax.custom_batching.sequential_vmap`): a batch of one runs inline on its thread, with

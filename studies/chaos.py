@@ -1,5 +1,6 @@
 """How fast gradients through the dynamics grow with the horizon, on the single and the
-double pendulum: the first measurement of "where gradients through chaos stop helping".
+double pendulum: the dynamics' side of "where gradients through chaos stop helping"
+(studies/gradient_horizons.py measures the policy gradient's).
 
 For each system (CartPole-v1's cart-pole, 20 ms steps; the double pendulum of MuJoCo's
 InvertedDoublePendulum-v5, 50 ms steps) and each controller (none: zero force, the poles

@@ -241,8 +241,8 @@ def start_runtime(cfg: dict[str, Any]) -> None:
         kwargs["coordinator_address"] = str(dist["coordinator_address"])
     forced = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
     if cfg.get("devices") is not None and not forced:
-        # Without XLA's multi-output fusion: it doubles a simulator-bound loop but made APG's
-        # training step about 7% slower here (2.45 against 2.63 M steps/s on balance).
+        # Without XLA's multi-output fusion: it speeds up a simulator-bound loop but slows
+        # APG's training step (docs/throughput.md).
         rlcart.use_cpu_cores(multi_output_fusion=False)
     if enabled:
         try:

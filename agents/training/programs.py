@@ -128,9 +128,8 @@ def lower(jitted, name: str, args, timings: dict):
 
 
 # XLA options for a program that runs once per process (the initial state): LLVM's
-# optimisation passes are most of its compile (about 1 s of 2 for PPO's init on a 2-core
-# CPU) and buy nothing for a few milliseconds of run time. The programs that run often keep
-# XLA's defaults.
+# optimisation passes are most of its compile (docs/benchmarks.md) and buy nothing for a
+# few milliseconds of run time. The programs that run often keep XLA's defaults.
 ONCE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
 
 

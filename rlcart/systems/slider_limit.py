@@ -61,9 +61,8 @@ def gains(params):
 
 
 # Rematerialised: reverse mode keeps only the inputs and recomputes the rest on the way
-# back. The same gradient; APG's update on inverted_pendulum_v5 (4,096 envs, 50 steps)
-# took 0.54 s with the default parameters as constants and 0.18 s with this; with them as
-# runtime values, as the driver passes them, 0.29 s and 0.30 s (within this VM's noise).
+# back. The same gradient, and a faster backward pass where the parameters are constants
+# (docs/benchmarks.md has the timings).
 @jax.checkpoint
 def force(params, limit_gains, x, x_dot, inverse_xx, free_x_ddot):
     """The limit's generalised force on the slider (J f; 0 off the limit) for the cart at

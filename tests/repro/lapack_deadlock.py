@@ -5,12 +5,11 @@ every thread of XLA's intra-op pool waiting.
 Each LAPACK FFI kernel (here `lapack_sgeqrf_ffi`, under `jax.nn.initializers.orthogonal`)
 runs on a pool thread, splits its batch of matrices over the same pool
 (`jax::ParallelBatchMap`) and blocks in `absl::BlockingCounter::Wait` until the pieces are
-done; when every pool thread is such a waiter, no thread runs the pieces. On a 2-core
-machine with jaxlib 0.10.2 (2026-12-21, AMD EPYC, 2 vCPUs) this hung within 200-800
-iterations in each of three runs (`gdb -p PID -batch -ex 'thread apply all bt'` shows both
-`tf_XLAEigen` threads in `BlockingCounter::Wait` under `ParallelBatchMap`); with
-`--rlcart` (each QR through `rlcart.linalg.unbatched`) it ran to the end. jax's main branch
-disabled the parallel path in open-source builds on 2026-07-21 (commit 859992407d).
+done; when every pool thread is such a waiter, no thread runs the pieces. With jaxlib
+0.10.2 on a 2-core machine it hangs within a few hundred iterations (`gdb -p PID -batch -ex
+'thread apply all bt'` shows both `tf_XLAEigen` threads in `BlockingCounter::Wait` under
+`ParallelBatchMap`); with `--rlcart` (each QR through `rlcart.linalg.unbatched`) it runs to
+the end. docs/training.md has the runs and jax's fix.
 
     XLA_FLAGS=--xla_force_host_platform_device_count=2 \
         python tests/repro/lapack_deadlock.py [N] [--rlcart]

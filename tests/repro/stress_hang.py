@@ -4,9 +4,8 @@ device and every device of a two-device CPU platform, each under a time limit.
 
 A run that passes its limit is a hang: its native threads are dumped with gdb (when gdb
 is installed) into `<workdir>/hang<i>.gdb.txt` before it is killed. Each run's watchdog
-(`stall_warning_s`) reports the stall on stderr first, which the table quotes. Before
-`rlcart/linalg.py` (jaxlib 0.10.2, AMD EPYC, 2 vCPUs) both of two `devices=all` runs hung
-and none of three single-device runs did.
+(`stall_warning_s`) reports the stall on stderr first, which the table quotes.
+docs/training.md has what it found before and after `rlcart/linalg.py`.
 
     python tests/repro/stress_hang.py [--runs 40] [--timeout 300] [--out FILE]
 """
