@@ -1,7 +1,5 @@
 # @package _global_
-# PPO on balance (continuous, tanh-squashed Gaussian): PureJaxRL's continuous practice of
-# normalised observations and scaled rewards, a long discount for the slow drift of the
-# cart, no entropy bonus. Solves after about 0.7 M env steps here.
+# PureJaxRL's continuous practice, not searched: docs/benchmarks.md#how-each-default-was-chosen
 num_envs: 64
 total_steps: 1_500_000
 log_every: 6
