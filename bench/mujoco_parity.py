@@ -107,7 +107,7 @@ def double_pendulum(states: int, trajectories: int) -> dict:
     inside = np.logical_and.accumulate([np.abs(q[:, 0]) < 0.95 for q, _ in reference], axis=0)
     results = {}
     for label, (params, dtype) in variants.items():
-        step = jax.jit(lambda s, u, params=params: dp.step(params, s, dp.force(u)))
+        step = jax.jit(lambda s, u, params=params: dp.step(params, s, dp.force(params, u)))
 
         def run(q, v, u, dtype=dtype, step=step):
             s = dp.DoublePendulumState.at(jnp.asarray(q, dtype), jnp.asarray(v, dtype))

@@ -64,7 +64,7 @@ def double_pole():
         return dp.state_vector(state)
 
     def starts(key, n):
-        return jax.vmap(lambda k: dp.state_vector(dp.sample_start(k, jnp.float64)))(
+        return jax.vmap(lambda k: dp.state_vector(dp.sample_start(k, params)))(
             jax.random.split(key, n)
         )
 

@@ -64,7 +64,7 @@ def policy_report(run_dir: Path, starts: int = 256) -> dict:
             lambda s: rlcart.policy_rollout(venv, params, act, s, params.max_steps)
         )(reset.env)
         success = rlcart.get_task(TASK).success(params, trajectory.state)
-    q = np.asarray(trajectory.state.q[-dp.SWINGUP_HOLD_STEPS :])
+    q = np.asarray(trajectory.state.q[-dp.DOUBLE_SWINGUP_HOLD_STEPS :])
     wrap = lambda a: np.abs((a + np.pi) % (2 * np.pi) - np.pi)  # noqa: E731
     return {
         "run_dir": str(run_dir),
@@ -184,7 +184,7 @@ def main(argv=None):
 
     def cost(x, u):
         del u
-        return -dp.swingup_reward(params, dp.DoublePendulumState.at(x[:3], x[3:]))
+        return -dp.swingup_reward(params, None, None, dp.DoublePendulumState.at(x[:3], x[3:]))
 
     keys = jax.random.split(jax.random.key(0), args.starts)
     starts = jax.vmap(lambda k: env.task.sample_start(k, params))(keys)

@@ -64,7 +64,7 @@ assert envs.step(np.ones((4, 1), np.float32))[0].shape == (4, 3)
 
 venv, params = rlcart.make_vec("pendulum", 8, mass=1.5)
 obs, state = venv.reset(jax.random.key(SEED), params)
-frames = rlcart.render.render(params, state, width=64, height=48)
+frames = rlcart.render.render(params, state.env, width=64, height=48)
 assert frames.shape == (8, 48, 64, 3) and frames.std() > 0
 try:
     rlcart.make("pendulum", mass=-1.0)

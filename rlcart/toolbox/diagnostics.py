@@ -4,7 +4,7 @@ For a deterministic policy and each horizon H: the norm of the mean policy gradi
 H-step return, its signal-to-noise ratio across envs, and the norm of the closed-loop
 state Jacobian d x_H / d x_0. With a policy that does not stabilise the pole these grow
 like the linearised model's unstable eigenvalue, e^(lambda t); under a stabilising one
-(LQR) they stay bounded. `bench/gradient_horizons.py` measures them on the single and the
+(LQR) they stay bounded. `studies/gradient_horizons.py` measures them on the single and the
 double pendulum.
 """
 
