@@ -1,8 +1,8 @@
 """Per-env start streams: a cheap counter-based PRNG, registered as a JAX PRNG impl.
 
 `VecEnv` draws env i's k-th start from `fold_in(key_i, k)`. With JAX's default threefry
-that costs about 60 ns per start on this CPU (three 20-round Threefry blocks), more than
-ten env steps, so episodes of ~10 steps spent half their time drawing starts. This impl
+(three 20-round Threefry blocks a start) drawing starts costs more than the steps of
+short episodes (docs/throughput.md). This impl
 evaluates each 32-bit word as two rounds of Wellons' "lowbias32" integer hash (two
 multiplies and three xor-shifts, a bijection of uint32) over the key's two words and a
 counter: a handful of vectorised integer operations per word, fused into the step.

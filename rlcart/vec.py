@@ -12,10 +12,8 @@ Env i's k-th start is drawn from `fold_in(key_i, k)`, where `key_i` is a start-s
 (`rlcart.streams.COUNTER`, a counter-based generator of a few fused integer operations per
 word) made from `fold_in(key, i)` of the key given to `reset`: every reset gets its own
 independent start, and the starts do not depend on when the refills happen, on the batch
-size around env i, or on how many devices share the batch. With threefry a refill cost
-about ten env steps per env, so short, uneven episodes (a refill every few steps) ran at
-half speed; with the counter streams the speed hardly depends on the episode lengths
-(`bench/sim_throughput.py`).
+size around env i, or on how many devices share the batch. The counter streams are cheap
+enough that the speed hardly depends on the episode lengths (docs/throughput.md).
 
 With `devices="all"` (or a count) the batch is split across devices with `shard_map` on a
 one-axis mesh ("envs"); each device steps its own envs with no communication, and whatever
@@ -26,7 +24,7 @@ meet on every step, which costs more than the step; `rollout` runs the whole loo
 device and combines such per-step sums once, at the end. "all" means every device of
 every process once `jax.distributed.initialize` has run. On a CPU, call
 `rlcart.use_cpu_cores()` before JAX starts to get one device per core and XLA's
-multi-output fusion, which keeps each device's step on its own core (about 2x).
+multi-output fusion, which keeps each device's step on its own core.
 
 On a CPU, the step of Gymnasium's CartPole-v1 (integer actions, Euler or semi-implicit
 Euler, no optional physics term, float32) is one C++ kernel per device (`rlcart.native`,
@@ -107,8 +105,8 @@ def env_mesh(count: int) -> Mesh:
 
 # XLA's CPU backend fuses a step into many small loops and, by default, splits each large
 # one across the process's threads. Multi-output fusion merges loops that share inputs, and
-# a multi-output loop is never split, so each device runs its envs on its own core: measured
-# 2x on one device (`bench/sim_throughput.py`). It changes where XLA fuses, not what is
+# a multi-output loop is never split, so each device runs its envs on its own core
+# (docs/throughput.md). It changes where XLA fuses, not what is
 # computed, up to float rounding (the order of operations inside a fused loop may differ).
 _FUSION_OPTION = "xla_cpu_use_multi_output_fusion"
 
@@ -340,7 +338,7 @@ class VecEnv:
             # exact (from the native kernel, or one reduction of [2, n]): on a CPU a loop
             # body of at most 8 kernels runs in order on its device's thread, where a
             # longer one is scheduled across the thread pool that all the devices share
-            # (measured in bench/sim_throughput.py).
+            # (docs/throughput.md).
             def loop(instance, obs, state, params):
                 def body(carry, _):
                     obs, state = carry

@@ -57,7 +57,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from rlcart import tasks as tasks_lib
-from rlcart.env import Env, EnvState, Task
+from rlcart.env import Env, EnvState, Task, auto_reset, select
 from rlcart.spaces import observation_high
 from rlcart.systems import Params
 from rlcart.tasks import get_task, make, registered
@@ -300,9 +300,7 @@ def _vec_fns(env: Env, treedef: Any) -> _VecFns:
         def one(key, x, time, action, values, restart):
             params = _unflatten_params(values, treedef)
             s, reward, term, trunc = env.transition(packing.unpack(x, time), action, params)
-            new_obs, new = env.reset(key, params)
-            s = jax.tree.map(lambda a, b: jnp.where(restart, a, b), new, s)
-            obs = jnp.where(restart, new_obs, env.observation(s))
+            obs, s = auto_reset(restart, env.fresh_start(key, params), s, env.observation)
             force = jnp.where(restart, 0.0, env.force(action, params))
             rest = jnp.stack([reward, term, trunc, force]) * ~restart
             return packing.pack(s), s.time, jnp.concatenate([obs, obs, rest.astype(obs.dtype)])
@@ -611,11 +609,7 @@ class GymVectorEnv(VectorEnv):
         obs, self.state = self._fns.reset(*self._streams(seeds), self._values)
         if mask is not None:  # the others keep going
             keep = ~mask
-            self.state = jax.tree.map(
-                lambda new, prev: jnp.where(keep.reshape(-1, *[1] * (new.ndim - 1)), prev, new),
-                self.state,
-                old,
-            )
+            self.state = select(jnp.asarray(mask), self.state, old)
             obs = np.where(keep[:, None], np.asarray(self._fns.observe(old.x, old.time)), obs)
             self._force = np.where(keep, self._force, 0.0)
             self._ended = self._ended & keep
