@@ -259,23 +259,27 @@ class VecEnv:
 
         return step(state, action, params)
 
-    def _jax_step(self, state: VecState, action, params, sums=False):
-        next_state, reward, terminated, truncated = self._vmap(
-            self.env.transition, params, state.env, action
-        )
-        done = terminated | truncated
+    def _local_restart(self, state: VecState, mask, params):
+        """The envs in `mask` [n] take their next start, the others keep their state."""
         # Only the start buffers pass through the `cond` (the env state does not), so the
         # step stays differentiable in reverse mode and a step with no refill copies little.
         buffers = state.replace(env=None)
         buffers = jax.lax.cond(
-            jnp.any(done & state.start_used),
+            jnp.any(mask & state.start_used),
             lambda b: self._refill(b, params),
             lambda b: b,
             buffers,
         )
         fresh = self.env.system.state_cls.from_physics(buffers.start)
-        obs, env = auto_reset(done, fresh, next_state, self.observation)
-        state = buffers.replace(env=env, start_used=buffers.start_used | done)
+        obs, env = auto_reset(mask, fresh, state.env, self.observation)
+        return obs, buffers.replace(env=env, start_used=buffers.start_used | mask)
+
+    def _jax_step(self, state: VecState, action, params, sums=False):
+        next_state, reward, terminated, truncated = self._vmap(
+            self.env.transition, params, state.env, action
+        )
+        done = terminated | truncated
+        obs, state = self._local_restart(state.replace(env=next_state), done, params)
         info = {"final_obs": self.observation(next_state)}
         if sums:  # both in one reduction of [2, n]
             info["step_sums"] = jnp.stack([reward, done.astype(reward.dtype)]).sum(1)
@@ -298,11 +302,15 @@ class VecEnv:
         """(obs [N, obs_size], state) for N fresh episodes; later resets also draw from
         `key` (env i's k-th start from fold_in(key_i, k), key_i the COUNTER key made from
         fold_in(key, i))."""
+        keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(self.num_envs))
+        return self.reset_streams(keys, params)
+
+    def reset_streams(self, keys: jax.Array, params: Params) -> tuple[jax.Array, VecState]:
+        """`reset` with env i's stream made from its own key `keys[i]` ([N] PRNG keys of any
+        impl: their first two words make the COUNTER key), e.g. one per seed."""
         self.env.check_params(params, (self.num_envs,))
-        words = jax.vmap(lambda i: jax.random.key_data(jax.random.fold_in(key, i)))(
-            jnp.arange(self.num_envs)
-        )
-        env_keys = jax.random.wrap_key_data(words.reshape(self.num_envs, -1)[:, :2], impl=COUNTER)
+        words = jax.random.key_data(keys).reshape(self.num_envs, -1)[:, :2]
+        env_keys = jax.random.wrap_key_data(words, impl=COUNTER)
         spec = PartitionSpec(_AXIS)
         reset = self._sharded(self._local_reset, (spec, self._params_spec(params)), spec)
         return reset(env_keys, params)
@@ -317,6 +325,15 @@ class VecEnv:
         spec = PartitionSpec(_AXIS)
         step = self._sharded(self._local_step, (spec, spec, self._params_spec(params)), spec)
         return step(state, action, params)
+
+    def restart(self, state: VecState, mask: jax.Array, params: Params):
+        """(obs, state) with the envs in `mask` [N] bool at their next start (the auto-reset
+        of `step`, for the envs the caller chooses) and the others as they were: e.g. for
+        a reset of some envs, or a step whose finished envs restart on the next call."""
+        self.env.check_params(params, (self.num_envs,))
+        spec = PartitionSpec(_AXIS)
+        restart = self._sharded(self._local_restart, (spec, spec, self._params_spec(params)), spec)
+        return restart(state, mask, params)
 
     def rollout(self, policy, obs, state: VecState, params: Params, steps: int):
         """`steps` auto-resetting steps of `policy` (obs [n, obs_size] -> actions [n], env

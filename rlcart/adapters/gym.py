@@ -51,16 +51,16 @@ import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import struct
 from gymnasium import logger, spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from rlcart import tasks as tasks_lib
-from rlcart.env import Env, EnvState, Task, auto_reset, select
+from rlcart.env import Env, EnvState, Task, select
 from rlcart.spaces import observation_high
 from rlcart.systems import Params
 from rlcart.tasks import get_task, make, registered
+from rlcart.vec import VecEnv, VecState
 
 # Every registered task's Gymnasium id (`Task.gymnasium_id`) -> the task's name, kept up to
 # date as tasks are registered (built in, imported or through entry points).
@@ -195,28 +195,16 @@ class _SingleFns(NamedTuple):
     step: Callable
 
 
-class _VecFns(NamedTuple):
-    packing: _Packing
-    reset: Callable  # (key_data [N, ...], episodes [N], values) -> (obs [N, obs], _VecState)
-    # (state, actions, values) -> (state, [N, obs, final obs, reward, term, trunc, force])
-    step: Callable
-    # (state, actions, values, restart [N] bool) -> the same: NEXT_STEP autoreset, where the
-    # envs in `restart` start their next episode instead of stepping (reward 0, not done)
-    # and the others step with no reset (DISABLED: restart all False).
-    step_next: Callable
-    observe: Callable  # (x [N, k], time [N]) -> obs [N, obs]
-
-
 _CACHE: dict[tuple, tuple[Task, NamedTuple]] = {}
 
 
-def _cached(build: Callable[[Env, Any], NamedTuple], env: Env, treedef: Any) -> NamedTuple:
-    """`build(env, treedef)`, once per task object and parameter structure: new envs of a
-    task reuse its compiled steps."""
-    key = (build.__name__, id(env.task), treedef)
+def _cached(build: Callable[[Env, Any], NamedTuple], env: Env, arg: Any) -> NamedTuple:
+    """`build(env, arg)`, once per task object and `arg` (the parameters' structure, the
+    number of envs): new envs of a task reuse its compiled steps."""
+    key = (build.__name__, id(env.task), arg)
     entry = _CACHE.get(key)
     if entry is None or entry[0] is not env.task:
-        entry = _CACHE[key] = (env.task, build(env, treedef))
+        entry = _CACHE[key] = (env.task, build(env, arg))
     return entry[1]
 
 
@@ -244,79 +232,41 @@ def _single_fns(env: Env, treedef: Any) -> _SingleFns:
     return _SingleFns(packing, jax.jit(start), jax.jit(reset), jax.jit(step))
 
 
-@struct.dataclass
-class _VecState:
-    """N envs: `x` [N, k] their packed states (`packing`), `time` [N] steps into the
-    episode; `key_data`
-    [N, ...] uint32, the raw data of one PRNG key per env (a typed key array costs a
-    Python-side check on every call); `episodes` [N] int32, the current episode's number in
-    each env's stream (episode k starts from fold_in(key[i], k))."""
+class _VecFns(NamedTuple):
+    """A `VecEnv`'s jitted calls, as the vector env's modes use them."""
 
-    x: jax.Array
-    time: jax.Array
-    key_data: jax.Array
-    episodes: jax.Array
-    packing: _Packing = struct.field(pytree_node=False)
-
-    @property
-    def env(self):
-        """The N envs' env state (the task's system's class)."""
-        return self.packing.unpack(self.x, self.time)
+    reset: Callable  # (key data [N, 2], params) -> (obs, VecState): one stream per env
+    restart: Callable  # (state, mask [N], params) -> (obs, state): `VecEnv.restart`
+    # (state, actions, params) -> (obs, state, reward, term, trunc, final obs, force)
+    step: Callable  # SAME_STEP: `VecEnv.step`
+    # (state, actions, params, restart [N]) -> the same: the envs in `restart` start their
+    # next episode instead of stepping (reward 0, flags False), the others step with no
+    # reset (NEXT_STEP; DISABLED: restart all False)
+    step_next: Callable
+    observe: Callable  # (env state) -> obs [N, obs_size]
 
 
-def _vec_fns(env: Env, treedef: Any) -> _VecFns:
-    packing = _Packing.of(env)
+def _vec_fns(env: Env, num_envs: int) -> _VecFns:
+    venv = VecEnv(env, num_envs)
 
-    def params_axis(values):
-        return 0 if values.ndim == 2 else None  # per-env or shared parameters
+    def reset(key_data, params):
+        return venv.reset_streams(jax.random.wrap_key_data(key_data), params)
 
-    def reset(key_data, episodes, values):
-        def one(key, values):
-            return env.reset(key, _unflatten_params(values, treedef))
+    def restart(state, mask, params):
+        return venv.restart(state, mask, params)
 
-        keys = jax.random.wrap_key_data(key_data)
-        start_keys = jax.vmap(jax.random.fold_in)(keys, episodes)
-        obs, state = jax.vmap(one, in_axes=(0, params_axis(values)))(start_keys, values)
-        return obs, _VecState(packing.pack(state), state.time, key_data, episodes, packing)
+    def step(state, actions, params):
+        obs, state, reward, term, trunc, info = venv.step(None, state, actions, params)
+        return obs, state, reward, term, trunc, info["final_obs"], venv.force(actions, params)
 
-    def step(state, actions, values):
-        def one(key, x, time, action, values):
-            params = _unflatten_params(values, treedef)
-            obs, s, reward, term, trunc, info = env.step(
-                key, packing.unpack(x, time), action, params
-            )
-            force = env.force(action, params)
-            rest = jnp.stack([reward, term, trunc, force]).astype(obs.dtype)
-            return packing.pack(s), s.time, jnp.concatenate([obs, info["final_obs"], rest])
+    def step_next(state, actions, params, restart):
+        next_env, reward, term, trunc = venv.transition(state.env, actions, params)
+        obs, state = venv.restart(state.replace(env=next_env), restart, params)
+        force = jnp.where(restart, 0.0, venv.force(actions, params))
+        live = ~restart
+        return obs, state, reward * live, term & live, trunc & live, obs, force
 
-        keys = jax.random.wrap_key_data(state.key_data)
-        reset_keys = jax.vmap(jax.random.fold_in)(keys, state.episodes + 1)
-        axes = (0, 0, 0, 0, params_axis(values))
-        x, time, out = jax.vmap(one, in_axes=axes)(reset_keys, state.x, state.time, actions, values)
-        done = out[:, -3] + out[:, -2] > 0
-        return state.replace(x=x, time=time, episodes=state.episodes + done), out
-
-    def step_next(state, actions, values, restart):
-        def one(key, x, time, action, values, restart):
-            params = _unflatten_params(values, treedef)
-            s, reward, term, trunc = env.transition(packing.unpack(x, time), action, params)
-            obs, s = auto_reset(restart, env.fresh_start(key, params), s, env.observation)
-            force = jnp.where(restart, 0.0, env.force(action, params))
-            rest = jnp.stack([reward, term, trunc, force]) * ~restart
-            return packing.pack(s), s.time, jnp.concatenate([obs, obs, rest.astype(obs.dtype)])
-
-        keys = jax.random.wrap_key_data(state.key_data)
-        reset_keys = jax.vmap(jax.random.fold_in)(keys, state.episodes + 1)
-        axes = (0, 0, 0, 0, params_axis(values), 0)
-        x, time, out = jax.vmap(one, in_axes=axes)(
-            reset_keys, state.x, state.time, actions, values, restart
-        )
-        return state.replace(x=x, time=time, episodes=state.episodes + restart), out
-
-    def observe(x, time):
-        return jax.vmap(lambda x, t: env.observation(packing.unpack(x, t)))(x, time)
-
-    return _VecFns(packing, jax.jit(reset), jax.jit(step), jax.jit(step_next), jax.jit(observe))
+    return _VecFns(*(jax.jit(f) for f in (reset, restart, step, step_next, venv.observation)))
 
 
 def _render(params: Params, state: EnvState, force) -> np.ndarray:
@@ -481,8 +431,10 @@ def _final_infos(done: np.ndarray, final_obs: np.ndarray) -> dict:
 
 
 class GymVectorEnv(VectorEnv):
-    """`num_envs` copies of an rlcart task as a `gymnasium.vector.VectorEnv`, all stepped by
-    one jitted, vmapped `Env.step`.
+    """`num_envs` copies of an rlcart task as a `gymnasium.vector.VectorEnv`: a host-side
+    wrapper over `rlcart.VecEnv` (its jitted step, its start streams, its auto-reset:
+    `VecEnv.step` for SAME_STEP, `VecEnv.restart` of the envs that ended for NEXT_STEP and
+    for a masked reset), as Brax's and gymnax's wrappers sit over their functional envs.
 
     Autoreset (`autoreset_mode=`, as `gymnasium.make_vec` passes it; an `AutoresetMode` or
     its value): `NEXT_STEP` by default, as Gymnasium's own vector envs. An env that
@@ -499,10 +451,11 @@ class GymVectorEnv(VectorEnv):
 
     Seeding: `reset(seed=s)` seeds env i with s + i (as SyncVectorEnv does);
     `reset(seed=[s_0, ..., s_{N-1}])` seeds each env, None leaving that env unseeded.
-    Env i's k-th episode since its seed starts from fold_in(key(s_i), k), so its starts
-    depend only on its own seed, not on N or on when it or other envs reset.
+    Env i's start stream is `VecEnv`'s, made from key(s_i), so its k-th episode since its
+    seed depends only on its own seed, not on N or on when it or other envs reset.
     `reset()` starts a new episode in every env from its own stream (random seeds, drawn
-    from `np_random`, for envs never seeded).
+    from `np_random`, for envs never seeded). `state` is the N envs' env state (the task's
+    system's class, [N] leaves), None before `reset`.
 
     Spaces: `single_observation_space` is `GymEnv`'s, `observation_space` it batched
     ([N, obs_size] float32); `single_action_space` Discrete(2) or Box(-1, 1, (1,)),
@@ -546,11 +499,7 @@ class GymVectorEnv(VectorEnv):
         if max_episode_steps is not None:
             overrides["max_steps"] = max_episode_steps
         self.env, self.params = make(task, params, **overrides)
-        self._values, treedef = _flatten_params(self.params)
-        if self._values.ndim == 2 and self._values.shape[0] != num_envs:
-            raise ValueError(
-                f"per-env params have {self._values.shape[0]} rows; expected num_envs={num_envs}"
-            )
+        self.env.check_params(self.params, (num_envs,))
         self.num_envs = num_envs
         self.render_mode = render_mode
         self.metadata = {
@@ -562,24 +511,14 @@ class GymVectorEnv(VectorEnv):
         self.single_action_space = action_space(self.env.task)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self._fns = _cached(_vec_fns, self.env, treedef)
-        self.state: _VecState | None = None
+        self._fns = _cached(_vec_fns, self.env, num_envs)
+        self._vec: VecState | None = None  # VecEnv's state of the N envs
         self._force = np.zeros(num_envs)
         self._ended = np.zeros(num_envs, bool)  # envs whose episode ended on the last step
 
-    def _streams(self, seeds: list[int | None]) -> tuple[jax.Array, jax.Array]:
-        """(key data [N, ...], episode numbers [N]) for the episodes a reset starts: seeded
-        envs restart their stream at 0, the others go on to their next episode."""
-        if self.state is None:  # never reset: draw seeds for the unseeded envs
-            seeds = [int(self.np_random.integers(_SEED_LIMIT)) if s is None else s for s in seeds]
-        reseed = np.array([s is not None for s in seeds])
-        keys = _seed_keys([s or 0 for s in seeds])
-        key_data, episodes = jax.random.key_data(keys), jnp.zeros(self.num_envs, jnp.int32)
-        if not reseed.all():
-            old = self.state
-            key_data = jnp.where(reseed[:, None], key_data, old.key_data)
-            episodes = jnp.where(reseed, 0, old.episodes + 1)
-        return key_data, episodes
+    @property
+    def state(self) -> EnvState | None:
+        return None if self._vec is None else self._vec.env
 
     def reset(
         self,
@@ -600,52 +539,58 @@ class GymVectorEnv(VectorEnv):
                     f"options['reset_mask'] has shape {mask.shape} and dtype {mask.dtype}; "
                     f"expected bool [{self.num_envs}]"
                 )
-            if self.state is None:
+            if self._vec is None:
                 raise gymnasium.error.ResetNeeded("call reset() before a reset with reset_mask")
         seeds = _per_env_seeds(seed, self.num_envs)
         if isinstance(seed, (int, np.integer)):
             super().reset(seed=int(seed))
-        old = self.state
-        obs, self.state = self._fns.reset(*self._streams(seeds), self._values)
-        if mask is not None:  # the others keep going
-            keep = ~mask
-            self.state = select(jnp.asarray(mask), self.state, old)
-            obs = np.where(keep[:, None], np.asarray(self._fns.observe(old.x, old.time)), obs)
-            self._force = np.where(keep, self._force, 0.0)
-            self._ended = self._ended & keep
+        if self._vec is None:  # never reset: draw seeds for the unseeded envs
+            seeds = [int(self.np_random.integers(_SEED_LIMIT)) if s is None else s for s in seeds]
+        chosen = np.ones(self.num_envs, bool) if mask is None else mask
+        seeded = chosen & np.array([s is not None for s in seeds])
+        going_on = chosen & ~seeded  # their stream's next episode
+        if going_on.any():
+            obs, self._vec = self._fns.restart(self._vec, jnp.asarray(going_on), self.params)
         else:
-            self._force = np.zeros(self.num_envs)
-            self._ended = np.zeros(self.num_envs, bool)
+            obs = None if self._vec is None else self._fns.observe(self._vec.env)
+        if seeded.any():  # new streams, from their seeds
+            keys = jax.random.key_data(_seed_keys([s or 0 for s in seeds]))
+            fresh_obs, fresh = self._fns.reset(keys, self.params)
+            into = jnp.asarray(seeded)
+            self._vec = fresh if obs is None else select(into, fresh, self._vec)
+            obs = fresh_obs if obs is None else select(into, fresh_obs, obs)
+        self._force = np.where(chosen, 0.0, self._force)
+        self._ended = self._ended & ~chosen
         return np.array(obs, np.float32), {}
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """(obs [N, obs_size] float32, rewards [N] float32, terminations [N] bool,
         truncations [N] bool, infos), autoresetting as `autoreset_mode` says (the class)."""
-        if self.state is None:
+        if self._vec is None:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
-        actions = as_action(self.action_space, actions)
+        actions = jnp.asarray(as_action(self.action_space, actions))
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         if same_step:
-            self.state, out = self._fns.step(self.state, actions, self._values)
+            out = self._fns.step(self._vec, actions, self.params)
         else:  # NEXT_STEP restarts the envs that ended last step; DISABLED none
             next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
             restart = self._ended if next_step else np.zeros(self.num_envs, bool)
-            self.state, out = self._fns.step_next(self.state, actions, self._values, restart)
-        out, n = np.asarray(out), self.env.obs_size
-        term, trunc = out[:, 2 * n + 1] > 0, out[:, 2 * n + 2] > 0
-        self._force = out[:, 2 * n + 3].copy()
+            out = self._fns.step_next(self._vec, actions, self.params, jnp.asarray(restart))
+        obs, self._vec, reward, term, trunc, final_obs, force = out
+        term, trunc = np.asarray(term), np.asarray(trunc)
+        self._force = np.asarray(force, np.float64)
         self._ended = term | trunc
-        infos = _final_infos(self._ended, out[:, n : 2 * n]) if same_step else {}
-        return out[:, :n].astype(np.float32), out[:, 2 * n].astype(np.float32), term, trunc, infos
+        infos = _final_infos(self._ended, np.asarray(final_obs)) if same_step else {}
+        return np.array(obs, np.float32), np.asarray(reward, np.float32), term, trunc, infos
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """N frames [400, 600, 3] uint8 of the current states (None without a render mode)."""
         if self.render_mode is None:
             logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
             return None
-        if self.state is None:
+        if self._vec is None:
             raise gymnasium.error.ResetNeeded("call reset() before render()")
-        return tuple(_render(self.params, self.state.env, self._force))
+        return tuple(_render(self.params, self.state, self._force))
 
 
 register_gymnasium_envs()
