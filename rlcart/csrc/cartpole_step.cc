@@ -3,7 +3,7 @@
 // it). It computes what VecEnv._local_step computes in JAX, in the same float32 operations
 // and order, in one pass over the envs instead of more than twenty XLA kernels.
 //
-// The physics is rlcart.physics.accelerations with no optional term (no friction,
+// The physics is rlcart.systems.cartpole.accelerations with no optional term (no friction,
 // damping, tilt, wall or extra inertia) and Euler or semi-implicit Euler substeps; the
 // sin/cos is rlcart.math._sincos_poly; the start of a reset is rlcart.streams.COUNTER's
 // fold_in(key_e, k) followed by jax.random.uniform's float32 mapping, so env e's k-th
@@ -89,9 +89,9 @@ inline Params ReadParams(const float* rows, size_t row) {
   return Params{p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9]};
 }
 
-// One substep of one env (rlcart.physics.accelerations with no optional term, then _euler
-// or _semi_implicit), in place. `action` is 0 or 1: rlcart.native.cartpole_step clips it
-// as cartpole_v1's force does.
+// One substep of one env (rlcart.systems.cartpole.accelerations with no optional term, then
+// rlcart.systems.integrators' Euler or semi-implicit Euler), in place. `action` is 0 or 1:
+// rlcart.native.cartpole_step clips it as cartpole_v1's force does.
 template <bool kSemiImplicit>
 inline void Substep(const Params& p, int32_t action, float& x, float& x_dot, float& theta,
                     float& theta_dot) {
