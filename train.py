@@ -12,7 +12,7 @@ from omegaconf import DictConfig
 
 from agents.training import cli
 from agents.training.config import start_runtime
-from agents.training.driver import run, summary_line
+from agents.training.trainer import run, summary_line
 
 cli.store_train_schemas()
 

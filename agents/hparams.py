@@ -6,9 +6,9 @@
         learning_rate: float = hp(1e-3, gt=0)  # Adam's step size
         hidden: tuple[int, ...] = hp((32, 32), ge=1, nonempty=True)  # MLP widths
 
-A float field is data: the training driver passes its value into the compiled programs
-at run time, so a run that changes only such values compiles nothing new (the persistent
-cache's entries serve it). Every other field (integers, booleans, strings, tuples) is
+A float field is data: the trainer passes its value into the compiled programs at run
+time, so a run that changes only such values compiles nothing new (the persistent cache's
+entries serve it). Every other field (integers, booleans, strings, tuples) is
 static: it shapes the program, and a change builds a new one. A float field that the code
 must read in Python (to choose what to build) is declared `hp(..., static=True)`;
 `data_fields(MyConfig)` lists the data fields.
@@ -96,7 +96,7 @@ def hp(default, *, static: bool = False, **accepts) -> Any:
 
 def data_fields(cls: type) -> tuple[str, ...]:
     """The names of the dataclass config's data fields: its float fields, but those declared
-    `hp(..., static=True)`. The driver passes their values into the compiled programs."""
+    `hp(..., static=True)`. The trainer passes their values into the compiled programs."""
     hints = typing.get_type_hints(cls)
     return tuple(
         f.name

@@ -17,7 +17,7 @@ over the seeds.
 
 `--warm` runs each seed as a researcher's next run: with the cache a first run of the same
 agent and task (another seed, not measured) left, so that every program loads from the
-program store (agents/training/programs.py); it writes compare_agents_warm.json.
+program store (agents/training/compilation.py); it writes compare_agents_warm.json.
 """
 
 from __future__ import annotations

@@ -14,9 +14,9 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from agents.training.driver import run
-from agents.training.robustness import format_table, robustness_grid, save_heatmap
+from agents.training.evaluation import format_table, robustness_grid, save_heatmap
 from agents.training.saved_run import load_run
+from agents.training.trainer import run
 
 MASSES = [0.05, 0.1, 0.3, 0.6, 1.0]
 LENGTHS = [0.3, 0.6, 1.0, 2.0, 3.0]

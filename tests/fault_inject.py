@@ -3,13 +3,13 @@ Nth chunk (a test helper, run as a subprocess by tests/test_faults.py):
 
     python tests/fault_inject.py POINT N train.py-overrides...
 
-POINT is where the process is killed with SIGKILL inside checkpoint.save: `open` (as the
-temporary file is opened), `write` (half the bytes written), `fsync` (all written, not yet
-flushed to disk), `rename` (before the rename into place), `renamed` (after it, before
-pruning) or `prune` (the same run's oldest checkpoint just removed); or `enospc`: the write
-fails as on a full disk; or `pause`: the Nth chunk this process runs, once computed, prints
-PAUSED on stdout and waits for SIGINT or SIGTERM before it returns, so that a signal is
-sure to come while the run is training.
+POINT is where the process is killed with SIGKILL inside run_directory.save_checkpoint:
+`open` (as the temporary file is opened), `write` (half the bytes written), `fsync` (all
+written, not yet flushed to disk), `rename` (before the rename into place), `renamed` (after
+it, before pruning) or `prune` (the same run's oldest checkpoint just removed); or `enospc`:
+the write fails as on a full disk; or `pause`: the Nth chunk this process runs, once
+computed, prints PAUSED on stdout and waits for SIGINT or SIGTERM before it returns, so that
+a signal is sure to come while the run is training.
 """
 
 from __future__ import annotations
@@ -24,8 +24,6 @@ import sys
 import time
 import types
 from pathlib import Path
-
-from agents.training import checkpoint
 
 POINTS = ("open", "write", "fsync", "rename", "renamed", "prune", "enospc", "pause")
 PAUSED = "PAUSED"
@@ -64,10 +62,10 @@ class _Torn:
 
 def _pause_in_chunk(nth: int) -> None:
     """Make the `nth` chunk this process runs wait, once computed, for a signal."""
-    from agents.training import driver, signals
+    from agents.training import supervision, trainer
 
     chunks, received = 0, []
-    real_chunk, real_handle = driver._train_chunk, signals.Signals._handle
+    real_chunk, real_handle = trainer._train_chunk, supervision.Signals._handle
 
     def handle(self, signum, frame):
         received.append(signum)
@@ -86,8 +84,8 @@ def _pause_in_chunk(nth: int) -> None:
                 time.sleep(0.01)
         return state
 
-    signals.Signals._handle = handle
-    driver._train_chunk = train_chunk
+    supervision.Signals._handle = handle
+    trainer._train_chunk = train_chunk
 
 
 def _run_train_py(overrides: list[str]) -> None:
@@ -96,6 +94,8 @@ def _run_train_py(overrides: list[str]) -> None:
 
 
 def main() -> None:
+    from agents.training import run_directory
+
     point, nth, overrides = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
     if point not in POINTS:
         raise SystemExit(f"POINT={point!r}; expected one of {', '.join(POINTS)}")
@@ -104,7 +104,7 @@ def main() -> None:
         _run_train_py(overrides)
         return
     saves = 0
-    real_save, real_open = checkpoint.save, builtins.open
+    real_save, real_open = run_directory.save_checkpoint, builtins.open
     real_fsync, real_replace, real_unlink = os.fsync, os.replace, pathlib.Path.unlink
 
     def save(*args, **kwargs):
@@ -140,9 +140,11 @@ def main() -> None:
         if struck() and point == "prune" and self.suffix == ".msgpack":
             _kill()
 
-    checkpoint.save = save
-    checkpoint.open = open_  # the module's own name for open: no other file is touched
-    checkpoint.os = types.SimpleNamespace(**{**vars(os), "fsync": fsync, "replace": replace})
+    run_directory.save_checkpoint = save
+    # The module's own name for open (its checkpoint writes alone use it): no other file is
+    # touched.
+    run_directory.open = open_
+    run_directory.os = types.SimpleNamespace(**{**vars(os), "fsync": fsync, "replace": replace})
     pathlib.Path.unlink = unlink
     _run_train_py(overrides)
 

@@ -1,5 +1,5 @@
 """The caches of `cache_dir` (on by default): JAX's persistent compilation cache and the
-program store (agents.training.programs). A second process with the same config, or with
+program store (agents.training.compilation). A second process with the same config, or with
 only numbers changed (data: float agent fields, physics constants, the seed), loads every
 program from the store without lowering it; a changed static field gets new entries (never a
 wrong one); a bad entry is compiled again; `cache_dir=null` turns both off. Outcomes are
@@ -19,10 +19,10 @@ import pytest
 import seeding
 
 from agents.hparams import data_fields
-from agents.training import programs as programs_lib
+from agents.training import compilation
 from agents.training.cli import compose_config
+from agents.training.compilation import ProgramStore, static_config
 from agents.training.config import TrainConfig, default_cache_dir, parse_config
-from agents.training.programs import ProgramStore, static_config
 from agents.training.trainer import Trainer
 
 BASE = (
@@ -63,7 +63,7 @@ def _outcomes(summary, kind: str = "cache") -> set[str]:
 
 def _key_kind(entry: Path) -> str:
     """ "config" or "lowered": which key a store entry holds, read from the entry itself."""
-    body = entry.read_bytes()[len(programs_lib._MAGIC) + programs_lib._DIGEST_SIZE :]
+    body = entry.read_bytes()[len(compilation._MAGIC) + compilation._DIGEST_SIZE :]
     return ast.literal_eval(pickle.loads(body)["key"])[0]
 
 
@@ -78,7 +78,7 @@ def _entries(cache: Path) -> dict[tuple[str, str], Path]:
 def test_second_process_compiles_from_the_cache(tmp_path, run_script):
     cache = tmp_path / "cache"
     first = _train(run_script, tmp_path / "first", f"cache_dir={cache}")
-    # The store is the run's one cache: JAX's own holds nothing (programs.open_store).
+    # The store is the run's one cache: JAX's own holds nothing (compilation.open_store).
     assert sorted(p.name for p in cache.iterdir()) == ["programs"]
     stored = sorted(p.name for p in (cache / "programs").iterdir())
     assert set(first["programs"]) == {"init", "chunk", "evaluate"}
@@ -161,9 +161,9 @@ def test_a_cache_others_can_write_is_refused_and_the_run_goes_on(tmp_path, run_s
     assert _outcomes(summary) == {"off"} and not list(shared.iterdir())
 
 
-# Every number the program store's key leaves out (agents.training.programs.static_config),
-# changed at once: each agent's data fields, every float physics constant, the
-# randomisation ranges and the seed.
+# Every number the program store's key leaves out
+# (agents.training.compilation.static_config), changed at once: each agent's data fields,
+# every float physics constant, the randomisation ranges and the seed.
 _PHYSICS = ("gravity", "cart_mass", "pole_mass", "pole_half_length", "force_max", "dt")
 _AGENTS = {
     "apg": ("agent=apg", "num_envs=8", "agent.horizon=4", "total_steps=64", "log_every=2"),
@@ -343,7 +343,7 @@ def test_a_stored_program_whose_first_call_fails_is_dropped_and_compiled(tmp_pat
         rebuilt.append(1)
         return jax.jit(jnp.cos).lower(x).compile()
 
-    stored = programs_lib.Stored(broken, store, key, b"a program", rebuild)
+    stored = compilation.Stored(broken, store, key, b"a program", rebuild)
     with pytest.warns(UserWarning, match="its first call failed: Function copy_fusion not found"):
         assert jnp.array_equal(stored(x), jnp.cos(x))
     assert jnp.array_equal(stored(x), jnp.cos(x)) and rebuilt == [1]  # compiled once

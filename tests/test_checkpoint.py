@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import seeding
 
-from agents.training import checkpoint
-from agents.training.checkpoint import CheckpointError
+from agents.training import run_directory
+from agents.training.run_directory import CheckpointError
 
 
 def _state(scale: float):
@@ -17,12 +17,14 @@ def _state(scale: float):
 
 
 def _save(directory, index, run_id="a"):
-    return checkpoint.save(directory, index, _state(index), {"chunk": index, "run_id": run_id})
+    return run_directory.save_checkpoint(
+        directory, index, _state(index), {"chunk": index, "run_id": run_id}
+    )
 
 
 def test_round_trip_keeps_keys_and_meta(tmp_path):
     path = _save(tmp_path, 4)
-    state, meta = checkpoint.restore(path, _state(0.0))
+    state, meta = run_directory.restore_checkpoint(path, _state(0.0))
     np.testing.assert_array_equal(state["params"]["w"], _state(4)["params"]["w"])
     assert (
         jax.random.key_data(state["key"]).tolist() == jax.random.key_data(_state(0)["key"]).tolist()
@@ -47,10 +49,10 @@ def test_a_damaged_newest_checkpoint_is_named_and_passed_over(tmp_path, capsys, 
     newest = tmp_path / "ckpt_000003.msgpack"
     newest.write_bytes(damage(newest.read_bytes()))
     (tmp_path / "ckpt_000004.tmp").write_bytes(b"half a checkpoint")  # killed before the rename
-    assert checkpoint.latest(tmp_path) == tmp_path / "ckpt_000002.msgpack"
+    assert run_directory.latest_checkpoint(tmp_path) == tmp_path / "ckpt_000002.msgpack"
     assert "ckpt_000003.msgpack" in capsys.readouterr().err
     with pytest.raises(CheckpointError, match=r"ckpt_000003.msgpack' is corrupt"):
-        checkpoint.restore(newest, _state(0.0))
+        run_directory.restore_checkpoint(newest, _state(0.0))
 
 
 def test_pruning_keeps_the_newest_three_of_this_run_only(tmp_path):
@@ -66,7 +68,7 @@ def test_a_state_of_another_shape_is_refused(tmp_path):
     path = _save(tmp_path, 1)
     other = {"params": {"w": jnp.zeros((3, 3))}, "key": seeding.key(0)}
     with pytest.raises(CheckpointError, match=r"does not fit this config's training state"):
-        checkpoint.restore(path, other)
+        run_directory.restore_checkpoint(path, other)
 
 
 def test_a_full_disk_leaves_the_older_checkpoints_intact(tmp_path, monkeypatch):
@@ -75,8 +77,8 @@ def test_a_full_disk_leaves_the_older_checkpoints_intact(tmp_path, monkeypatch):
     def no_space(fd):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(checkpoint.os, "fsync", no_space)
+    monkeypatch.setattr(run_directory.os, "fsync", no_space)
     with pytest.raises(CheckpointError, match=r"could not write .*No space left on device"):
         _save(tmp_path, 2)
     assert [p.name for p in tmp_path.iterdir()] == ["ckpt_000001.msgpack"]  # no .tmp
-    assert checkpoint.latest(tmp_path) == tmp_path / "ckpt_000001.msgpack"
+    assert run_directory.latest_checkpoint(tmp_path) == tmp_path / "ckpt_000001.msgpack"

@@ -93,11 +93,10 @@ TRAIN_SCRIPT = seeding.PRELUDE + textwrap.dedent(
     import sys, tempfile
     from pathlib import Path
     import jax, numpy as np
-    from agents.training import checkpoint
+    from agents.training import run_directory
     from agents.training.cli import compose_config
     from agents.training.config import parse_config
-    from agents.training.driver import run
-    from agents.training.trainer import Trainer
+    from agents.training.trainer import Trainer, run
     assert jax.device_count() == 4
 
     def cfg(*overrides):
@@ -134,7 +133,8 @@ TRAIN_SCRIPT = seeding.PRELUDE + textwrap.dedent(
             with tempfile.TemporaryDirectory() as tmp:
                 config = cfg(*overrides, *COMMON, f"devices={devices}")
                 summary = run(config, Path(tmp))
-                saved = checkpoint.state_dict(checkpoint.latest(Path(tmp) / "checkpoints"))
+                newest = run_directory.latest_checkpoint(Path(tmp) / "checkpoints")
+                saved = run_directory.checkpoint_state(newest)
             count = 1 if devices == "null" else int(devices)
             assert summary["devices"] == count and summary["updates"] == 1, summary
             assert Trainer(*parse_config(config)).eval_venv.device_count == count

@@ -17,9 +17,9 @@ import pytest
 import seeding
 from conftest import _run_script
 
-from agents.training import checkpoint, rundir
+from agents.training import run_directory
 from agents.training.cli import compose_config
-from agents.training.driver import run
+from agents.training.trainer import run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -127,8 +127,8 @@ def test_a_kill_at_any_point_of_a_checkpoint_write_loses_nothing(tmp_path, struc
     run_dir = tmp_path / "run"
     killed = _struck(point, run_dir, cache)
     assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
-    newest = checkpoint.latest(run_dir / "checkpoints")
-    assert newest is not None and newest in checkpoint.files(run_dir / "checkpoints")
+    newest = run_directory.latest_checkpoint(run_dir / "checkpoints")
+    assert newest is not None and newest in run_directory.checkpoint_files(run_dir / "checkpoints")
     _resumes_and_evaluates(run_dir, cache, checksum)
     # TensorBoard's reader sees every update once: the events after the checkpoint resumed
     # from were purged, and those before it were on disk before the kill.
@@ -158,7 +158,7 @@ def test_a_corrupt_newest_checkpoint_is_named_and_the_run_resumes(
     run_dir = tmp_path / "run"
     killed = _struck("renamed", run_dir, cache)
     assert killed.returncode == -signal.SIGKILL
-    newest = checkpoint.files(run_dir / "checkpoints")[-1]
+    newest = run_directory.checkpoint_files(run_dir / "checkpoints")[-1]
     data = bytearray(newest.read_bytes())
     if damage == "truncated":
         del data[len(data) // 2 :]
@@ -177,11 +177,15 @@ def test_a_fresh_run_into_a_used_directory_stops_and_keeps_it(tmp_path, struck_r
     run_dir = tmp_path / "run"
     killed = _struck("renamed", run_dir, cache)
     assert killed.returncode == -signal.SIGKILL
-    before = {p.name: p.read_bytes() for p in checkpoint.files(run_dir / "checkpoints")}
+    before = {
+        p.name: p.read_bytes() for p in run_directory.checkpoint_files(run_dir / "checkpoints")
+    }
     again = _script("train.py", *STRUCK, f"run_dir={run_dir}", f"cache_dir={cache}")
     assert again.returncode == 2 and "Traceback" not in again.stderr
     assert "already holds a run's checkpoints" in again.stderr and "overwrite=true" in again.stderr
-    after = {p.name: p.read_bytes() for p in checkpoint.files(run_dir / "checkpoints")}
+    after = {
+        p.name: p.read_bytes() for p in run_directory.checkpoint_files(run_dir / "checkpoints")
+    }
     assert after == before
     _resumes_and_evaluates(run_dir, cache, checksum)
     fresh = _script(
@@ -223,7 +227,7 @@ def test_sigterm_then_sigint_then_resume_reaches_the_uninterrupted_run(tmp_path)
         assert "Traceback" not in err and f"stopped by {sig.name}" in err and "resume=true" in err
         assert summary["interrupted"] == sig.name
         assert summary["env_steps"] == chunks * CHUNK_STEPS
-        assert checkpoint.latest(stopped / "checkpoints") is not None
+        assert run_directory.latest_checkpoint(stopped / "checkpoints") is not None
     code, err = _finished(_train_py(stopped, cache, "resume=true"), stopped)
     assert code == 0, err[-2000:]
     final = json.loads((stopped / "summary.json").read_text())
@@ -235,16 +239,18 @@ def test_sigterm_then_sigint_then_resume_reaches_the_uninterrupted_run(tmp_path)
 
 def test_a_second_writer_stops_and_a_stale_lock_is_taken_over(tmp_path, capsys):
     run_dir = tmp_path / "run"
-    with rundir.Lock(run_dir):
+    with run_directory.Lock(run_dir):
         holder = _script("train.py", *TINY, f"run_dir={run_dir}")
     assert holder.returncode == 2 and f"is in use by process {os.getpid()}" in holder.stderr
     assert not (run_dir / "config.json").exists()  # it wrote nothing
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()
-    (run_dir / rundir.LOCK).write_text(json.dumps({"host": os.uname().nodename, "pid": gone.pid}))
+    (run_dir / run_directory.LOCK).write_text(
+        json.dumps({"host": os.uname().nodename, "pid": gone.pid})
+    )
     run(_cfg(*TINY), run_dir)
     assert "is gone" in capsys.readouterr().err
-    assert not (run_dir / rundir.LOCK).exists()  # released at the end
+    assert not (run_dir / run_directory.LOCK).exists()  # released at the end
     evaluated = _script("evaluate.py", f"run_dir={run_dir}")
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]
 
@@ -316,8 +322,8 @@ def test_diverging_physics_ends_with_a_message_and_strict_json(tmp_path, overrid
     # every update of the first chunk skipped: the run stops there, not at its budget
     assert summary["skipped_updates"] == summary["updates"] == 2 and summary["diverged"]
     assert summary["env_steps"] < 5120
-    for path in checkpoint.files(run_dir / "checkpoints"):
-        assert _all_finite(checkpoint.state_dict(path)), path.name
+    for path in run_directory.checkpoint_files(run_dir / "checkpoints"):
+        assert _all_finite(run_directory.checkpoint_state(path)), path.name
     evaluated = _script("evaluate.py", f"run_dir={run_dir}", f"cache_dir={cache}")
     assert evaluated.returncode == 2 and "Traceback" not in evaluated.stderr
     assert "values of the evaluation are not finite" in evaluated.stderr

@@ -14,7 +14,7 @@ import jax
 import pytest
 import seeding
 
-from agents.training.config import use_compilation_cache
+from agents.training.compilation import use_compilation_cache
 from rlcart import native
 from rlcart.folders import UnsafeFolder, private_file_exists, private_folder
 

@@ -119,8 +119,8 @@ def test_open_loop_trajectories_match_mujoco(mujoco_env, x64):
 
 def test_transfer_refuses_a_run_of_another_task(tmp_path):
     from agents.training.cli import compose_config
-    from agents.training.driver import run
     from agents.training.saved_run import evaluate_run
+    from agents.training.trainer import run
 
     cfg = compose_config(
         ROOT / "configs",

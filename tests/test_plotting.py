@@ -11,8 +11,8 @@ from PIL import Image
 from tensorboardX import SummaryWriter
 
 from agents.training.cli import compose_config
-from agents.training.driver import run
 from agents.training.plotting import FIGSIZE, PlotConfig, load_curve, plot_config, plot_runs
+from agents.training.trainer import run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -86,7 +86,7 @@ def test_svg_output_has_labelled_axes_with_units(runs, tmp_path):
 
 def test_curves_match_the_event_files(plotted, runs):
     """Eval points at the end of every chunk, one row per seed, and the last point equal to
-    the final evaluation that summary.json records (written by the driver, not read back
+    the final evaluation that summary.json records (written by the trainer, not read back
     from the event files)."""
     _, curves = plotted
     assert list(curves) == ["apg", "ppo"]  # labelled by config.json's agent name

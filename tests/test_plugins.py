@@ -108,7 +108,7 @@ def test_plugin_trains_through_the_driver(plugin_dir, tmp_path, monkeypatch):
     # The registration is undone afterwards: other tests in this worker list the agents.
     monkeypatch.setattr(base, "_AGENTS", dict(base._AGENTS))
     assert "random_search" in base.registered_agents()  # found through the entry point
-    from agents.training.driver import run
+    from agents.training.trainer import run
 
     cfg = {
         "agent": {"name": "random_search", "sigma": 0.5, "horizon": 100},

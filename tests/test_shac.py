@@ -22,11 +22,10 @@ from agents.algorithms.shac import (
     make_shac,
     td_lambda_targets,
 )
-from agents.training import checkpoint
+from agents.training import run_directory
 from agents.training.cli import compose_config
 from agents.training.config import parse_config
-from agents.training.driver import run
-from agents.training.trainer import Trainer
+from agents.training.trainer import Trainer, run
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -234,7 +233,8 @@ def _cfg(*overrides: str) -> dict:
 
 
 def _final_params(run_dir: Path):
-    return jax.tree.leaves(checkpoint.state_dict(checkpoint.latest(run_dir / "checkpoints")))
+    newest = run_directory.latest_checkpoint(run_dir / "checkpoints")
+    return jax.tree.leaves(run_directory.checkpoint_state(newest))
 
 
 @pytest.fixture(scope="module")

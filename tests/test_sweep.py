@@ -15,7 +15,7 @@ import agents.base
 from agents.algorithms.apg import APGConfig, make_apg
 from agents.base import register_agent
 from agents.hparams import hp
-from agents.training.driver import run
+from agents.training.trainer import run
 
 RATES = (3e-3, 3e-2)
 SEEDS = (seeding.seed(5), seeding.seed(6))  # seed=SEEDS[0] num_seeds=2

@@ -141,7 +141,7 @@ def test_train_py_trains_the_second_system(tmp_path):
     from hydra.errors import ConfigCompositionException
 
     from agents.training.cli import compose_config
-    from agents.training.driver import run
+    from agents.training.trainer import run
 
     args = (
         "agent=ppo",

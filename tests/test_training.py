@@ -13,12 +13,11 @@ import pytest
 import seeding
 
 from agents.base import get_agent
-from agents.training import checkpoint
+from agents.training import run_directory
 from agents.training.cli import compose_config
 from agents.training.config import parse_config
-from agents.training.driver import run
 from agents.training.saved_run import evaluate_run
-from agents.training.trainer import Trainer
+from agents.training.trainer import Trainer, run
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -73,9 +72,8 @@ def apg_run(tmp_path_factory):
 
 
 def _final_params(run_dir: Path):
-    return jax.tree.leaves(
-        checkpoint.state_dict(checkpoint.latest(run_dir / "checkpoints"))["params"]
-    )
+    newest = run_directory.latest_checkpoint(run_dir / "checkpoints")
+    return jax.tree.leaves(run_directory.checkpoint_state(newest)["params"])
 
 
 def test_apg_learns_balance(apg_run):
@@ -226,7 +224,7 @@ def test_a_fresh_run_into_a_used_run_dir_stops_unless_overwrite(apg_run, tmp_pat
         run(_cfg(*TINY), used)
     assert (used / "config.json").read_bytes() == before
     summary = run(_cfg(*TINY, "overwrite=true"), used)
-    names = [p.name for p in checkpoint.files(used / "checkpoints")]
+    names = [p.name for p in run_directory.checkpoint_files(used / "checkpoints")]
     assert names == ["ckpt_000001.msgpack"] and summary["env_steps"] == 800  # 2 chunks
     assert len(list((used / "tensorboard").glob("events.out.tfevents.*"))) == 1
 
@@ -336,8 +334,8 @@ def test_bad_config_stops_before_compiling(overrides, message, tmp_path):
 def test_stop_success_keeps_a_solved_run_going():
     """stop_when_solved ends a run once it is solved; with stop_success, only once every
     member's latest success is also at least that (the solved record is unchanged)."""
-    from agents.training.driver import _stop_met
-    from agents.training.progress import Progress
+    from agents.training.supervision import Progress
+    from agents.training.trainer import _stop_met
 
     config, _, _ = parse_config(_cfg("stop_when_solved=true"))
     strict, _, _ = parse_config(_cfg("stop_when_solved=true", "stop_success=0.998"))
@@ -474,7 +472,7 @@ def test_gradient_diagnostics_logged_when_asked(tmp_path):
 
 
 def test_robustness_grid_rejects_unknown_fields():
-    from agents.training.robustness import robustness_grid
+    from agents.training.evaluation import robustness_grid
 
     trainer = Trainer(*parse_config(_cfg("agent=apg", "num_envs=16")))
     with pytest.raises(ValueError, match=r"unknown grid field 'pole_lenght'"):
@@ -521,12 +519,12 @@ def test_rollout_video_logged_every_video_every_evaluations(tmp_path, monkeypatc
     from PIL import Image
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from agents.training import video
+    from agents.training import reporting
 
     if encoder == "none":
-        monkeypatch.setattr(video, "tensorboard_video_possible", lambda: False)
+        monkeypatch.setattr(reporting, "tensorboard_video_possible", lambda: False)
     else:
-        assert video.tensorboard_video_possible()  # moviepy is a dependency
+        assert reporting.tensorboard_video_possible()  # moviepy is a dependency
     run(
         _cfg(
             "agent=apg",

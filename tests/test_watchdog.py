@@ -10,8 +10,8 @@ import jax
 import seeding
 
 from agents.training.cli import compose_config
-from agents.training.driver import run
-from agents.training.watchdog import Watchdog
+from agents.training.supervision import Watchdog
+from agents.training.trainer import run
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 

@@ -30,7 +30,7 @@ import rlcart
 from agents.base import get_agent, registered_agents
 from agents.hparams import defaults
 from agents.training.config import ENV_FIELDS, TrainConfig
-from agents.training.rundir import Interrupted
+from agents.training.supervision import Interrupted
 
 
 def store(name: str, config_cls: type) -> None:

@@ -11,16 +11,14 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import os
-import warnings
 from typing import Any
 
 import jax
-from jax.experimental.compilation_cache import compilation_cache
 
 import rlcart
 from agents.base import AgentSpec, get_agent
 from agents.hparams import data_fields, from_dict, hp, key_table, require
-from rlcart.folders import private_folder, user_cache_dir
+from rlcart.folders import user_cache_dir
 from rlcart.vec import device_count
 
 # TrainConfig fields from the env group
@@ -45,37 +43,6 @@ LOOP_FIELDS = (
 def default_cache_dir() -> str:
     """$XDG_CACHE_HOME/rlcart/jax, or ~/.cache/rlcart/jax when XDG_CACHE_HOME is unset."""
     return user_cache_dir("jax")
-
-
-def use_compilation_cache(cache_dir: str | None) -> None:
-    """Send every program JAX compiles from now on through the persistent compilation cache
-    in `cache_dir` (however small or quick to compile: no threshold), or turn the cache off
-    (None). JAX keys each entry by the program, its shapes, the backend and the versions,
-    so a changed program gets a new entry. Safe to call again with another directory.
-
-    A cache entry is a compiled program: the folder is made with mode 0700 where missing,
-    and one that another user owns or could write (`rlcart.folders`) is refused with a
-    warning, the run going on with the cache off."""
-    if cache_dir is not None:
-        try:
-            cache_dir = str(private_folder(cache_dir))
-        except OSError as err:
-            warnings.warn(
-                f"cache_dir={cache_dir!r}: {err}; JAX's compilation cache is off for this run",
-                stacklevel=2,
-            )
-            cache_dir = None
-    settings = {
-        "jax_enable_compilation_cache": cache_dir is not None,
-        "jax_compilation_cache_dir": cache_dir,
-        "jax_persistent_cache_min_compile_time_secs": 0.0,
-        "jax_persistent_cache_min_entry_size_bytes": -1,
-    }
-    if all(getattr(jax.config, name) == value for name, value in settings.items()):
-        return
-    for name, value in settings.items():
-        jax.config.update(name, value)
-    compilation_cache.reset_cache()  # JAX reads the settings again at the next compile
 
 
 @dataclasses.dataclass(frozen=True)

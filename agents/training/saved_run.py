@@ -12,11 +12,12 @@ import jax
 import numpy as np
 
 from agents.hparams import from_dict, hp, require
-from agents.training import checkpoint, rundir
-from agents.training.config import default_cache_dir, parse_config, use_compilation_cache
+from agents.training import run_directory
+from agents.training.compilation import use_compilation_cache
+from agents.training.config import default_cache_dir, parse_config
 from agents.training.evaluation import balance_cost, lqr_act
+from agents.training.reporting import VIDEO_FORMATS, episode_frames, write_video
 from agents.training.trainer import Trainer
-from agents.training.video import VIDEO_FORMATS, episode_frames, write_video
 from rlcart.adapters.mujoco import TARGETS
 
 
@@ -49,7 +50,7 @@ def load_run(run_dir: Path, **changes):
         raise ValueError(
             f"run_dir={str(run_dir)!r} has no config.json; expected a train.py run directory"
         )
-    found = checkpoint.latest(run_dir / "checkpoints")
+    found = run_directory.latest_checkpoint(run_dir / "checkpoints")
     if found is None:
         raise ValueError(f"run_dir={str(run_dir)!r} has no checkpoints/ckpt_*.msgpack")
     cfg = json.loads(config_path.read_text())
@@ -57,7 +58,8 @@ def load_run(run_dir: Path, **changes):
     train_config, spec, agent_config = parse_config(cfg)
     use_compilation_cache(train_config.cache_dir)  # before the first program, however small
     trainer = Trainer(train_config, spec, agent_config)
-    state, meta = checkpoint.restore(found, trainer.init_fn()(trainer.data, trainer.seed_keys()))
+    initial = trainer.init_fn()(trainer.data, trainer.seed_keys())
+    state, meta = run_directory.restore_checkpoint(found, initial)
     return trainer, state, dict(meta, checkpoint=found.name)
 
 
@@ -87,7 +89,7 @@ def evaluate_run(run_dir: Path | str, **keys) -> dict:
     if config.render:
         videos = render_videos(trainer, state, keys, run_dir / "videos", config.video_format)
         result["videos"] = videos
-    return rundir.strict_report(result)
+    return run_directory.strict_report(result)
 
 
 def member_names(trainer: Trainer) -> dict:
@@ -107,10 +109,9 @@ def render_videos(trainer: Trainer, state, keys, out_dir: Path, video_format: st
     """One episode per member (seed, or a sweep's combination and seed) from its evaluation
     key, written to out_dir; the paths."""
     record = functools.partial(trainer.record_fn(), trainer.data)
-    policies = trainer.agent.policy_params(state)
     paths = []
     for k, (combination, seed) in enumerate(trainer.members):
-        policy = jax.tree.map(lambda x, k=k: x[k], policies)
+        policy = trainer.member_policy(state, k)
         states, forces, length = record(policy, jax.random.fold_in(keys[k], 2))
         frames = episode_frames(trainer.env_params, states, forces, length)
         name = trainer.combination_name(combination) + "_" if combination else ""
@@ -124,7 +125,7 @@ def lqr_comparison(trainer: Trainer, state, key) -> dict:
     """Seed 0's quadratic balance cost (Q = I, R = 1, until termination) against LQR's on
     the same starts."""
     venv, params = trainer.eval_venv, trainer.env_params
-    policy = jax.tree.map(lambda x: x[0], trainer.agent.policy_params(state))
+    policy = trainer.member_policy(state)
     cost = float(balance_cost(venv, params, trainer.agent.act, policy, key))
     lqr_cost = float(balance_cost(venv, params, *lqr_act(params), key))
     return {"cost": cost, "lqr_cost": lqr_cost, "cost_ratio_to_lqr": cost / lqr_cost}
@@ -148,12 +149,11 @@ def transfer_run(trainer: Trainer, state, meta: dict, config: EvaluateConfig) ->
         f"a target of the run's task; {config.transfer} is modelled by env={task}, and this "
         f"run trained env={trainer.config.env}",
     )
-    policies = trainer.agent.policy_params(state)
     act = jax.jit(trainer.agent.act, static_argnums=3)
     key = jax.random.key(config.seed)
     results = []
     for k in range(trainer.num_members):
-        policy = jax.tree.map(lambda x, k=k: x[k], policies)
+        policy = trainer.member_policy(state, k)
         found = run_policy(
             lambda obs, policy=policy: act(policy, obs, key, True),
             config.episodes,
@@ -178,4 +178,4 @@ def transfer_run(trainer: Trainer, state, meta: dict, config: EvaluateConfig) ->
         },
         "max_abs_x": [r["max_abs_x_max"] for r in results],
     }
-    return rundir.strict_report(out)
+    return run_directory.strict_report(out)

@@ -1,12 +1,12 @@
-"""Compiling the driver's programs ahead of time, and keeping them between processes.
+"""Compiling a run's programs ahead of time, and keeping them between processes.
 
 Each program (init, chunk, evaluate, ...) is lowered and compiled once per run for the
 exact arguments it will get. One of two caches makes a second process cheap
 (`open_store` picks it):
 
-- JAX's persistent compilation cache (`cache_dir`) keeps what XLA compiled, keyed by the
-  lowered program: a hit skips XLA's compile but not Python's tracing and lowering. It
-  serves the runs the store cannot (several devices or processes).
+- JAX's persistent compilation cache (`cache_dir`; `use_compilation_cache`) keeps what XLA
+  compiled, keyed by the lowered program: a hit skips XLA's compile but not Python's tracing
+  and lowering. It serves the runs the store cannot (several devices or processes).
 - The program store (`cache_dir`/programs) keeps the compiled executable itself
   (jax.experimental.serialize_executable), keyed by everything that shapes the program
   without tracing it (`ProgramStore.key`): the run's static configuration (every config
@@ -47,10 +47,11 @@ from pathlib import Path
 
 import jax
 from jax.experimental import serialize_executable
+from jax.experimental.compilation_cache import compilation_cache
 
 import rlcart
 from agents.hparams import data_fields
-from agents.training.config import LOOP_FIELDS, check_devices, use_compilation_cache
+from agents.training.config import LOOP_FIELDS, check_devices
 from rlcart import native
 from rlcart.folders import private_file_exists, private_folder
 
@@ -280,6 +281,37 @@ def compile_program(jitted, timings: dict, name: str, *args, store: ProgramStore
             compiled = _compile(lowered, name, timings)
         keep(store, name, args, compiled, timings, lowered)
     return compiled
+
+
+def use_compilation_cache(cache_dir: str | None) -> None:
+    """Send every program JAX compiles from now on through the persistent compilation cache
+    in `cache_dir` (however small or quick to compile: no threshold), or turn the cache off
+    (None). JAX keys each entry by the program, its shapes, the backend and the versions,
+    so a changed program gets a new entry. Safe to call again with another directory.
+
+    A cache entry is a compiled program: the folder is made with mode 0700 where missing,
+    and one that another user owns or could write (`rlcart.folders`) is refused with a
+    warning, the run going on with the cache off."""
+    if cache_dir is not None:
+        try:
+            cache_dir = str(private_folder(cache_dir))
+        except OSError as err:
+            warnings.warn(
+                f"cache_dir={cache_dir!r}: {err}; JAX's compilation cache is off for this run",
+                stacklevel=2,
+            )
+            cache_dir = None
+    settings = {
+        "jax_enable_compilation_cache": cache_dir is not None,
+        "jax_compilation_cache_dir": cache_dir,
+        "jax_persistent_cache_min_compile_time_secs": 0.0,
+        "jax_persistent_cache_min_entry_size_bytes": -1,
+    }
+    if all(getattr(jax.config, name) == value for name, value in settings.items()):
+        return
+    for name, value in settings.items():
+        jax.config.update(name, value)
+    compilation_cache.reset_cache()  # JAX reads the settings again at the next compile
 
 
 def open_store(config, spec, agent_config) -> ProgramStore | None:
