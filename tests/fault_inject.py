@@ -150,4 +150,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    # This checkout's agents and rlcart, which train.py run from the checkout imports: the
+    # script's own folder (tests/) comes first on sys.path, and an installed rlcart may point
+    # at another checkout.
+    sys.path.insert(0, str(ROOT))
     main()
