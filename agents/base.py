@@ -9,8 +9,8 @@ The built-in algorithms register themselves when the `agents` package is importe
 module each in `agents/algorithms/`). Third-party packages register theirs by importing a
 module that uses the decorator, or through the entry-point group `rlcart.agents` (each
 entry point names such a module), loaded once by the first `get_agent` or
-`registered_agents`. The training
-driver only ever calls an `Agent`'s functions; it never looks at the agent's name.
+`registered_agents`. The trainer (agents.training.trainer) only ever calls an `Agent`'s
+functions; it never looks at the agent's name.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ ENTRY_POINT_GROUP = "rlcart.agents"
 
 @dataclasses.dataclass(frozen=True)
 class Agent:
-    """What the driver needs from an agent; every function is pure and jittable.
+    """What the trainer needs from an agent; every function is pure and jittable.
 
     Attributes:
       init: key -> agent state (a pytree: parameters, optimiser and env state, ...).
@@ -60,7 +60,7 @@ _entry_points_loaded = False
 
 def register_agent(name: str, config_cls: type, *, overwrite: bool = False):
     """Decorator registering `factory(config, venv, env_params, total_steps) -> Agent` under
-    `name`; `total_steps` is the run's env-step budget (for schedules: the driver calls
+    `name`; `total_steps` is the run's env-step budget (for schedules: the trainer calls
     `update` ceil(total_steps / steps_per_update) times)."""
 
     def decorate(factory):

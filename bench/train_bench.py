@@ -6,7 +6,7 @@ against PureJaxRL's own PPO.
 
 Reports per job, medians over `--seeds` (one cold and one warm process per seed): the
 whole process's wall-clock time cold and warm; start-up (the process's time outside the
-driver's `train`: imports, composing the config, writing it); compile time (lowering
+trainer's `train`: imports, composing the config, writing it); compile time (lowering
 included) per program, cold and warm; training and evaluation time; and the wall-clock
 time (from the start of `train`, compile included) and env steps at the first evaluation
 that meets the task's solved bar (balance: 99% of 1,024 evaluation episodes last 500

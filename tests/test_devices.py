@@ -35,7 +35,7 @@ SCRIPT = seeding.PRELUDE + textwrap.dedent(
         obs, reward, done = run(seeding.key(0))
         assert int(done.sum()) > 300  # episodes of ~43 steps: about 450 resets
         results[devices] = np.asarray(obs)
-        # The training driver's evaluation on the split batch: the same episodes.
+        # The trainer's evaluation on the split batch: the same episodes.
         act = lambda params, obs, key, deterministic: policy(obs)
         metrics = jax.jit(lambda key: evaluation.evaluate(venv, batch, act, None, key))
         evaluations[devices] = jax.device_get(metrics(seeding.key(5)))

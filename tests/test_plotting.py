@@ -1,5 +1,5 @@
 """plot.py and agents/training/plotting.py on the event files of real (tiny) training runs: the
-image, the curves read back against what the driver wrote, and bad input."""
+image, the curves read back against what the trainer wrote, and bad input."""
 
 import shutil
 from pathlib import Path

@@ -1,5 +1,5 @@
 """A third-party agent, defined outside rlcart's packages and found through the
-`rlcart.agents` entry-point group, trains through the driver and through train.py, with
+`rlcart.agents` entry-point group, trains through the trainer and through train.py, with
 no config file of its own (its command-line defaults come from its config dataclass); the
 registry's built-ins and overrides."""
 
@@ -99,7 +99,7 @@ def plugin_dir(tmp_path_factory):
     return root
 
 
-def test_plugin_trains_through_the_driver(plugin_dir, tmp_path, monkeypatch):
+def test_plugin_trains_through_the_trainer(plugin_dir, tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(plugin_dir))
     importlib.invalidate_caches()
     from agents import base

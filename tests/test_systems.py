@@ -135,7 +135,7 @@ def test_env_step_gradients_match_finite_differences(x64):
 
 
 def test_train_py_trains_the_second_system(tmp_path):
-    """The driver on the double pendulum: a few PPO updates with one of its parameters
+    """The trainer on the double pendulum: a few PPO updates with one of its parameters
     overridden and one randomised, evaluated and checkpointed; a cart-pole field is
     refused by name before anything is compiled."""
     from hydra.errors import ConfigCompositionException

@@ -1,4 +1,4 @@
-"""The training driver end to end through train.py's config path (Hydra's compose API, via
+"""Training end to end through train.py's config path (Hydra's compose API, via
 agents.training.cli): learning, seeds, resume, compiles, TensorBoard events, bad input."""
 
 import json

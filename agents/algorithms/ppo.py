@@ -130,11 +130,11 @@ def make_ppo(config: PPOConfig, venv: rlcart.VecEnv, env_params, total_steps: in
     # takes about 1 s, TensorFlow Probability's JAX substrate).
     num_envs, num_actions = venv.num_envs, venv.env.num_actions
     batch_size = check_minibatches(num_envs, "num_steps", config.num_steps, config.num_minibatches)
-    num_updates = max(1, math.ceil(total_steps / batch_size))  # as the driver counts them
+    num_updates = max(1, math.ceil(total_steps / batch_size))  # as the trainer counts them
     network = ActorCritic(config.hidden, num_actions)
     minibatch_updates = config.update_epochs * config.num_minibatches
     if config.anneal_lr:  # linear to 0 over the run, constant within an update (PureJaxRL)
-        # and 0 after it: the driver runs whole chunks of log_every updates, so the last
+        # and 0 after it: the trainer runs whole chunks of log_every updates, so the last
         # chunk can go past num_updates (then 1 - k / num_updates would turn negative).
         schedule = optax.linear_schedule(config.learning_rate, 0.0, num_updates)
         lr = lambda count: schedule(count // minibatch_updates)

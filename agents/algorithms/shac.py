@@ -169,7 +169,7 @@ def make_shac(config: SHACConfig, venv: rlcart.VecEnv, env_params, total_steps: 
     require_continuous("shac", venv)
     num_envs = venv.num_envs
     batch_size = check_minibatches(num_envs, "horizon", config.horizon, config.num_minibatches)
-    num_updates = max(1, math.ceil(total_steps / batch_size))  # as the driver counts them
+    num_updates = max(1, math.ceil(total_steps / batch_size))  # as the trainer counts them
     critic_steps = config.critic_iterations * config.num_minibatches  # per update
     if config.anneal_lr:
         actor_lr = optax.linear_schedule(config.actor_learning_rate, 0.0, num_updates)

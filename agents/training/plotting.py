@@ -1,6 +1,6 @@
 """Learning curves of train.py runs: read their TensorBoard event files, draw one PNG.
 
-A run directory holds one event stream per seed, written by the driver's tensorboardX
+A run directory holds one event stream per seed, written by the trainer's tensorboardX
 writers: `tensorboard/` when num_seeds == 1, `tensorboard/seed_k/` otherwise (a sweep's
 `sweep/<combination>/` folders are run directories of this kind, one per combination). Every
 scalar is indexed by env steps per seed. Wall-clock seconds are each event's `wall_time`
@@ -30,8 +30,8 @@ from tensorboard.backend.event_processing import event_accumulator
 
 from agents.hparams import check, from_dict, hp, require
 
-DEFAULT_METRIC = "eval/return_mean"  # the driver's evaluation return (evaluation.evaluate)
-# Axis labels, with units, for the tags the driver and the built-in agents log; any other
+DEFAULT_METRIC = "eval/return_mean"  # the trainer's evaluation return (evaluation.evaluate)
+# Axis labels, with units, for the tags the trainer and the built-in agents log; any other
 # tag is labelled with its name.
 AXIS_LABELS = {
     "eval/return_mean": "evaluation return (mean over episodes)",
