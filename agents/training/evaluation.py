@@ -1,7 +1,7 @@
-"""Evaluating a policy: each function is one closed-loop rollout (`rlcart.policy_rollout`,
-deterministic actions, no reset) reduced to what it measures. All are pure and jittable but
-the robustness grid's, which evaluates a trained policy over a grid of physics parameters
-(one jitted, vmapped evaluation) and shows it as a table or a heat map.
+"""Evaluating a policy. Each rollout function is one closed-loop rollout
+(`rlcart.policy_rollout`, deterministic actions, no reset) reduced to what it measures, pure
+and jittable. The robustness grid evaluates a trained policy over a grid of physics
+parameters (one jitted, vmapped evaluation); `format_table` and `save_heatmap` show it.
 
 `act` is an agent's `act(policy_params, obs, key, deterministic)`.
 """
