@@ -1,5 +1,5 @@
 """A third-party agent, defined outside rlcart's packages and found through the
-`rlcart.agents` entry-point group, trains through the driver and through train.py, with
+`rlcart.agents` entry-point group, trains through the trainer and through train.py, with
 no config file of its own (its command-line defaults come from its config dataclass); the
 registry's built-ins and overrides."""
 
@@ -99,7 +99,7 @@ def plugin_dir(tmp_path_factory):
     return root
 
 
-def test_plugin_trains_through_the_driver(plugin_dir, tmp_path, monkeypatch):
+def test_plugin_trains_through_the_trainer(plugin_dir, tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(plugin_dir))
     importlib.invalidate_caches()
     from agents import base
@@ -108,7 +108,7 @@ def test_plugin_trains_through_the_driver(plugin_dir, tmp_path, monkeypatch):
     # The registration is undone afterwards: other tests in this worker list the agents.
     monkeypatch.setattr(base, "_AGENTS", dict(base._AGENTS))
     assert "random_search" in base.registered_agents()  # found through the entry point
-    from agents.training.driver import run
+    from agents.training.trainer import run
 
     cfg = {
         "agent": {"name": "random_search", "sigma": 0.5, "horizon": 100},
