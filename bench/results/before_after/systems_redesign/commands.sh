@@ -1,0 +1,32 @@
+#!/bin/bash
+# before: /tmp/before = git worktree of 2fa9799; after: /tmp/after = git worktree of f3b1f26 (AMD EPYC, 2 cores, 2026-12-24).
+# A/B of the redesign: the same benchmarks on the code before (2fa9799) and after, one
+# after another on this machine, with /work/main/.venv.
+set -u
+PY=/work/main/.venv/bin/python
+OUT=/tmp/ab
+SIM="--sizes 4096 --policies lqr naive --reduce acc --repeats 5 --impls"
+for round in 1 2; do
+  for side in before after; do
+    tree=/tmp/$side
+    (cd $tree && PYTHONPATH=$tree $PY bench/sim_throughput.py $SIM "rlcart VecEnv/all" "rlcart rollout/all" "rlcart VecEnv/jax" "rlcart vmap(step)" "gymnasium" --out $OUT/sim_${side}_$round.json > $OUT/sim_${side}_$round.log 2>&1)
+    echo "sim $side $round done $(date +%T)"
+  done
+done
+for side in before after; do
+  tree=/tmp/$side
+  (cd $tree && PYTHONPATH=$tree $PY bench/train_bench.py --runs apg_balance ppo_cartpole_v1 --seeds 0 1 2 --out $OUT/train_${side}.json > $OUT/train_${side}.log 2>&1)
+  echo "train $side done $(date +%T)"
+done
+for side in before after; do
+  tree=/tmp/$side
+  (cd $tree && PYTHONPATH=$tree $PY bench/seeds.py --pairs apg:balance shac:swingup ppo:cartpole_v1 shac:inverted_double_pendulum_v5 --seeds 0 1 2 3 4 --out $OUT/seeds_${side}.json --figure $OUT/seeds_${side}.png > $OUT/seeds_${side}.log 2>&1)
+  echo "seeds $side done $(date +%T)"
+done
+# Rounds 3-6 of the simulator (sim_*_3.json ... sim_*_6.json), after and before in turn:
+for round in 3 4 5 6; do
+  for side in after before; do
+    tree=/tmp/$side
+    (cd $tree && PYTHONPATH=$tree $PY bench/sim_throughput.py --sizes 4096 --policies lqr naive --reduce acc --repeats 9 --impls "rlcart VecEnv/all" "rlcart VecEnv/jax" "rlcart vmap(step)" "gymnasium" --out $OUT/sim_${side}_$round.json)
+  done
+done
