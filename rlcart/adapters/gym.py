@@ -233,38 +233,52 @@ def _single_fns(env: Env, treedef: Any) -> _SingleFns:
 
 
 class _VecFns(NamedTuple):
-    """A `VecEnv`'s jitted calls, as the vector env's modes use them."""
+    """A `VecEnv`'s jitted calls, as the vector env's modes use them. The parameters enter
+    as their float leaves stacked in `values` ([k] shared, [N, k] per env) and each step's
+    results leave as one [N, 2 obs_size + 4] array (obs, final obs, reward, terminated,
+    truncated, force): one transfer each way, not one per leaf, which is most of a small
+    batch's time."""
 
-    reset: Callable  # (key data [N, 2], params) -> (obs, VecState): one stream per env
-    restart: Callable  # (state, mask [N], params) -> (obs, state): `VecEnv.restart`
-    # (state, actions, params) -> (obs, state, reward, term, trunc, final obs, force)
-    step: Callable  # SAME_STEP: `VecEnv.step`
-    # (state, actions, params, restart [N]) -> the same: the envs in `restart` start their
+    reset: Callable  # (key data [N, 2], values) -> (obs, VecState): one stream per env
+    restart: Callable  # (state, mask [N], values) -> (obs, state): `VecEnv.restart`
+    step: Callable  # (state, actions, values) -> (state, out): SAME_STEP, `VecEnv.step`
+    # (state, actions, values, restart [N]) -> the same: the envs in `restart` start their
     # next episode instead of stepping (reward 0, flags False), the others step with no
     # reset (NEXT_STEP; DISABLED: restart all False)
     step_next: Callable
     observe: Callable  # (env state) -> obs [N, obs_size]
 
 
-def _vec_fns(env: Env, num_envs: int) -> _VecFns:
+def _vec_fns(env: Env, shape: tuple[int, Any]) -> _VecFns:
+    num_envs, treedef = shape
     venv = VecEnv(env, num_envs)
 
-    def reset(key_data, params):
-        return venv.reset_streams(jax.random.wrap_key_data(key_data), params)
+    def unflatten(values):
+        return jax.tree.unflatten(treedef, [values[..., i] for i in range(values.shape[-1])])
 
-    def restart(state, mask, params):
-        return venv.restart(state, mask, params)
+    def packed(obs, final_obs, reward, term, trunc, force):
+        rest = jnp.stack([reward, term, trunc, force], axis=-1).astype(obs.dtype)
+        return jnp.concatenate([obs, final_obs, rest], axis=-1)
 
-    def step(state, actions, params):
+    def reset(key_data, values):
+        return venv.reset_streams(jax.random.wrap_key_data(key_data), unflatten(values))
+
+    def restart(state, mask, values):
+        return venv.restart(state, mask, unflatten(values))
+
+    def step(state, actions, values):
+        params = unflatten(values)
         obs, state, reward, term, trunc, info = venv.step(None, state, actions, params)
-        return obs, state, reward, term, trunc, info["final_obs"], venv.force(actions, params)
+        force = venv.force(actions, params)
+        return state, packed(obs, info["final_obs"], reward, term, trunc, force)
 
-    def step_next(state, actions, params, restart):
+    def step_next(state, actions, values, restart):
+        params = unflatten(values)
         next_env, reward, term, trunc = venv.transition(state.env, actions, params)
         obs, state = venv.restart(state.replace(env=next_env), restart, params)
         force = jnp.where(restart, 0.0, venv.force(actions, params))
         live = ~restart
-        return obs, state, reward * live, term & live, trunc & live, obs, force
+        return state, packed(obs, obs, reward * live, term & live, trunc & live, force)
 
     return _VecFns(*(jax.jit(f) for f in (reset, restart, step, step_next, venv.observation)))
 
@@ -500,6 +514,7 @@ class GymVectorEnv(VectorEnv):
             overrides["max_steps"] = max_episode_steps
         self.env, self.params = make(task, params, **overrides)
         self.env.check_params(self.params, (num_envs,))
+        self._values, treedef = _flatten_params(self.params)
         self.num_envs = num_envs
         self.render_mode = render_mode
         self.metadata = {
@@ -511,7 +526,7 @@ class GymVectorEnv(VectorEnv):
         self.single_action_space = action_space(self.env.task)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self._fns = _cached(_vec_fns, self.env, num_envs)
+        self._fns = _cached(_vec_fns, self.env, (num_envs, treedef))
         self._vec: VecState | None = None  # VecEnv's state of the N envs
         self._force = np.zeros(num_envs)
         self._ended = np.zeros(num_envs, bool)  # envs whose episode ended on the last step
@@ -550,12 +565,12 @@ class GymVectorEnv(VectorEnv):
         seeded = chosen & np.array([s is not None for s in seeds])
         going_on = chosen & ~seeded  # their stream's next episode
         if going_on.any():
-            obs, self._vec = self._fns.restart(self._vec, jnp.asarray(going_on), self.params)
+            obs, self._vec = self._fns.restart(self._vec, jnp.asarray(going_on), self._values)
         else:
             obs = None if self._vec is None else self._fns.observe(self._vec.env)
         if seeded.any():  # new streams, from their seeds
             keys = jax.random.key_data(_seed_keys([s or 0 for s in seeds]))
-            fresh_obs, fresh = self._fns.reset(keys, self.params)
+            fresh_obs, fresh = self._fns.reset(keys, self._values)
             into = jnp.asarray(seeded)
             self._vec = fresh if obs is None else select(into, fresh, self._vec)
             obs = fresh_obs if obs is None else select(into, fresh_obs, obs)
@@ -568,20 +583,20 @@ class GymVectorEnv(VectorEnv):
         truncations [N] bool, infos), autoresetting as `autoreset_mode` says (the class)."""
         if self._vec is None:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
-        actions = jnp.asarray(as_action(self.action_space, actions))
+        actions = as_action(self.action_space, actions)
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         if same_step:
-            out = self._fns.step(self._vec, actions, self.params)
+            self._vec, out = self._fns.step(self._vec, actions, self._values)
         else:  # NEXT_STEP restarts the envs that ended last step; DISABLED none
             next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
             restart = self._ended if next_step else np.zeros(self.num_envs, bool)
-            out = self._fns.step_next(self._vec, actions, self.params, jnp.asarray(restart))
-        obs, self._vec, reward, term, trunc, final_obs, force = out
-        term, trunc = np.asarray(term), np.asarray(trunc)
-        self._force = np.asarray(force, np.float64)
+            self._vec, out = self._fns.step_next(self._vec, actions, self._values, restart)
+        out, n = np.asarray(out), self.env.obs_size
+        term, trunc = out[:, 2 * n + 1] > 0, out[:, 2 * n + 2] > 0
+        self._force = out[:, 2 * n + 3].copy()
         self._ended = term | trunc
-        infos = _final_infos(self._ended, np.asarray(final_obs)) if same_step else {}
-        return np.array(obs, np.float32), np.asarray(reward, np.float32), term, trunc, infos
+        infos = _final_infos(self._ended, out[:, n : 2 * n]) if same_step else {}
+        return out[:, :n].astype(np.float32), out[:, 2 * n].astype(np.float32), term, trunc, infos
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """N frames [400, 600, 3] uint8 of the current states (None without a render mode)."""

@@ -30,3 +30,8 @@ for round in 3 4 5 6; do
     (cd $tree && PYTHONPATH=$tree $PY bench/sim_throughput.py --sizes 4096 --policies lqr naive --reduce acc --repeats 9 --impls "rlcart VecEnv/all" "rlcart VecEnv/jax" "rlcart vmap(step)" "gymnasium" --out $OUT/sim_${side}_$round.json)
   done
 done
+# The Gymnasium adapters (adapter_*.json): before (/tmp/before, rounds 1-6), after
+# (/tmp/after at f3b1f26, rounds 1-3: a step passed the parameters' pytree and brought back
+# seven arrays) and fixed (the working tree of the next commit, rounds 1-3: the stacked
+# parameter values in, one packed array out), in turn:
+#   (cd $tree && PYTHONPATH=$tree $PY bench/adapter_throughput.py --out $OUT/adapter_${side}_$round.json)
