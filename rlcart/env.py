@@ -61,7 +61,7 @@ class Task:
       sample_start: (key, params) -> the system's physical state of one env, the reset
         distribution.
       gym_id: the task's Gymnasium id (`gymnasium.make(gym_id)` once
-        `rlcart.adapters.gym` is imported); None: `rlcart/<name>`.
+        `rlcart.adapters.gym` is imported); None (the default) becomes `rlcart/<name>`.
       obs_high: (params) -> [obs_size] floats, the symmetric bound of the observation that
         adapters give their observation space (inf where unbounded; params may be per env,
         the bound then covers every env); None: unbounded.
@@ -96,9 +96,9 @@ class Task:
     solved: tuple[tuple[str, float], ...] = ()
     compare_lqr: bool = False
 
-    @property
-    def gymnasium_id(self) -> str:
-        return self.gym_id or f"rlcart/{self.name}"
+    def __post_init__(self):
+        if self.gym_id is None:
+            object.__setattr__(self, "gym_id", f"rlcart/{self.name}")
 
 
 def select(pred, on_true, on_false):

@@ -6,7 +6,7 @@ adds its own system and tasks through the entry point group `rlcart.tasks`: each
 names a module (or a callable) that registers its tasks when loaded, as built-in systems
 do. The entry points are loaded on the first look-up (`registered`, `get_task`, `make`), so
 `rlcart.make("their_task")`, `train.py env=their_task`, `evaluate.py` and
-`gymnasium.make(task.gymnasium_id)` find them with no edit to rlcart
+`gymnasium.make(task.gym_id)` find them with no edit to rlcart
 (docs/adding_a_system.md).
 """
 

@@ -62,7 +62,7 @@ from rlcart.systems import Params
 from rlcart.tasks import get_task, make, registered
 from rlcart.vec import VecEnv, VecState
 
-# Every registered task's Gymnasium id (`Task.gymnasium_id`) -> the task's name, kept up to
+# Every registered task's Gymnasium id (`Task.gym_id`) -> the task's name, kept up to
 # date as tasks are registered (built in, imported or through entry points).
 ENV_IDS: dict[str, str] = {}
 RENDER_MODES = ("rgb_array",)
@@ -71,7 +71,7 @@ _SEED_LIMIT = 2**32
 
 def _register_with_gymnasium(task: Task) -> bool:
     """Register `task`'s id with Gymnasium (`make` and `make_vec`) unless it is there."""
-    env_id = task.gymnasium_id
+    env_id = task.gym_id
     ENV_IDS[env_id] = task.name
     if env_id in gymnasium.registry:
         return False
@@ -93,7 +93,7 @@ def register_gymnasium_envs() -> tuple[str, ...]:
     already in `gymnasium.registry` are left alone. Returns the ids this call registered.
     Tasks registered later get theirs as they are registered."""
     tasks = [get_task(name) for name in registered()]
-    added = tuple(task.gymnasium_id for task in tasks if _register_with_gymnasium(task))
+    added = tuple(task.gym_id for task in tasks if _register_with_gymnasium(task))
     tasks_lib.on_register(_register_with_gymnasium)
     return added
 
@@ -155,7 +155,7 @@ def _flatten_params(params: Params) -> tuple[jax.Array, Any]:
 
 def _unflatten_params(values: jax.Array, treedef: Any) -> Params:
     """The parameters from one env's `values` [k]."""
-    return jax.tree.unflatten(treedef, [values[i] for i in range(values.shape[-1])])
+    return jax.tree.unflatten(treedef, [values[..., i] for i in range(values.shape[-1])])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -253,27 +253,25 @@ def _vec_fns(env: Env, shape: tuple[int, Any]) -> _VecFns:
     num_envs, treedef = shape
     venv = VecEnv(env, num_envs)
 
-    def unflatten(values):
-        return jax.tree.unflatten(treedef, [values[..., i] for i in range(values.shape[-1])])
-
     def packed(obs, final_obs, reward, term, trunc, force):
         rest = jnp.stack([reward, term, trunc, force], axis=-1).astype(obs.dtype)
         return jnp.concatenate([obs, final_obs, rest], axis=-1)
 
     def reset(key_data, values):
-        return venv.reset_streams(jax.random.wrap_key_data(key_data), unflatten(values))
+        params = _unflatten_params(values, treedef)
+        return venv.reset_streams(jax.random.wrap_key_data(key_data), params)
 
     def restart(state, mask, values):
-        return venv.restart(state, mask, unflatten(values))
+        return venv.restart(state, mask, _unflatten_params(values, treedef))
 
     def step(state, actions, values):
-        params = unflatten(values)
+        params = _unflatten_params(values, treedef)
         obs, state, reward, term, trunc, info = venv.step(None, state, actions, params)
         force = venv.force(actions, params)
         return state, packed(obs, info["final_obs"], reward, term, trunc, force)
 
     def step_next(state, actions, values, restart):
-        params = unflatten(values)
+        params = _unflatten_params(values, treedef)
         next_env, reward, term, trunc = venv.transition(state.env, actions, params)
         obs, state = venv.restart(state.replace(env=next_env), restart, params)
         force = jnp.where(restart, 0.0, venv.force(actions, params))
@@ -564,10 +562,11 @@ class GymVectorEnv(VectorEnv):
         chosen = np.ones(self.num_envs, bool) if mask is None else mask
         seeded = chosen & np.array([s is not None for s in seeds])
         going_on = chosen & ~seeded  # their stream's next episode
+        obs = None  # the envs left alone keep their observation
         if going_on.any():
             obs, self._vec = self._fns.restart(self._vec, jnp.asarray(going_on), self._values)
-        else:
-            obs = None if self._vec is None else self._fns.observe(self._vec.env)
+        elif not seeded.all():
+            obs = self._fns.observe(self._vec.env)
         if seeded.any():  # new streams, from their seeds
             keys = jax.random.key_data(_seed_keys([s or 0 for s in seeds]))
             fresh_obs, fresh = self._fns.reset(keys, self._values)
