@@ -22,6 +22,8 @@ from typing import Any
 
 import jax
 
+from agents.hparams import register_pytree
+
 ENTRY_POINT_GROUP = "rlcart.agents"
 
 
@@ -61,12 +63,14 @@ _entry_points_loaded = False
 def register_agent(name: str, config_cls: type, *, overwrite: bool = False):
     """Decorator registering `factory(config, venv, env_params, total_steps) -> Agent` under
     `name`; `total_steps` is the run's env-step budget (for schedules: the trainer calls
-    `update` ceil(total_steps / steps_per_update) times)."""
+    `update` ceil(total_steps / steps_per_update) times). `config_cls` becomes a pytree
+    (agents.hparams.register_pytree): inside the programs the factory gets the config with
+    its data fields as traced values."""
 
     def decorate(factory):
         if name in _AGENTS and not overwrite and _AGENTS[name].factory is not factory:
             raise ValueError(f"agent {name!r} is already registered; pass overwrite=True")
-        _AGENTS[name] = AgentSpec(name, config_cls, factory)
+        _AGENTS[name] = AgentSpec(name, register_pytree(config_cls), factory)
         return factory
 
     return decorate

@@ -6,12 +6,12 @@
         learning_rate: float = hp(1e-3, gt=0)  # Adam's step size
         hidden: tuple[int, ...] = hp((32, 32), ge=1, nonempty=True)  # MLP widths
 
-A float field is data: the trainer passes its value into the compiled programs at run
-time, so a run that changes only such values compiles nothing new (the persistent cache's
-entries serve it). Every other field (integers, booleans, strings, tuples) is
-static: it shapes the program, and a change builds a new one. A float field that the code
-must read in Python (to choose what to build) is declared `hp(..., static=True)`;
-`data_fields(MyConfig)` lists the data fields.
+A float field is data: a leaf of the config as a pytree (`register_pytree`, which
+`register_agent` calls), so the config itself is the compiled programs' argument and a run
+that changes only such values compiles nothing new. Every other field (integers, booleans,
+strings, tuples) is static: part of the tree's structure, it shapes the program, and a
+change builds a new one. A float field that the code must read in Python (to choose what to
+build) is declared `hp(..., static=True)`; `data_fields(MyConfig)` lists the data fields.
 
 `from_dict(MyConfig, values, where="agent")` casts each value to its field's type and
 checks it against the field's declaration, raising ValueError that names `where.key`, the
@@ -28,6 +28,8 @@ import types
 import typing
 from collections.abc import Mapping, Sequence
 from typing import Any
+
+import jax
 
 _META = "rlcart.accepts"
 _STATIC = "rlcart.static"
@@ -103,6 +105,28 @@ def data_fields(cls: type) -> tuple[str, ...]:
         for f in dataclasses.fields(cls)
         if hints[f.name] is float and not f.metadata.get(_STATIC, False)
     )
+
+
+_PYTREES: set[type] = set()
+
+
+def register_pytree(cls: type) -> type:
+    """Declare the dataclass config `cls` a pytree whose leaves are its data fields
+    (`data_fields`) and whose structure holds the static ones, so that a config can be passed
+    to jitted code as it is, vmapped over (stacked configs, one per sweep member) and
+    compared by its static part (`jax.tree.structure`). Once per class; returns `cls`."""
+    if cls not in _PYTREES:
+        data = data_fields(cls)
+        static = [f.name for f in dataclasses.fields(cls) if f.name not in data]
+        try:
+            jax.tree_util.register_dataclass(cls, data_fields=list(data), meta_fields=static)
+        except ValueError as err:
+            raise ValueError(
+                f"{cls.__qualname__} is already a pytree: an agent's config must be a plain "
+                f"frozen dataclass, whose data and static fields rlcart declares ({err})"
+            ) from None
+        _PYTREES.add(cls)
+    return cls
 
 
 def is_data(cls: type, name: str) -> bool:

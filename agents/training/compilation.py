@@ -10,7 +10,7 @@ exact arguments it will get. One of two caches makes a second process cheap
 - The program store (`cache_dir`/programs) keeps the compiled executable itself
   (jax.experimental.serialize_executable), keyed by everything that shapes the program
   without tracing it (`ProgramStore.key`): the run's static configuration (every config
-  field except the numbers that enter as data: agents.hparams.data_fields, the float
+  field except the numbers that enter as data: the agent config's leaves, the float
   physics overrides and randomisation ranges, the seed), the abstract arguments (tree
   structure, shapes, dtypes, shardings), the source of every project module, the
   installed packages' versions, JAX's settings, the devices and the CPU. A hit loads the
@@ -50,7 +50,6 @@ from jax.experimental import serialize_executable
 from jax.experimental.compilation_cache import compilation_cache
 
 import rlcart
-from agents.hparams import data_fields
 from agents.training.config import LOOP_FIELDS, check_devices
 from rlcart import native
 from rlcart.folders import private_file_exists, private_folder
@@ -353,11 +352,7 @@ def static_config(config, spec, agent_config) -> str:
         sweep=tuple((name, len(values)) for name, values in config.sweep),
         **{name: None for name in LOOP_FIELDS},
     )
-    data = set(data_fields(spec.config_cls))
-    agent = {
-        f.name: None if f.name in data else getattr(agent_config, f.name)
-        for f in dataclasses.fields(agent_config)
-    }
+    agent = str(jax.tree.structure(agent_config))  # its static fields (data are leaves)
     cls = spec.config_cls
     return repr((spec.name, f"{cls.__module__}.{cls.__qualname__}", blanked, agent))
 

@@ -111,12 +111,14 @@ def parse_config(cfg: dict[str, Any]) -> tuple[TrainConfig, AgentSpec, Any]:
         f"one of {', '.join(rlcart.registered())}",
     )
     overrides = {k: v for k, v in (env.pop("overrides", None) or {}).items() if v is not None}
-    rlcart.make(env_name, **overrides)  # checks every override now, on the host
+    # Every override checked now, on the host (the Trainer builds the parameters).
+    _, params = rlcart.make(env_name, **overrides)
     train = {k: v for k, v in (env.pop("train_overrides", None) or {}).items() if v is not None}
-    try:
-        rlcart.make(env_name, **{**overrides, **train})
-    except ValueError as err:
-        raise ValueError(f"env.train_overrides: {err}") from None
+    if train:
+        try:
+            rlcart.make(env_name, params, **train)
+        except ValueError as err:
+            raise ValueError(f"env.train_overrides: {err}") from None
     ranges = {k: v for k, v in (env.pop("randomize", None) or {}).items() if v is not None}
     for name, bounds in ranges.items():
         require(

@@ -437,12 +437,14 @@ class Trainer:
         # metrics (means over envs) across devices inside the jitted update.
         self.venv = rlcart.VecEnv(env, config.num_envs, config.devices)
         self.eval_venv = rlcart.VecEnv(env, config.eval_envs, config.devices)
-        # The training envs' params: train_overrides on top (checked by parse_config), and
-        # with domain randomisation each env's own physics, drawn once from the ranges
-        # (checked here, on the host); evaluation uses the nominal parameters.
-        self.train_params = rlcart.make(
-            config.env, **{**dict(config.env_overrides), **dict(config.train_overrides)}
-        )[1]
+        # The training envs' params: train_overrides on top of the nominal ones, and with
+        # domain randomisation each env's own physics, drawn once from the ranges (checked
+        # here, on the host); evaluation uses the nominal parameters.
+        self.train_params = self.env_params
+        if config.train_overrides:
+            self.train_params = env.task.system.make_params(
+                self.env_params, **dict(config.train_overrides)
+            )
         if config.randomize:
             key = jax.random.key(config.seed + 0x0D0)
             self.train_params = rlcart.randomize(
@@ -458,7 +460,6 @@ class Trainer:
         ]
         self.num_members = len(self.members)
         self.agent_config = dataclasses.replace(agent_config, **self.combinations[0])
-        self.swept = tuple(name for name, _ in config.sweep)
         self.data = self._data()
         # The factory (and its config checks) runs before anything is compiled. With a
         # sweep, this is member 0's agent: its steps_per_update, act and policy_params
@@ -491,19 +492,19 @@ class Trainer:
 
     def _data(self) -> dict:
         """The run's numbers that enter every program as runtime values, not constants, so
-        that a run changing only them compiles nothing new: {"agent": the agent config's
-        data fields (agents.hparams.data_fields; a swept one [num_members], the others
-        scalars), "env": the nominal parameters (evaluation), "train": the training envs'
-        (per env when randomised)}. The seeds enter as the programs' keys. With several
-        devices, each is replicated on every device of the env mesh."""
-        values = {}
-        for name in data_fields(self.spec.config_cls):
-            if name in self.swept and self.num_members > 1:
-                values[name] = jnp.asarray([combination[name] for combination, _ in self.members])
-            else:
-                values[name] = jnp.asarray(getattr(self.agent_config, name))
+        that a run changing only them compiles nothing new: {"agent": the agent config
+        itself (a pytree, agents.hparams.register_pytree: the data fields its leaves, a
+        swept one [num_members]; the static fields in its structure), "env": the nominal
+        parameters (evaluation), "train": the training envs' (per env when randomised)}.
+        Inside a program the agent's factory gets its member's config. The seeds
+        enter as the programs' keys. With several devices, each is replicated on every
+        device of the env mesh."""
+        agent = jax.tree.map(jnp.asarray, self.agent_config)
+        if self.num_members > 1:  # a swept field's values [num_members]
+            swept = {n: jnp.asarray([c[n] for c, _ in self.members]) for n, _ in self.config.sweep}
+            agent = dataclasses.replace(agent, **swept)
         env, train = (jax.tree.map(jnp.asarray, p) for p in (self.env_params, self.train_params))
-        data = {"agent": values, "env": env, "train": train}
+        data = {"agent": agent, "env": env, "train": train}
         if self.device_count > 1:
             replicated = NamedSharding(rlcart.vec.env_mesh(self.device_count), PartitionSpec())
             data = jax.device_put(data, replicated)
@@ -511,11 +512,6 @@ class Trainer:
 
     def _build(self, agent_config, train_params):
         return self.spec.factory(agent_config, self.venv, train_params, self.config.total_steps)
-
-    def _agent(self, values: dict, data: dict):
-        """The agent of a config whose data fields take `values` (runtime values inside a
-        program), training on data["train"]."""
-        return self._build(dataclasses.replace(self.agent_config, **values), data["train"])
 
     def seed_keys(self):
         return jax.vmap(jax.random.key)(jnp.asarray([seed for _, seed in self.members]))
@@ -532,28 +528,33 @@ class Trainer:
 
     def _per_seed(self, fn):
         """fn(agent, data, *args) over one member -> (data, *args) over a leading
-        [num_members] axis of args (vmap if > 1), each member's agent built from its own
-        data values (a sweep's vary)."""
+        [num_members] axis of args and of data["agent"] (vmap if > 1): each member's agent
+        is built from its own config."""
 
-        def member(values, data, *args):
-            return fn(self._agent(values, data), data, *args)
+        def member(data, *args):
+            return fn(self._build(data["agent"], data["train"]), data, *args)
 
         if self.num_members == 1:
             return lambda data, *args: jax.tree.map(
-                lambda x: x[None], member(data["agent"], data, *_first_seed(args))
+                lambda x: x[None], member(data, *_first_seed(args))
             )
-        axes = {name: 0 if name in self.swept else None for name in self.data["agent"]}
+        unmapped = jax.tree.map(lambda _: None, self.data["agent"])
+        swept = dataclasses.replace(unmapped, **{name: 0 for name, _ in self.config.sweep})
 
         def batched(data, *args):
-            in_axes = (axes, None) + (0,) * len(args)
-            return jax.vmap(member, in_axes=in_axes)(data["agent"], data, *args)
+            in_axes = ({"agent": swept, "env": None, "train": None},) + (0,) * len(args)
+            return jax.vmap(member, in_axes=in_axes)(data, *args)
 
         return batched
 
     def _member0(self, data: dict):
         """Member 0's agent inside a program (diagnostics and videos follow seed 0)."""
-        values = {k: v[0] if k in self.swept and v.ndim else v for k, v in data["agent"].items()}
-        return self._agent(values, data)
+        agent = data["agent"]
+        if self.num_members > 1:
+            agent = dataclasses.replace(
+                agent, **{name: getattr(agent, name)[0] for name, _ in self.config.sweep}
+            )
+        return self._build(agent, data["train"])
 
     def init_fn(self):
         """jitted (data, seed_keys [num_members]) -> the initial state."""
