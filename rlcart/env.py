@@ -76,7 +76,8 @@ class Task:
       solved: ((metric, threshold), ...): an evaluation is "solved" when every metric
         ("success", "return_mean" or "length_mean") is >= its threshold; () for never.
       compare_lqr: evaluations also report the policy's quadratic balance cost against
-        LQR's (for tasks that balance about upright).
+        that of the system's LQR (`System.lqr`), for a continuous task that balances about
+        the state vector's zero and observes the state vector.
     """
 
     name: str

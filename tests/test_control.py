@@ -118,3 +118,21 @@ def test_dare_rejects_bad_shapes():
     a, b = jnp.eye(4), jnp.ones((4, 1))
     with pytest.raises(ValueError, match=r"q has shape \(3, 3\); expected \(4, 4\)"):
         solve_dare(a, b, jnp.eye(3), jnp.eye(1))
+
+
+def test_evaluations_compare_against_the_systems_lqr():
+    """evaluate.py's LQR comparison (agents.training.evaluation.lqr_act, from `System.lqr`)
+    acts as LQR does: on balance's starts its quadratic cost is below that of the same
+    controller with the gain scaled by 0.7 or 1.4 (LQR minimises that cost for the linear
+    model, which is the system's about upright), and it keeps the pole up."""
+    from agents.training.evaluation import balance_cost, evaluate, lqr_act
+
+    env, params = rlcart.make("balance")
+    assert env.task.compare_lqr
+    venv = rlcart.VecEnv(env, 64)
+    act, gain = lqr_act(env.task, params)
+    key = jax.random.key(seeding.seed(3))
+    cost = balance_cost(venv, params, act, gain, key)
+    for scale in (0.7, 1.4):
+        assert cost < balance_cost(venv, params, act, scale * gain, key), scale
+    assert float(evaluate(venv, params, act, gain, key)["success"]) == 1.0

@@ -56,28 +56,32 @@ def balance_cost(
     act,
     policy_params,
     key: jax.Array,
-    q_diag: Sequence[float] = (1.0, 1.0, 1.0, 1.0),
+    q_diag: Sequence[float] | None = None,
     r: float = 1.0,
 ) -> jax.Array:
-    """Mean over episodes of sum_t x_t' Q x_t + r F_t^2 (F in newtons, x the physical state)
-    until termination or `max_steps`, deterministic actions from the reset distribution
-    of `key`: the quadratic cost that learned policies are scored by against LQR's."""
+    """Mean over episodes of sum_t x_t' Q x_t + r F_t^2 (F in newtons, x the system's state
+    vector, Q = diag(q_diag), default I) until termination or `max_steps`, deterministic
+    actions from the reset distribution of `key`: the quadratic cost that learned policies
+    are scored by against LQR's."""
     trajectory = _episodes(venv, env_params, act, policy_params, key)
-    x = rlcart.state_vector(trajectory.state)  # [T, N, 4]
-    step_cost = x**2 @ jnp.asarray(q_diag) + r * trajectory.force**2
+    x = venv.env.task.system.vector(trajectory.state)  # [T, N, n]
+    q = jnp.ones(x.shape[-1]) if q_diag is None else jnp.asarray(q_diag)
+    step_cost = x**2 @ q + r * trajectory.force**2
     return jnp.where(trajectory.alive, step_cost, 0.0).sum(0).mean()
 
 
-def lqr_act(env_params):
-    """(act, policy_params) of the LQR controller (Q = I, R = 1) in `act`'s signature, for a
-    continuous task: action = -K x / force_max, clipped by the env."""
-    controller = rlcart.lqr(env_params)
+def lqr_act(task, env_params):
+    """(act, policy_params) of the system's LQR controller (`System.lqr`) in `act`'s
+    signature, for a continuous task that observes its system's state vector
+    (`Task.compare_lqr`): action = -K obs / (the newtons of action 1), clipped by the env."""
+    gain = task.system.lqr(env_params)[0]
+    newtons = task.force(env_params, jnp.ones(()))
 
     def act(gain, obs, key, deterministic):
         del key, deterministic
-        return -(obs[:, :4] @ gain[0]) / env_params.force_max
+        return -(obs @ gain[0]) / newtons
 
-    return act, controller.gain
+    return act, gain
 
 
 def record_episode(env: rlcart.Env, env_params, act, policy_params, key: jax.Array):
