@@ -44,6 +44,7 @@ import threading
 import time
 import warnings
 from pathlib import Path
+from typing import Any
 
 import jax
 from jax.experimental import serialize_executable
@@ -81,43 +82,6 @@ def _count_cache_event(event: str, **kwargs) -> None:
 jax.monitoring.register_event_listener(_count_cache_event)
 
 
-def load(store: ProgramStore | None, name: str, args, timings: dict, rebuild):
-    """Program `name` for `args` from `store` by its config key, or None (not held, or no
-    store); a hit is recorded in timings[name]. `rebuild()` compiles it here, should the
-    stored program's first call fail."""
-    device = None if store is None else _device(args)
-    if device is None:
-        return None
-    t0 = time.perf_counter()
-    program = store.load(store.key(name, args), device, rebuild)
-    if program is not None:
-        load_s = time.perf_counter() - t0
-        timings[name] = {"lower_s": 0.0, "compile_s": load_s, "cache": "hit", "store": "hit"}
-    return program
-
-
-def load_lowered(
-    store: ProgramStore | None,
-    name: str,
-    lowered,
-    device,
-    timings: dict,
-    rebuild,
-    options: dict | None = None,
-):
-    """Program `name`, lowered here (to be compiled with XLA `options`), from `store` by its
-    lowered text, on `device` (None: several devices, which the store does not keep), or
-    None; a hit is recorded in timings[name], which keeps the lowering's time."""
-    if store is None or device is None:
-        return None
-    t0 = time.perf_counter()
-    key = store.program_key(name, lowered, options)
-    program = store.load(key, device, rebuild)
-    if program is not None:
-        timings[name].update(compile_s=time.perf_counter() - t0, cache="hit", store="hit")
-    return program
-
-
 def lower(jitted, name: str, args, timings: dict):
     """`jitted` lowered for `args` (arrays or jax.ShapeDtypeStructs) in this thread;
     timings[name]["lower_s"]."""
@@ -148,30 +112,6 @@ def _compile(lowered, name: str, timings: dict, options: dict | None = None):
 def compile_here(jitted, name: str, args, timings: dict, options: dict | None = None):
     """`jitted` lowered and compiled for `args` in this thread, bypassing the store."""
     return _compile(lower(jitted, name, args, timings), name, timings, options)
-
-
-def compile_async(
-    lowered, name: str, timings: dict, pool, options: dict | None = None
-) -> concurrent.futures.Future:
-    """XLA's compile of `lowered` (with XLA `options`, e.g. ONCE) on a thread of `pool` (it
-    releases the GIL, so programs compile side by side on a multi-core CPU); timings[name]
-    gets compile_s and cache ("hit", "miss" or "off": JAX's persistent cache) when it is
-    done."""
-    return pool.submit(_compile, lowered, name, timings, options)
-
-
-def compile_after(
-    lowered, name: str, timings: dict, pool, first: concurrent.futures.Future
-) -> concurrent.futures.Future:
-    """compile_async of `lowered` once the compile of `first` is done: XLA's compile of one
-    program already keeps every core busy, so one compiled alongside it takes as long
-    overall and makes `first` later. Started after it, it compiles while `first` runs."""
-
-    def run():
-        concurrent.futures.wait([first])
-        return _compile(lowered, name, timings)
-
-    return pool.submit(run)
 
 
 class Stored:
@@ -233,53 +173,95 @@ class Pending:
         return self.result()(*args)
 
 
-def keep(
-    store: ProgramStore | None,
-    name: str,
-    args,
-    compiled,
-    timings: dict,
-    lowered=None,
-    options: dict | None = None,
-) -> None:
-    """Put program `name`, compiled (with XLA `options`) or loaded by its lowered text, for
-    `args` into `store` under its config key, and under its lowered text where `lowered` is
-    given (timings[name]["store"] "miss"); nothing for one loaded by its config key or
-    without a store."""
-    if store is None or _device(args) is None:
-        return
-    config_key = store.key(name, args)
-    if isinstance(compiled, Stored):
-        if compiled.key != config_key:  # found by its lowered text: the config key too
-            compiled.keep_as(config_key)
-        return
-    if timings[name]["cache"] == "hit":  # from JAX's cache (open_store says why not kept)
-        timings[name]["store"] = "miss"
-        return
-    timings[name]["store"] = timings[name]["cache"] = "miss"  # the store is the run's cache
-    payload = store.serialize(compiled)
-    if payload is not None:
-        store.write(config_key, payload)
-        if lowered is not None:
-            store.write(store.program_key(name, lowered, options), payload)
+class Compiler:
+    """A run's programs, each compiled ahead of time for the arguments it will get (it never
+    retraces) or loaded from `store`: by its config key (`stored`, found without tracing),
+    else lowered and found by its lowered text, else compiled by XLA (`compile`), on a
+    thread of `pool` where one is given: XLA's compile releases the GIL, so programs compile
+    side by side. `keep` puts what was compiled into the store. timings[name] = {lower_s,
+    compile_s, cache: "hit", "miss" or "off" (JAX's cache, or the store's when it holds the
+    program), store: "hit", "miss" or "off"}."""
 
+    def __init__(self, store: ProgramStore | None, timings: dict, pool=None):
+        self.store, self.timings, self.pool = store, timings, pool
+        # A store is open only for a run on one device (ProgramStore.open): the default one.
+        self.device = None if store is None else jax.devices()[0]
+        self._lowered: dict[str, tuple[Any, dict | None]] = {}  # name -> (lowered, options)
 
-def compile_program(jitted, timings: dict, name: str, *args, store: ProgramStore | None = None):
-    """`jitted` for `args` (ahead of time: the compiled program never retraces), from
-    `store` when it holds it (by its config key, else by its lowered text), else lowered
-    and compiled here and kept there; timings[name] = {lower_s, compile_s, cache: "hit",
-    "miss" or "off" (JAX's cache, or the store's when it holds the program), store: "hit",
-    "miss" or "off"}."""
+    def stored(self, name: str, jitted, args, options: dict | None = None):
+        """Program `name` for `args` (arrays) from the store by its config key, or None (not
+        held, or no store); a hit is recorded in timings[name]."""
+        device = None if self.store is None else _device(args)
+        if device is None:
+            return None
+        t0 = time.perf_counter()
+        rebuild = self._rebuild(jitted, name, args, options)
+        program = self.store.load(self.store.key(name, args), device, rebuild)
+        if program is not None:
+            load_s = time.perf_counter() - t0
+            hit = {"lower_s": 0.0, "compile_s": load_s, "cache": "hit", "store": "hit"}
+            self.timings[name] = hit
+        return program
 
-    build = functools.partial(compile_here, jitted, name, args, timings)
-    compiled = load(store, name, args, timings, build)
-    if compiled is None:
-        lowered = lower(jitted, name, args, timings)
-        compiled = load_lowered(store, name, lowered, _device(args), timings, build)
-        if compiled is None:
-            compiled = _compile(lowered, name, timings)
-        keep(store, name, args, compiled, timings, lowered)
-    return compiled
+    def compile(self, name: str, jitted, args, options: dict | None = None, after=None):
+        """Program `name` lowered here for `args` (arrays or jax.ShapeDtypeStructs), to be
+        compiled with XLA `options` (e.g. ONCE): from the store by its lowered text, else
+        compiled, on the pool (a Future) once the compile of the Future `after` is done
+        (XLA's compile of one program already keeps every core busy, so a second one beside
+        it makes the first later; started after it, it compiles while the first runs)."""
+        lowered = lower(jitted, name, args, self.timings)
+        self._lowered[name] = (lowered, options)
+        if self.store is not None and self.device is not None:
+            t0 = time.perf_counter()
+            key = self.store.program_key(name, lowered, options)
+            program = self.store.load(key, self.device, self._rebuild(jitted, name, args, options))
+            if program is not None:
+                compile_s = time.perf_counter() - t0
+                self.timings[name].update(compile_s=compile_s, cache="hit", store="hit")
+                return program
+        if self.pool is None:
+            return _compile(lowered, name, self.timings, options)
+
+        def run():
+            if isinstance(after, concurrent.futures.Future):
+                concurrent.futures.wait([after])
+            return _compile(lowered, name, self.timings, options)
+
+        return self.pool.submit(run)
+
+    def program(self, name: str, jitted, *args):
+        """Program `name` for `args`: `stored`, else `compile`d here; kept in the store."""
+        compiled = self.stored(name, jitted, args) or self.compile(name, jitted, args)
+        self.keep(name, args, compiled)
+        return compiled
+
+    def keep(self, name: str, args, compiled) -> None:
+        """Put program `name`, compiled or loaded by its lowered text, for `args` (arrays) into
+        the store under its config key, and under its lowered text where it was lowered
+        here (timings[name]["store"] "miss"); nothing for one loaded by its config key or
+        without a store."""
+        store = self.store
+        if store is None or _device(args) is None:
+            return
+        config_key = store.key(name, args)
+        if isinstance(compiled, Stored):
+            if compiled.key != config_key:  # found by its lowered text: the config key too
+                compiled.keep_as(config_key)
+            return
+        if self.timings[name]["cache"] == "hit":  # JAX's cache's (open_store: not kept)
+            self.timings[name]["store"] = "miss"
+            return
+        self.timings[name]["store"] = self.timings[name]["cache"] = "miss"  # the run's cache
+        payload = store.serialize(compiled)
+        if payload is not None:
+            store.write(config_key, payload)
+            if name in self._lowered:
+                lowered, options = self._lowered[name]
+                store.write(store.program_key(name, lowered, options), payload)
+
+    def _rebuild(self, jitted, name, args, options):
+        # For a stored program whose first call failed: compiled here instead.
+        return functools.partial(compile_here, jitted, name, args, self.timings, options)
 
 
 def use_compilation_cache(cache_dir: str | None) -> None:

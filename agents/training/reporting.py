@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import rlcart
-from agents.training.compilation import compile_program
+from agents.training.compilation import Compiler
 from agents.training.supervision import Progress
 
 VIDEO_FORMATS = ("gif", "mp4")
@@ -143,19 +143,14 @@ class Evaluations:
         self.run_dir, self.seed_keys = run_dir, seed_keys
         config, key = trainer.config, seed_keys[0]
         self.diagnose = self.record = None
-        data = trainer.data
+        data, compiler = trainer.data, Compiler(store, programs)
         if config.diagnose_horizons:
             args = (data, state, seed_keys, jnp.int32(0))
-            compiled = compile_program(
-                trainer.diagnostics_fn(), programs, "diagnostics", *args, store=store
-            )
+            compiled = compiler.program("diagnostics", trainer.diagnostics_fn(), *args)
             self.diagnose = functools.partial(compiled, data)
         if config.video_every:
-            policy = trainer.member_policy(state)
-            args = (data, policy, key)
-            compiled = compile_program(
-                trainer.record_fn(), programs, "record_episode", *args, store=store
-            )
+            args = (data, trainer.member_policy(state), key)
+            compiled = compiler.program("record_episode", trainer.record_fn(), *args)
             self.record = functools.partial(compiled, data)
 
     def __call__(self, state, chunk: int, progress: Progress) -> None:

@@ -643,8 +643,9 @@ class Trainer:
         `timings`."""
         data, index = self.data, jnp.int32(0)
         pool = concurrent.futures.ThreadPoolExecutor(3, "xla-compile")
+        compiler = compilation.Compiler(store, timings, pool)
         try:
-            state, built = self._programs(data, seed_keys, index, timings, store, pool)
+            state, init, chunk, evaluate = self._programs(compiler, data, seed_keys, index)
         except jax.errors.ConcretizationTypeError as err:
             name = self.spec.config_cls.__name__
             raise ValueError(
@@ -655,69 +656,32 @@ class Trainer:
             ) from err
         finally:
             pool.shutdown(wait=False)  # the evaluation's compile may still run on it
-        lowered = built.pop("lowered")
-        for name, args in (("init", (data, seed_keys)), ("chunk", (data, state))):
-            compilation.keep(
-                store, name, args, built[name], timings, lowered.get(name), _OPTIONS.get(name)
-            )
+        compiler.keep("init", (data, seed_keys), init)
+        compiler.keep("chunk", (data, state), chunk)
         eval_args = (data, state, seed_keys, index)
         evaluate = compilation.Pending(
-            built["evaluate"],
-            lambda compiled: compilation.keep(
-                store, "evaluate", eval_args, compiled, timings, lowered.get("evaluate")
-            ),
+            evaluate, lambda compiled: compiler.keep("evaluate", eval_args, compiled)
         )
-        return state, functools.partial(built["chunk"], data), functools.partial(evaluate, data)
+        return state, functools.partial(chunk, data), functools.partial(evaluate, data)
 
-    def _programs(self, data, seed_keys, index, timings, store, pool):
-        """(initial state, {name: compiled, "lowered": {name: lowered}}): each program from
-        `store` (by its config key, else by its lowered text), or lowered here and compiled
-        on `pool`, the chunk and the evaluation lowered for the state's shapes
-        (jax.eval_shape) while the init compiles."""
+    def _programs(self, compiler: compilation.Compiler, data, seed_keys, index):
+        """(initial state, init, chunk, evaluate (may be a Future)): each from the store, the
+        chunk and the evaluation by their config keys once a stored init has given the
+        state; else lowered for the state's shapes (jax.eval_shape) while the init compiles,
+        and compiled on the compiler's pool."""
         init_fn, chunk_fn, eval_fn = self.init_fn(), self.chunk_fn(None), self.chunk_eval_fn()
-        device = jax.devices()[0] if self.device_count == 1 else None  # the store keeps these
-
-        def rebuild(jitted, name, args, options=None):
-            # For a stored program whose first call failed: compiled here instead.
-            return lambda: compilation.compile_here(jitted, name, args, timings, options)
-
-        once = _OPTIONS["init"]
         init_args = (data, seed_keys)
-        found = {
-            "init": compilation.load(
-                store, "init", init_args, timings, rebuild(init_fn, "init", init_args, once)
-            ),
-            "lowered": {},
-        }
-        state = None
-        if found["init"] is not None:
-            state = found["init"](data, seed_keys)
-            args = (data, state)
-            found["chunk"] = compilation.load(
-                store, "chunk", args, timings, rebuild(chunk_fn, "chunk", args)
-            )
-            args = (data, state, seed_keys, index)
-            found["evaluate"] = compilation.load(
-                store, "evaluate", args, timings, rebuild(eval_fn, "evaluate", args)
-            )
-            if None not in found.values():
-                return state, found
-            abstract, shardings = state, None  # the store holds programs on one device
+        init = compiler.stored("init", init_fn, init_args, _OPTIONS["init"])
+        state = chunk = evaluate = None
+        if init is not None:
+            state = abstract = init(*init_args)
+            chunk = compiler.stored("chunk", chunk_fn, (data, state))
+            evaluate = compiler.stored("evaluate", eval_fn, (data, state, seed_keys, index))
         else:
-            lowered = compilation.lower(init_fn, "init", init_args, timings)
-            found["lowered"]["init"] = lowered
-            found["init"] = compilation.load_lowered(
-                store,
-                "init",
-                lowered,
-                device,
-                timings,
-                rebuild(init_fn, "init", init_args, once),
-                once,
-            ) or compilation.compile_async(lowered, "init", timings, pool, once)
-            abstract, shardings = jax.eval_shape(init_fn, data, seed_keys), None
+            init = compiler.compile("init", init_fn, init_args, _OPTIONS["init"])
+            abstract = jax.eval_shape(init_fn, *init_args)
             if self.device_count > 1:  # the chunk keeps the state's shardings: the init's
-                shardings = found["init"].result().output_shardings
+                shardings = _result(init).output_shardings
                 abstract = jax.tree.map(
                     lambda a, s: jax.ShapeDtypeStruct(
                         a.shape, a.dtype, sharding=s, weak_type=a.weak_type
@@ -726,39 +690,20 @@ class Trainer:
                     shardings,
                 )
                 chunk_fn = self.chunk_fn(shardings)
-        if found.get("chunk") is None:
-            args = (data, abstract)
-            lowered = compilation.lower(chunk_fn, "chunk", args, timings)
-            found["lowered"]["chunk"] = lowered
-            found["chunk"] = compilation.load_lowered(
-                store, "chunk", lowered, device, timings, rebuild(chunk_fn, "chunk", args)
-            ) or compilation.compile_async(lowered, "chunk", timings, pool)
-        if found.get("evaluate") is None:
+        if chunk is None:
+            chunk = compiler.compile("chunk", chunk_fn, (data, abstract))
+        if evaluate is None:
             args = (data, abstract, seed_keys, index)
-            lowered = compilation.lower(eval_fn, "evaluate", args, timings)
-            found["lowered"]["evaluate"] = lowered
-            chunk = found["chunk"]
-            found["evaluate"] = compilation.load_lowered(
-                store, "evaluate", lowered, device, timings, rebuild(eval_fn, "evaluate", args)
-            )
-            if found["evaluate"] is None:  # after the chunk's compile where that still runs
-                if isinstance(chunk, concurrent.futures.Future):
-                    found["evaluate"] = compilation.compile_after(
-                        lowered, "evaluate", timings, pool, chunk
-                    )
-                else:
-                    found["evaluate"] = compilation.compile_async(
-                        lowered, "evaluate", timings, pool
-                    )
-        done = {
-            name: program.result() if isinstance(program, concurrent.futures.Future) else program
-            for name, program in found.items()
-            if name != "evaluate"
-        }
-        done["evaluate"] = found["evaluate"]
+            evaluate = compiler.compile("evaluate", eval_fn, args, after=chunk)
+        init, chunk = _result(init), _result(chunk)
         if state is None:
-            state = done["init"](data, seed_keys)
-        return state, done
+            state = init(*init_args)
+        return state, init, chunk, evaluate
+
+
+def _result(program):
+    """A compiled program, waiting for its compile where it is a Future."""
+    return program.result() if isinstance(program, concurrent.futures.Future) else program
 
 
 def _first_seed(tree):
