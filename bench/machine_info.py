@@ -1,12 +1,18 @@
 """What a benchmark ran on, for its JSON: platform, CPU model, core count, JAX backend and
 the versions of the packages it compares (Gymnasium and gymnax included, so that a row's
-anchor version is on record)."""
+anchor version is on record); and where a result came from (`provenance`: the command,
+the commit and whether the tree was clean, the date), which `write_report` puts into
+every JSON a benchmark or study writes."""
 
 from __future__ import annotations
 
+import datetime
 import json
 import os
 import platform
+import shlex
+import subprocess
+import sys
 from importlib import metadata
 from pathlib import Path
 
@@ -43,7 +49,18 @@ def scheduler() -> dict:
     }
 
 
-PACKAGES = ("jax", "jaxlib", "flax", "optax", "numpy", "gymnasium", "gymnax", "brax")
+PACKAGES = (
+    "jax",
+    "jaxlib",
+    "flax",
+    "optax",
+    "numpy",
+    "gymnasium",
+    "mujoco",
+    "gymnax",
+    "brax",
+)
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def versions() -> dict[str, str | None]:
@@ -72,8 +89,45 @@ def machine(**extra) -> dict:
     }
 
 
+def _git(*args: str) -> str | None:
+    try:
+        done = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True)
+    except OSError:
+        return None
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+def accelerator() -> str | None:
+    """The kind of JAX's first accelerator (e.g. "NVIDIA H100 80GB HBM3"); None on a CPU."""
+    device = jax.devices()[0]
+    return None if device.platform == "cpu" else device.device_kind
+
+
+def provenance() -> dict:
+    """Where a result comes from: the command that made it (the script's path from the
+    project's root and its arguments), the commit checked out and whether the tree had
+    changes (tracked or untracked files outside .gitignore), the UTC date, the machine
+    (CPU model, cores, accelerator) and the versions of jax, jaxlib and the anchors."""
+    script = Path(sys.argv[0]).resolve()
+    shown = script.relative_to(ROOT) if script.is_relative_to(ROOT) else script
+    status = _git("status", "--porcelain")
+    return {
+        "command": shlex.join(["python", str(shown), *sys.argv[1:]]),
+        "commit": _git("rev-parse", "HEAD"),
+        "clean": None if status is None else status == "",
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "machine": {
+            "cpu": _cpu_model(),
+            "cores": os.cpu_count(),
+            "accelerator": accelerator(),
+        },
+        "versions": versions(),
+    }
+
+
 def write_report(out: Path, report: dict) -> None:
-    """Write a benchmark's JSON `report` to `out` (making its folder) and say where."""
+    """Write a benchmark's JSON `report` to `out` (making its folder), with its
+    `provenance` first, and say where."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2))
+    out.write_text(json.dumps({"provenance": provenance(), **report}, indent=2))
     print(f"wrote {out}")

@@ -71,3 +71,22 @@ def test_training_page_has_every_key_as_the_dataclasses_declare_it():
     assert found[1] == key_tables(), (
         "docs/training.md's key tables are stale: paste agents.training.config.key_tables()"
     )
+
+
+def test_license_and_citation_match_the_package():
+    """LICENSE is the Apache License 2.0 that pyproject.toml declares, and CITATION.cff
+    cites the package's name and version under that licence."""
+    import tomllib
+
+    import yaml
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert project["license"] == "Apache-2.0" and project["license-files"] == ["LICENSE"]
+    text = (ROOT / "LICENSE").read_text()
+    assert "Apache License" in text and "Version 2.0, January 2004" in text
+    assert "END OF TERMS AND CONDITIONS" in text
+    citation = yaml.safe_load((ROOT / "CITATION.cff").read_text())
+    assert citation["cff-version"] == "1.2.0" and citation["type"] == "software"
+    assert citation["version"] == project["version"]
+    assert citation["license"] == project["license"]
+    assert citation["title"].startswith(project["name"] + ":") and citation["authors"]

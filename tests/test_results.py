@@ -1,0 +1,33 @@
+"""Measured results say where they came from: every JSON a benchmark or study writes
+(through bench/machine_info.write_report) holds the command, the commit and whether the
+tree was clean, the date, the machine and the versions."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_a_report_records_its_command_commit_date_machine_and_versions(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "bench"))
+    monkeypatch.setattr(sys, "argv", [str(ROOT / "bench" / "seeds.py"), "--pairs", "apg:balance"])
+    import machine_info
+
+    out = tmp_path / "result.json"
+    machine_info.write_report(out, {"results": {"x": 1}})
+    report = json.loads(out.read_text())
+    assert list(report) == ["provenance", "results"] and report["results"] == {"x": 1}
+    found = report["provenance"]
+    assert found["command"] == "python bench/seeds.py --pairs apg:balance"
+    head = subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    assert found["commit"] == head and isinstance(found["clean"], bool)
+    assert found["date"].endswith("+00:00") and found["date"][:4].isdigit()
+    assert found["machine"]["cores"] >= 1 and found["machine"]["cpu"]
+    assert found["machine"]["accelerator"] is None or jax.default_backend() != "cpu"
+    assert found["versions"]["jax"] == jax.__version__ and "gymnax" in found["versions"]
