@@ -76,8 +76,8 @@ class Task:
       solved: ((metric, threshold), ...): an evaluation is "solved" when every metric
         ("success", "return_mean" or "length_mean") is >= its threshold; () for never.
       compare_lqr: evaluations also report the policy's quadratic balance cost against
-        that of the system's LQR (`System.lqr`), for a continuous task that balances about
-        the state vector's zero and observes the state vector.
+        LQR's about the state vector's zero, for a continuous task that balances there and
+        observes the state vector.
     """
 
     name: str

@@ -121,16 +121,18 @@ def test_dare_rejects_bad_shapes():
 
 
 def test_evaluations_compare_against_the_systems_lqr():
-    """evaluate.py's LQR comparison (agents.training.evaluation.lqr_act, from `System.lqr`)
-    acts as LQR does: on balance's starts its quadratic cost is below that of the same
-    controller with the gain scaled by 0.7 or 1.4 (LQR minimises that cost for the linear
-    model, which is the system's about upright), and it keeps the pole up."""
+    """evaluate.py's LQR comparison (agents.training.evaluation.lqr_act, from the system's
+    step linearised about upright) acts as LQR does: on balance's starts its quadratic cost
+    is below that of the same controller with the gain scaled by 0.7 or 1.4 (LQR minimises
+    that cost for the linear model, which is the system's about upright), and it keeps the
+    pole up; its gain is rlcart.lqr's, in actions."""
     from agents.training.evaluation import balance_cost, evaluate, lqr_act
 
     env, params = rlcart.make("balance")
     assert env.task.compare_lqr
     venv = rlcart.VecEnv(env, 64)
-    act, gain = lqr_act(env.task, params)
+    act, gain = lqr_act(env, params)
+    np.testing.assert_allclose(gain * params.force_max, lqr(params).gain, rtol=1e-4)
     key = jax.random.key(seeding.seed(3))
     cost = balance_cost(venv, params, act, gain, key)
     for scale in (0.7, 1.4):

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import rlcart
+from rlcart.toolbox.control import lqr_gain
 
 EVAL_METRICS = ("return_mean", "return_std", "length_mean", "success")
 
@@ -70,16 +71,21 @@ def balance_cost(
     return jnp.where(trajectory.alive, step_cost, 0.0).sum(0).mean()
 
 
-def lqr_act(task, env_params):
-    """(act, policy_params) of the system's LQR controller (`System.lqr`) in `act`'s
-    signature, for a continuous task that observes its system's state vector
-    (`Task.compare_lqr`): action = -K obs / (the newtons of action 1), clipped by the env."""
-    gain = task.system.lqr(env_params)[0]
-    newtons = task.force(env_params, jnp.ones(()))
+def lqr_act(env: rlcart.Env, env_params):
+    """(act, policy_params) of the discrete LQR controller about the state vector's zero
+    (upright at rest) in `act`'s signature, for a continuous task that observes its
+    system's state vector (`Task.compare_lqr`): u = -K obs, in actions, for the cost
+    `balance_cost` scores (Q = I, R = 1 per newton squared) of the system's step
+    linearised there (rlcart.vector_step)."""
+    step = rlcart.vector_step(env, env_params)
+    x, u = jnp.zeros(env.task.obs_size), jnp.zeros(())
+    a, b = jax.jacfwd(step, 0)(x, u), jax.jacfwd(step, 1)(x, u)[:, None]
+    newtons = env.force(jnp.ones(()), env_params)  # the force of action 1
+    gain, _ = lqr_gain(a, b, r=newtons**2)
 
     def act(gain, obs, key, deterministic):
         del key, deterministic
-        return -(obs @ gain[0]) / newtons
+        return -(obs @ gain[0])
 
     return act, gain
 

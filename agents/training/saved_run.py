@@ -127,7 +127,7 @@ def lqr_comparison(trainer: Trainer, state, key) -> dict:
     venv, params = trainer.eval_venv, trainer.env_params
     policy = trainer.member_policy(state)
     cost = float(balance_cost(venv, params, trainer.agent.act, policy, key))
-    lqr_cost = float(balance_cost(venv, params, *lqr_act(trainer.task, params), key))
+    lqr_cost = float(balance_cost(venv, params, *lqr_act(venv.env, params), key))
     return {"cost": cost, "lqr_cost": lqr_cost, "cost_ratio_to_lqr": cost / lqr_cost}
 
 

@@ -72,8 +72,6 @@ class System:
         limit drawn)}, each (value, the name an error gives it); None: not drawable.
       drawing_pose: (state) -> (batch shape, {"x", "theta", "theta2"}): the cart's
         position and the poles' absolute angles, each (value, the name an error gives it).
-      lqr: (params) -> (K [1, n], P [n, n]): the discrete LQR about the state vector's
-        zero (upright at rest), u = -K x newtons, and its cost-to-go; None: none.
     """
 
     name: str
@@ -86,7 +84,6 @@ class System:
     from_vector: Callable[[Any], Any]
     drawing_sizes: Callable[[Any], dict] | None = None
     drawing_pose: Callable[[Any], tuple[tuple, dict]] | None = None
-    lqr: Callable[[Any], tuple[Any, Any]] | None = None
 
     def __post_init__(self):
         _BY_PARAMS[self.params_cls] = self

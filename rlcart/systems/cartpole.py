@@ -330,12 +330,6 @@ def _drawing_pose(state) -> tuple[tuple, dict]:
     return batch_shape, pose | {"theta2": (0.0, "no second pole")}
 
 
-def _lqr(params: CartPoleParams):
-    from rlcart.toolbox.control import lqr  # the toolbox builds on this module
-
-    return lqr(params)
-
-
 SYSTEM = System(
     name="cartpole",
     params_cls=CartPoleParams,
@@ -347,7 +341,6 @@ SYSTEM = System(
     from_vector=from_vector,
     drawing_sizes=_drawing_sizes,
     drawing_pose=_drawing_pose,
-    lqr=_lqr,
 )
 
 

@@ -473,7 +473,6 @@ SYSTEM = System(
     from_vector=lambda x: DoublePendulumState.at(x[..., :3], x[..., 3:]),
     drawing_sizes=_drawing_sizes,
     drawing_pose=_drawing_pose,
-    lqr=lqr,
 )
 
 

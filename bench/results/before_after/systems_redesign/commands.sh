@@ -35,3 +35,6 @@ done
 # seven arrays) and fixed (the working tree of the next commit, rounds 1-3: the stacked
 # parameter values in, one packed array out), in turn:
 #   (cd $tree && PYTHONPATH=$tree $PY bench/adapter_throughput.py --out $OUT/adapter_${side}_$round.json)
+# The trainer after the short path for a number and the Compiler (9467c83's successor, the
+# same machine): the train_bench rows again, to compare with train_after.json.
+(cd /work/main && $PY bench/train_bench.py --runs apg_balance ppo_cartpole_v1 --seeds 0 1 2 --out bench/results/before_after/systems_redesign/train_head.json)
