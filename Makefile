@@ -10,9 +10,17 @@ NATIVE_STAMP := $(VENV)/.native
 LOCK := locks/rlcart.txt
 ANCHORS_LOCK := locks/anchors.txt
 
-.PHONY: setup test bench lint format train clean lock
+# GPU=cuda12 (`make setup GPU=cuda12`, or with train/test/bench): also the CUDA 12 build of
+# the locked jaxlib (locks/cuda12.txt: Linux x86-64 with an NVIDIA driver).
+GPU ?=
+ifneq ($(filter-out cuda12,$(GPU)),)
+$(error GPU=$(GPU) is not known; expected GPU=cuda12, or no GPU)
+endif
+GPU_STAMP := $(if $(GPU),$(VENV)/.$(GPU))
 
-setup: $(STAMP) $(NATIVE_STAMP)
+.PHONY: setup test bench lint format train clean lock docs
+
+setup: $(STAMP) $(NATIVE_STAMP) $(GPU_STAMP)
 
 # Exactly the locked versions, then rlcart itself; `pip check` fails if pyproject.toml asks
 # for something the lock does not hold (run `make lock`).
@@ -22,6 +30,11 @@ $(STAMP): pyproject.toml $(LOCK)
 	$(BIN)/python -m pip install --quiet --no-deps -e .
 	$(BIN)/python -m pip check
 	touch $(STAMP)
+
+$(VENV)/.cuda12: $(STAMP) locks/cuda12.txt
+	$(BIN)/python -m pip install --quiet -r locks/cuda12.txt
+	$(BIN)/python -m pip check
+	touch $@
 
 # The native CartPole step's one-time C++ build (rlcart.native), here rather than inside the
 # first training run; again when its source changes. Without a compiler it says why and
@@ -33,11 +46,15 @@ $(NATIVE_STAMP): $(STAMP) rlcart/csrc/cartpole_step.cc
 # Resolve the newest versions that pyproject.toml allows (and the anchors', with the same
 # jax and ml-dtypes) into the locks; then `make test`, and commit the locks if it passes.
 lock: setup
-	$(BIN)/uv pip compile --quiet --upgrade --universal --fork-strategy fewest --all-extras \
-		pyproject.toml -o $(LOCK)
+	$(BIN)/uv pip compile --quiet --upgrade --universal --fork-strategy fewest \
+		--extra mujoco --extra bench --extra dev pyproject.toml -o $(LOCK)
 	grep -E '^(jax|jaxlib|ml-dtypes)==' $(LOCK) | sed 's/ *;.*//' > $(VENV)/jax-pin.txt
 	$(BIN)/uv pip compile --quiet --upgrade --universal --fork-strategy fewest \
 		--constraint $(VENV)/jax-pin.txt locks/anchors.in -o $(ANCHORS_LOCK)
+	grep -E '^(jax|jaxlib|ml-dtypes|numpy)==' $(LOCK) | sed 's/ *;.*//' > $(VENV)/cuda-pin.txt
+	$(BIN)/uv pip compile --quiet --upgrade --python-version 3.11 \
+		--python-platform x86_64-manylinux_2_28 --constraint $(VENV)/cuda-pin.txt \
+		locks/cuda12.in -o locks/cuda12.txt
 
 # The benchmark's anchors (gymnax) get their own environment: gymnax 1.1.0 needs
 # Gymnasium < 1.4, and the project's .venv (Gymnasium 1.4, what the tests run with) is
@@ -70,6 +87,11 @@ bench: $(ANCHORS_STAMP)
 	$(BIN)/python bench/mujoco_parity.py --out bench/results/mujoco_parity.json
 	$(BIN)/python bench/compare_agents.py --out bench/results/compare_agents.json
 	$(BIN)/python bench/seeds.py --out bench/results/seeds.json
+	$(BIN)/python bench/render.py
+
+# README.md's and docs/'s tables and figures rendered again from their JSON (bench/render.py).
+docs: setup
+	$(BIN)/python bench/render.py
 
 # The main job: APG on the article's balance task with 4096 envs (see README).
 train: setup

@@ -24,7 +24,7 @@ LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
 
 
 def test_readme_is_short_and_has_examples():
-    assert len(README.read_text().splitlines()) <= 300
+    assert len(README.read_text().splitlines()) <= 250
     assert sum(name == "README.md" for name, _ in BLOCKS) >= 3
 
 
@@ -90,3 +90,17 @@ def test_license_and_citation_match_the_package():
     assert citation["version"] == project["version"]
     assert citation["license"] == project["license"]
     assert citation["title"].startswith(project["name"] + ":") and citation["authors"]
+
+
+def test_rendered_blocks_are_what_their_data_renders():
+    """Every rendered block of README.md and docs/ (bench/render.py: the tables and quoted
+    figures, from the JSON that measured them, and the tasks table, from the registry) is
+    what its data renders now; `make docs` renders them again."""
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "render.py"), "--check"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr[-3000:]
+    assert "<!-- rendered: tasks -->" in README.read_text()

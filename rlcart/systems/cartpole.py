@@ -388,8 +388,8 @@ def _limit_high(params: CartPoleParams) -> list[float]:
 
 
 def _balance_reward(params, state, force, next_state):
-    # The article's smooth reward: d reward / d theta and d reward / d force exist everywhere
-    # but at force = 0, which is what an analytic policy gradient needs.
+    """cos theta - 0.01 |F| (F in newtons): the article's smooth reward, whose derivatives
+    in theta and F exist everywhere but at F = 0, as an analytic policy gradient needs."""
     del params, state
     return sincos(next_state.theta)[1] - 0.01 * jnp.abs(force)
 
@@ -439,6 +439,8 @@ def _swingup_obs(state):
 
 
 def _swingup_reward(params, state, force, next_state):
+    """-(theta^2 + 0.1 theta_dot^2 + 0.05 x^2 + 0.1 x_dot^2), theta wrapped to [-pi, pi]:
+    DiffRL's swing-up cost."""
     del params, state, force
     s = next_state
     return -(_wrap_angle(s.theta) ** 2 + 0.1 * s.theta_dot**2 + 0.05 * s.x**2 + 0.1 * s.x_dot**2)
@@ -460,6 +462,9 @@ SWINGUP_HOLD_STEPS = 60
 
 
 def _swingup_success(params, states) -> jax.Array:
+    """[N]: the pole within theta_limit of upright and the cart within x_limit through the
+    episode's last second. Over its last SWINGUP_HOLD_STEPS steps, from the states [T, N]
+    after each step."""
     last = jax.tree.map(lambda leaf: leaf[-SWINGUP_HOLD_STEPS:], states)
     upright = jnp.cos(last.theta) >= jnp.cos(params.theta_limit)
     inside = jnp.abs(last.x) <= params.x_limit
@@ -522,6 +527,7 @@ def _discrete_force(params, action):
 
 
 def _one(params, state, force, next_state):
+    """1 per step: Gymnasium's CartPole-v1."""
     del params, state, force
     return jnp.ones(jnp.shape(next_state.x), jnp.asarray(0.0).dtype)
 
@@ -565,9 +571,9 @@ def _pendulum_obs(state):
 
 
 def _pendulum_reward(params, state, force, next_state):
-    # MuJoCo scores 1 per step alive; for gradients the reward is its smooth relative: the
-    # pole's height, less a cost on the cart's distance from the centre (the slider ends at
-    # +-1 m) and on the force.
+    """cos theta - 0.1 x^2 - 0.01 u^2 (u MuJoCo's action, in [-3, 3]): MuJoCo scores 1 per
+    step alive; for gradients the reward is its smooth relative, the pole's height less a
+    cost on the cart's distance from the centre (the slider ends at +-1 m) and the force."""
     del params, state
     s = next_state
     ctrl = force / (MUJOCO_GEAR * MUJOCO_CTRL_MAX)

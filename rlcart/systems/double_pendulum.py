@@ -396,8 +396,8 @@ def upright(q) -> jax.Array:
 
 
 def swingup_success(params: DoublePendulumParams, states) -> jax.Array:
-    """[N]: both poles upright (`upright`) after every one of the last
-    DOUBLE_SWINGUP_HOLD_STEPS steps, from the states [T, N] after each step of an episode."""
+    """[N]: both poles upright through the episode's last second. `upright` after each of
+    its last DOUBLE_SWINGUP_HOLD_STEPS steps, from the states [T, N] after each step."""
     del params
     return jnp.all(upright(states.q[-DOUBLE_SWINGUP_HOLD_STEPS:]), axis=0)
 
