@@ -61,6 +61,7 @@ PACKAGES = (
     "brax",
 )
 ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ("bench/results", "studies/results", "docs/media")  # what benchmarks write
 
 
 def versions() -> dict[str, str | None]:
@@ -105,12 +106,14 @@ def accelerator() -> str | None:
 
 def provenance() -> dict:
     """Where a result comes from: the command that made it (the script's path from the
-    project's root and its arguments), the commit checked out and whether the tree had
-    changes (tracked or untracked files outside .gitignore), the UTC date, the machine
-    (CPU model, cores, accelerator) and the versions of jax, jaxlib and the anchors."""
+    project's root and its arguments), the commit checked out and whether the tree was
+    clean (no change, tracked or untracked, outside the RESULTS folders), the UTC date,
+    the machine (CPU model, cores, accelerator) and the versions of jax, jaxlib and the
+    anchors."""
     script = Path(sys.argv[0]).resolve()
     shown = script.relative_to(ROOT) if script.is_relative_to(ROOT) else script
-    status = _git("status", "--porcelain")
+    # Results written by earlier benchmarks of the same sitting do not make the code unclean.
+    status = _git("status", "--porcelain", "--", ".", *(f":!{d}" for d in RESULTS))
     return {
         "command": shlex.join(["python", str(shown), *sys.argv[1:]]),
         "commit": _git("rev-parse", "HEAD"),
