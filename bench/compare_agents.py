@@ -31,7 +31,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from machine_info import machine, write_report
+from machine_info import machine, provenance, write_report
 
 from agents.training.plotting import PlotConfig, load_curve, plot_runs
 
@@ -177,7 +177,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as keep:
         for task in args.tasks:
             found = compare(task, args.seeds, Path(keep), args.warm)
-            report["tasks"][task] = {"machine": machine(), "seeds": args.seeds, **found}
+            # Each task's own provenance: a report keeps the tasks of earlier runs.
+            entry = {"provenance": provenance(), "machine": machine(), "seeds": args.seeds}
+            report["tasks"][task] = {**entry, **found}
     write_report(out, report)
 
 

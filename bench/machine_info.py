@@ -132,5 +132,6 @@ def write_report(out: Path, report: dict) -> None:
     """Write a benchmark's JSON `report` to `out` (making its folder), with its
     `provenance` first, and say where."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"provenance": provenance(), **report}, indent=2))
+    rest = {k: v for k, v in report.items() if k != "provenance"}  # a report read back
+    out.write_text(json.dumps({"provenance": provenance(), **rest}, indent=2))
     print(f"wrote {out}")
