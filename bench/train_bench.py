@@ -59,9 +59,12 @@ def last_side_by_side(report: Path) -> dict | None:
     if source == "run side by side":
         cpu = found.get("machine", {}).get("processor", "another run's CPU")
         source = f"not re-run: {report.name}'s side-by-side run on {cpu}"
+        # Where those figures came from: the report that ran them, not this one.
+        anchor = {**anchor, "provenance": found.get("provenance")}
     elif not source.startswith("not re-run:"):  # else passed on as the last run quoted it
         return None
-    return {"source": source, **{k: anchor[k] for k in ("compile_s", "run_s", "total_s")}}
+    figures = {k: anchor[k] for k in ("compile_s", "run_s", "total_s")}
+    return {"source": source, "provenance": anchor.get("provenance"), **figures}
 
 
 RUNS = {
@@ -184,7 +187,9 @@ def main() -> None:
         learning_curves(Path(args.figure))
     if not args.runs:
         return
-    side_by_side = args.purejaxrl is not None and RUN_PJRL.is_file()
+    if args.purejaxrl is not None and not RUN_PJRL.is_file():
+        parser.error(f"--purejaxrl needs PureJaxRL's runner at {RUN_PJRL}, which is missing")
+    side_by_side = args.purejaxrl is not None
     results, purejaxrl = {}, []
     for name in args.runs:
         rows = []
