@@ -31,3 +31,30 @@ def test_a_report_records_its_command_commit_date_machine_and_versions(tmp_path,
     assert found["machine"]["cores"] >= 1 and found["machine"]["cpu"]
     assert found["machine"]["accelerator"] is None or jax.default_backend() != "cpu"
     assert found["versions"]["jax"] == jax.__version__ and "gymnax" in found["versions"]
+
+
+def test_a_changed_number_in_a_result_makes_its_page_stale(monkeypatch):
+    """bench/render.py renders README.md's results from their JSON: the page as committed is
+    what the JSON renders, and the same JSON with one figure moved (the simulator's headline
+    speed) renders a page that differs, in that block and no other."""
+    monkeypatch.syspath_prepend(str(ROOT / "bench"))
+    import render
+
+    readme = (ROOT / "README.md").read_text()
+    assert render.rendered(readme)[1] == []
+    real = render.load
+
+    def moved(relative):
+        report = real(relative)
+        if relative == render.SIM:
+            for row in report["rows"]:
+                if (row["impl"], row["policy"], row["reduce"]) == (
+                    "rlcart VecEnv/all",
+                    "lqr",
+                    "acc",
+                ):
+                    row["msteps_per_s"] *= 1.1
+        return report
+
+    monkeypatch.setattr(render, "load", moved)
+    assert render.rendered(readme)[1] == ["results"]
