@@ -33,7 +33,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from machine_info import machine, write_report
+from machine_info import machine, provenance, write_report
 
 ROOT = Path(__file__).resolve().parents[1]
 # Every pair the README offers (train.py's tuned defaults: configs/tuned/<agent>_<task>.yaml).
@@ -285,7 +285,8 @@ def main() -> None:
                 print(f"{name} seed {seed}: {rows[-1]}", flush=True)
             command = f"python train.py agent={agent} env={task} seed=S " + " ".join(args.set)
             results[name] = {"agent": agent, "task": task, "command": command.strip()}
-            results[name]["measured"] = time.strftime("%Y-%m-%d %H:%M")
+            # Each pair's own provenance: --update keeps the pairs of earlier runs.
+            results[name]["provenance"] = provenance()
             results[name].update(runs=rows, aggregate=aggregate(rows))
     out = ROOT / args.out
     if args.update and out.exists():  # the other pairs as their last run left them
