@@ -824,6 +824,64 @@ def swingup_gain() -> str:
     return f"SHAC needs {_ratio(steps)} PPO's env steps on swing-up and {_ratio(secs)} its seconds"
 
 
+# --- how often the defaults solve (bench/seeds.py) ---------------------------------------
+
+SEEDS = "bench/results/seeds.json"
+
+
+def _never(value: float | None, fmt: Callable[[float], str]) -> str:
+    return "never" if value is None else fmt(value)
+
+
+def seeds_table(relative: str = SEEDS) -> str:
+    """A seeds report's table: per (agent, task) pair, seeds solved, env steps and seconds
+    to solved (median [IQR]; a seed that never meets the bar counts as never) and the final
+    return's IQM [95% CI]. Every pair must carry its own provenance (seeds.py --update keeps
+    earlier runs' pairs); the caption names the machines and dates they span."""
+    report = load(relative)
+    rows, sources = [], []
+    for name, pair in report["pairs"].items():
+        if "provenance" not in pair:
+            raise ValueError(f"{relative}: pair {name!r} has no provenance: rerun it")
+        sources.append({"provenance": pair["provenance"]})
+        a = pair["aggregate"]
+        steps, secs, ci = (
+            a["env_steps_to_solved"],
+            a["seconds_to_solved"],
+            a["final_return_iqm_ci95"],
+        )
+        iqr = lambda q, fmt: (
+            f"{_never(q['median'], fmt)} [{_never(q['q25'], fmt)}, {_never(q['q75'], fmt)}]"
+        )
+        one = lambda v: f"{v:.1f}"
+        rows.append(
+            [
+                name,
+                f"{round(a['solved_fraction'] * a['seeds'])}/{a['seeds']}",
+                iqr(steps, _env_steps),
+                iqr(secs, one),
+                "-" if ci is None else f"{a['final_return_iqm']:.1f} [{ci[0]:.1f}, {ci[1]:.1f}]",
+            ]
+        )
+    header = [
+        "agent, task", "solved", "env steps to solved: median [IQR]",
+        "seconds to solved: median [IQR]", "final return: IQM [95% CI]",
+    ]  # fmt: skip
+    seeds = report["seeds"]
+    caption = f"Seeds {seeds[0]}-{seeds[-1]}. {sources_caption(sources)}"
+    return caption + "\n\n" + table(header, rows, "lrrrr")
+
+
+@renders("seeds")
+def seeds_main() -> str:
+    return seeds_table(SEEDS)
+
+
+@renders("seeds_heldout")
+def seeds_heldout() -> str:
+    return seeds_table("bench/results/seeds_heldout.json")
+
+
 def rendered(text: str) -> tuple[str, list[str]]:
     """`text` with every block rendered again, and the names of the blocks that changed."""
     changed = []
