@@ -28,7 +28,7 @@ def config(randomize: dict, small: bool, seed: int) -> dict:
         "agent": {"name": "apg"},
         "env": {"name": "balance", "overrides": {}, "randomize": randomize},
         "num_envs": 1024 if small else 4096,
-        "total_steps": (6 if small else 16) * 1_024_000,
+        "total_steps": (12 if small else 16) * 1_024_000,
         "log_every": 5,
         "eval_envs": 256,
         "progress": False,

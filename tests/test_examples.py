@@ -46,17 +46,19 @@ def test_control_example():
 
 
 def test_sysid_example():
-    out = _run("sysid")
-    good, wrong = out["rk4 model"], out["semi-implicit model"]
-    # Relative errors measured over ten seeds (the noise and the forces): the right model's
-    # masses and length within 0.64% and its frictions within 6.4% (the pole's 0.02 N m s is
-    # the hardest to see through the noise); the semi-implicit model's masses within 1.2%,
-    # while its pole friction is off by 18-47%, 4.8-690 times the right model's error: the
-    # integrator mismatch lands in the friction.
+    """Through noisy data the right model (RK4, as the data were made) recovers the masses
+    and length within 2% and the frictions within 15%. The integrator claim is checked on
+    noise-free data, where it holds by construction: the right model fits exactly (errors
+    about 1e-6) and the semi-implicit one cannot, its mismatch landing in the pole's
+    friction (32-43% off over the force draws tried) while its masses stay within 3%."""
+    good = _run("sysid")["rk4 model"]
     masses = ("cart_mass", "pole_mass", "pole_half_length")
     assert max(good[f] for f in masses) < 0.02
     assert max(good["cart_friction"], good["pole_friction"]) < 0.15
-    assert wrong["pole_friction"] > max(0.1, 2 * good["pole_friction"])
+    exact = _run("sysid", "--noise", "0")
+    good, wrong = exact["rk4 model"], exact["semi-implicit model"]
+    assert max(good.values()) < 1e-3
+    assert wrong["pole_friction"] > max(0.1, 100 * good["pole_friction"])
     assert max(wrong[f] for f in masses) < 0.03
 
 
@@ -64,12 +66,11 @@ def test_robustness_example(tmp_path):
     out = _run("robustness", "--out", str(tmp_path / "grid.png"))
     nominal, randomised = out["nominal"], out["randomised"]
     # Both policies balance over most of the 5 x 5 grid of pole masses and lengths (an
-    # untrained one scores about 0). At this size (1,024 envs, 60 updates), over seeds 0-3
-    # with XLA's AVX-512 and its SSE4.2 code (AMD EPYC), the grid means were 0.95-1.0 and
-    # the randomised policy's worst cell 0.85-1.0: the bounds leave room for another CPU's
-    # rounding (with 20 updates the randomised grid mean fell to 0.09 under SSE4.2). Which
-    # policy is the more robust depends on the seed, so no ordering is asserted
-    # (docs/toolbox.md has the figures).
+    # untrained one scores about 0). The reduced runs (1,024 envs, 120 updates) train the
+    # randomised policy past the point where it has learned on every seed tried: with half
+    # as many updates one seed's stalled at a grid mean of 0.23. Which policy is the more
+    # robust depends on the seed, so no ordering is asserted (docs/toolbox.md has the
+    # figures).
     for policy in (nominal, randomised):
         assert policy["mean_success"] > 0.5 and policy["min_success"] <= policy["mean_success"]
     assert randomised["min_success"] > 0.2
