@@ -53,24 +53,24 @@ def load(relative: str) -> dict:
     return report
 
 
-def measured(report: dict) -> str:
-    """'AMD EPYC, 2 cores, 2026-12-24: `python bench/...`': where a table's figures were
-    measured, said once per table."""
-    found = report["provenance"]
-    machine = found["machine"]
-    where = f"{machine['cpu']}, {machine['cores']} cores"
-    if machine.get("accelerator"):
-        where += f", {machine['accelerator']}"
-    return f"{where}, {found['date'][:10]}: `{found['command']}`"
-
-
 def where(report: dict) -> str:
     """'AMD EPYC, 2 cores, 2026-12-24': the machine and the date of a report."""
-    return measured(report).split(": `", 1)[0]
+    found = report["provenance"]
+    machine = found["machine"]
+    place = f"{machine['cpu']}, {machine['cores']} cores"
+    if machine.get("accelerator"):
+        place += f", {machine['accelerator']}"
+    return f"{place}, {found['date'][:10]}"
 
 
 def command(report: dict) -> str:
     return f"`{report['provenance']['command']}`"
+
+
+def measured(report: dict) -> str:
+    """'AMD EPYC, 2 cores, 2026-12-24: `python bench/...`': where a table's figures were
+    measured, said once per table."""
+    return f"{where(report)}: {command(report)}"
 
 
 def sources_caption(reports: list[dict]) -> str:
@@ -530,6 +530,7 @@ def parity_double() -> str:
 
 TRAIN = "bench/results/train_bench.json"
 TRAIN_DEVICES = "bench/results/train_bench_devices.json"
+COMPARE = "bench/results/compare_agents.json"
 COMPARE_WARM = "bench/results/compare_agents_warm.json"
 AGENTS = {"apg": "APG", "shac": "SHAC", "ppo": "PPO"}
 
@@ -545,11 +546,19 @@ def _env_steps(value: float) -> str:
     return f"{value / 1e6:.2f} M" if value < 1e6 else f"{value / 1e6:.3g} M"
 
 
+def _compare(task: str, relative: str = COMPARE) -> tuple[dict, dict]:
+    """(compare_agents' entry for `task`, a report of its own provenance: a report keeps the
+    tasks of earlier runs, each with where it came from)."""
+    report = load(relative)
+    entry = report["tasks"][task]
+    if "provenance" not in entry:
+        raise ValueError(f"{relative}: task {task!r} has no provenance: rerun it")
+    return entry, {"provenance": entry["provenance"]}
+
+
 def _swingup() -> tuple[dict, dict]:
-    """(compare_agents' warm swing-up entry, its provenance: the task's own)."""
-    report = load(COMPARE_WARM)
-    entry = report["tasks"]["swingup"]
-    return entry, {"provenance": entry.get("provenance", report["provenance"])}
+    """The warm swing-up comparison (`_compare`)."""
+    return _compare("swingup", COMPARE_WARM)
 
 
 @renders("results")
@@ -713,18 +722,6 @@ def warm_over_cold() -> str:
     train = load(TRAIN)
     ratios = [r["warm_over_cold_process"] for r in train["results"].values()]
     return _span(ratios, _ratio)
-
-
-COMPARE = "bench/results/compare_agents.json"
-
-
-def _compare(task: str, relative: str = COMPARE) -> tuple[dict, dict]:
-    """(compare_agents' entry for `task`, a report of its own provenance)."""
-    report = load(relative)
-    entry = report["tasks"][task]
-    if "provenance" not in entry:
-        raise ValueError(f"{relative}: task {task!r} has no provenance: rerun it")
-    return entry, {"provenance": entry["provenance"]}
 
 
 def _compare_table(task: str) -> str:

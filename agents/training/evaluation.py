@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import rlcart
-from rlcart.toolbox.control import lqr_gain
+from rlcart.toolbox.control import linearize_step, lqr_gain
 
 EVAL_METRICS = ("return_mean", "return_std", "length_mean", "success")
 
@@ -78,8 +78,7 @@ def lqr_act(env: rlcart.Env, env_params):
     `balance_cost` scores (Q = I, R = 1 per newton squared) of the system's step
     linearised there (rlcart.vector_step)."""
     step = rlcart.vector_step(env, env_params)
-    x, u = jnp.zeros(env.task.obs_size), jnp.zeros(())
-    a, b = jax.jacfwd(step, 0)(x, u), jax.jacfwd(step, 1)(x, u)[:, None]
+    a, b = linearize_step(step, jnp.zeros(env.task.obs_size), jnp.zeros(1))
     newtons = env.force(jnp.ones(()), env_params)  # the force of action 1
     gain, _ = lqr_gain(a, b, r=newtons**2)
 

@@ -460,6 +460,8 @@ class Trainer:
         ]
         self.num_members = len(self.members)
         self.agent_config = dataclasses.replace(agent_config, **self.combinations[0])
+        # The agent fields that hold one value per member in the programs (none for one).
+        self.swept = tuple(name for name, _ in config.sweep) if self.num_members > 1 else ()
         self.data = self._data()
         # The factory (and its config checks) runs before anything is compiled. With a
         # sweep, this is member 0's agent: its steps_per_update, act and policy_params
@@ -500,9 +502,8 @@ class Trainer:
         enter as the programs' keys. With several devices, each is replicated on every
         device of the env mesh."""
         agent = jax.tree.map(jnp.asarray, self.agent_config)
-        if self.num_members > 1:  # a swept field's values [num_members]
-            swept = {n: jnp.asarray([c[n] for c, _ in self.members]) for n, _ in self.config.sweep}
-            agent = dataclasses.replace(agent, **swept)
+        swept = {n: jnp.asarray([c[n] for c, _ in self.members]) for n in self.swept}
+        agent = dataclasses.replace(agent, **swept)
         env, train = (jax.tree.map(jnp.asarray, p) for p in (self.env_params, self.train_params))
         data = {"agent": agent, "env": env, "train": train}
         if self.device_count > 1:
@@ -539,7 +540,7 @@ class Trainer:
                 lambda x: x[None], member(data, *_first_seed(args))
             )
         unmapped = jax.tree.map(lambda _: None, self.data["agent"])
-        swept = dataclasses.replace(unmapped, **{name: 0 for name, _ in self.config.sweep})
+        swept = dataclasses.replace(unmapped, **{name: 0 for name in self.swept})
 
         def batched(data, *args):
             in_axes = ({"agent": swept, "env": None, "train": None},) + (0,) * len(args)
@@ -550,10 +551,7 @@ class Trainer:
     def _member0(self, data: dict):
         """Member 0's agent inside a program (diagnostics and videos follow seed 0)."""
         agent = data["agent"]
-        if self.num_members > 1:
-            agent = dataclasses.replace(
-                agent, **{name: getattr(agent, name)[0] for name, _ in self.config.sweep}
-            )
+        agent = dataclasses.replace(agent, **{n: getattr(agent, n)[0] for n in self.swept})
         return self._build(agent, data["train"])
 
     def init_fn(self):

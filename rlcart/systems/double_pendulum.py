@@ -269,11 +269,12 @@ def linearize(params: DoublePendulumParams, state: DoublePendulumState | None = 
     dtype = jnp.asarray(params.dt).dtype
     x0 = jnp.zeros(6, dtype) if state is None else state_vector(state)
 
+    from rlcart.toolbox.control import linearize_step  # the toolbox builds on this module
+
     def one_step(x, u):
         return state_vector(step(params, DoublePendulumState.at(x[:3], x[3:]), u[0]))
 
-    u0 = jnp.reshape(jnp.asarray(force, dtype), (1,))
-    return jax.jacfwd(one_step, argnums=0)(x0, u0), jax.jacfwd(one_step, argnums=1)(x0, u0)
+    return linearize_step(one_step, x0, jnp.reshape(jnp.asarray(force, dtype), (1,)))
 
 
 def lqr(params: DoublePendulumParams, q=None, r=None) -> tuple[jax.Array, jax.Array]:

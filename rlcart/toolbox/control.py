@@ -16,6 +16,12 @@ from rlcart.systems.cartpole import CartPoleParams, CartPoleState, state_vector
 from rlcart.systems.cartpole import step as physics_step
 
 
+def linearize_step(step, x0: jax.Array, u0: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(A [n, n], B [n, m]) of x' = step(x, u) about (x0 [n], u0 [m]): its Jacobians there,
+    by forward-mode differentiation (any system's step on state vectors)."""
+    return jax.jacfwd(step, argnums=0)(x0, u0), jax.jacfwd(step, argnums=1)(x0, u0)
+
+
 def linearize(params: CartPoleParams, state: CartPoleState | None = None, force=0.0):
     """(A [4, 4], B [4, 1]) of one env step x' = A x + B u about (state, force), with the
     state ordered [x, x_dot, theta, theta_dot] and u in newtons. Default: upright at rest.
@@ -27,8 +33,7 @@ def linearize(params: CartPoleParams, state: CartPoleState | None = None, force=
     def step(x, u):
         return state_vector(physics_step(params, CartPoleState(*x), u[0]))
 
-    x0, u0 = state_vector(state), jnp.reshape(force, (1,))
-    return jax.jacfwd(step, argnums=0)(x0, u0), jax.jacfwd(step, argnums=1)(x0, u0)
+    return linearize_step(step, state_vector(state), jnp.reshape(force, (1,)))
 
 
 def solve_dare(a, b, q, r, iterations: int = 60):
