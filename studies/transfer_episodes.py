@@ -5,7 +5,9 @@ member 0, deterministic) runs the episodes of `evaluate.py transfer=InvertedDoub
 (Gymnasium's InvertedDoublePendulum-v5, seeds 0 .. episodes - 1) in MuJoCo, and from the
 very same starts (MuJoCo's qpos and qvel after each reset) in rlcart's env, float32 and
 float64, for 1,000 steps. It prints the episodes that end early in each and writes them as
-JSON. Where the lists agree, a shortfall in MuJoCo is the policy's, not the simulator's.
+JSON, with the run's agent and seed and MuJoCo's mean return and success (what
+`evaluate.py transfer=...` reports). Where the lists agree, a shortfall in MuJoCo is the
+policy's, not the simulator's.
 With `--rate N` it also runs the policy from N of rlcart's own starts (MuJoCo's reset
 distribution) and reports the fraction that end early: the failure rate that 100 MuJoCo
 episodes sample.
@@ -88,13 +90,17 @@ def main() -> None:
         def act(obs, act_fn=act_fn, policy_params=policy_params, key=key):
             return act_fn(policy_params, obs, key, True)
 
-        lengths = np.asarray(run_policy(act, args.episodes, 0, DOUBLE_ENV_ID)["lengths"])
+        found = run_policy(act, args.episodes, 0, DOUBLE_ENV_ID)
+        lengths = np.asarray(found["lengths"])
         q0, v0 = mujoco_starts(args.episodes)
-        row = {"mujoco": np.flatnonzero(lengths < 1000).tolist()}
+        row = {"agent": trainer.spec.name, "seed": trainer.config.seed}
+        # What evaluate.py transfer=InvertedDoublePendulum-v5 reports: MuJoCo's own returns.
+        row |= {"mujoco return_mean": found["return_mean"], "mujoco success": found["success"]}
+        row["mujoco"] = np.flatnonzero(lengths < 1000).tolist()
         row["rlcart float32"] = np.flatnonzero(rlcart_episodes(act, q0, v0, jnp.float32) < 1000)
         with jax.enable_x64(True):  # the physics in float64; the policy as trained
             row["rlcart float64"] = np.flatnonzero(rlcart_episodes(act, q0, v0, jnp.float64) < 1000)
-        row = {k: np.asarray(v).tolist() for k, v in row.items()}
+        row = {k: v if np.isscalar(v) else np.asarray(v).tolist() for k, v in row.items()}
         if args.rate:
             row["rlcart failure rate"] = failure_rate(act, args.rate)
         rows[str(run_dir)] = row
