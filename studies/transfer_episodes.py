@@ -5,7 +5,7 @@ member 0, deterministic) runs the episodes of `evaluate.py transfer=InvertedDoub
 (Gymnasium's InvertedDoublePendulum-v5, seeds 0 .. episodes - 1) in MuJoCo, and from the
 very same starts (MuJoCo's qpos and qvel after each reset) in rlcart's env, float32 and
 float64, for 1,000 steps. It prints the episodes that end early in each and writes them as
-JSON, with the run's agent and seed and MuJoCo's mean return and success (what
+JSON, with the run's agent and seed and MuJoCo's mean return, success and largest |x| (what
 `evaluate.py transfer=...` reports). Where the lists agree, a shortfall in MuJoCo is the
 policy's, not the simulator's.
 With `--rate N` it also runs the policy from N of rlcart's own starts (MuJoCo's reset
@@ -96,6 +96,7 @@ def main() -> None:
         row = {"agent": trainer.spec.name, "seed": trainer.config.seed}
         # What evaluate.py transfer=InvertedDoublePendulum-v5 reports: MuJoCo's own returns.
         row |= {"mujoco return_mean": found["return_mean"], "mujoco success": found["success"]}
+        row["mujoco max_abs_x"] = found["max_abs_x_max"]
         row["mujoco"] = np.flatnonzero(lengths < 1000).tolist()
         row["rlcart float32"] = np.flatnonzero(rlcart_episodes(act, q0, v0, jnp.float32) < 1000)
         with jax.enable_x64(True):  # the physics in float64; the policy as trained
