@@ -41,6 +41,9 @@ from rlcart.adapters import mujoco as mj  # noqa: E402
 from rlcart.toolbox import lqr, simulate  # noqa: E402
 from rlcart.toolbox.sysid import fit  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # bench/machine_info.py
+from machine_info import write_report  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 FIELDS = ("cart_mass", "pole_mass", "pole_inertia", "cart_damping", "pole_friction")
 ROUGH = {  # what we start identification from: every constant wrong
@@ -266,11 +269,9 @@ def main() -> None:
     print(
         f"MuJoCo's vector env (sync, 8 envs): {rate:,.0f} steps/s, 1 M steps in {1e6 / rate:.1f} s"
     )
-    (out / ("sim2sim_small.json" if args.small else "sim2sim.json")).write_text(
-        json.dumps(report, indent=2)
-    )
-    print(f"wrote {out}")
-    print(json.dumps(report))
+    written = out / ("sim2sim_small.json" if args.small else "sim2sim.json")
+    write_report(written, report)
+    print(json.dumps(json.loads(written.read_text())))  # the report, with its provenance
 
 
 def _figure(run_dir: Path, path: Path, episodes: int, seed: int) -> None:
