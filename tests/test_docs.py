@@ -104,3 +104,35 @@ def test_rendered_blocks_are_what_their_data_renders():
     )
     assert result.returncode == 0, result.stdout + result.stderr[-3000:]
     assert "<!-- rendered: tasks -->" in README.read_text()
+
+
+# What a page must not hold: it says what is, and what was tried lives in commit messages.
+HISTORY = {
+    "a commit hash": re.compile(
+        r"(?<![\w.])(?=[0-9a-f]*[a-f])(?=[0-9a-f]*[0-9])[0-9a-f]{7,40}(?![\w.])"
+    ),
+    "'not kept'": re.compile(r"\bnot kept\b", re.I),
+    "'earlier'": re.compile(r"\bearlier\b", re.I),
+    "the VM's vCPUs": re.compile(r"\bvCPUs?\b"),
+}
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_pages_say_what_is(page):
+    """No commit hash, 'not kept', 'earlier' or account of the VM's vCPUs in README.md or
+    docs/ (code blocks included: a hash there is history too)."""
+    found = [
+        f"line {number}: {what}: {line.strip()[:100]}"
+        for number, line in enumerate(page.read_text().splitlines(), 1)
+        for what, pattern in HISTORY.items()
+        if pattern.search(line)
+    ]
+    assert not found, "\n".join(found)
+
+
+def test_history_patterns_catch_what_they_name():
+    assert HISTORY["a commit hash"].search("measured at 73fc991 on")
+    for fact in ("x = 0.00019021", "theta = -7.0970666e-05", "a tolerance of 1e-15", "decade"):
+        assert not HISTORY["a commit hash"].search(fact)
+    assert HISTORY["'earlier'"].search("the earlier defaults")
+    assert HISTORY["the VM's vCPUs"].search("idle vCPUs halt")

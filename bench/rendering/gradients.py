@@ -1,0 +1,280 @@
+"""Gradients through the physics across horizons (studies/gradient_horizons.py), on
+the double swing-up (studies/double_swingup.py) and in the toolbox's examples."""
+
+from __future__ import annotations
+
+from rendering.core import _env_steps, _growth, _never, _span, load, measured, renders, table
+from rendering.double_pendulum import CHAOS, IDP, _seeds_pair, _solved, _swingup2
+from rendering.seeds import SEEDS
+
+HORIZONS = "studies/results/gradient_horizons.json"
+HORIZON_COLUMNS = (32, 64, 128, 512)
+EARLY = 8  # the horizons up to which the double pendulum's untrained gradient is still clean
+
+
+def _curves() -> tuple[dict, dict]:
+    """(gradient_horizons' report, {("single" or "double", "MLP" or "LQR"): {steps: figures}})."""
+    report = load(HORIZONS)
+    curves = {}
+    for r in report["results"].values():
+        system = "single" if r["system"].startswith("single") else "double"
+        policy = "LQR" if r["policy"] == "LQR" else "MLP"
+        curves[system, policy] = {int(h): v for h, v in r["horizons"].items()}
+    return report, curves
+
+
+def _norm(curve: dict, steps: int) -> str:
+    return _growth(curve[steps]["grad_norm"]["median"])
+
+
+@renders("gradient_horizons")
+def gradient_horizons_table() -> str:
+    """docs/gradients.md's table: |grad| at four horizons, the SNR from SHAC's window on and
+    the exponent at the longest horizon, per system and policy."""
+    report = load(HORIZONS)
+    seeds, window = report["seeds"], report["windows_steps"]["SHAC"]
+    rows = []
+    for r in report["results"].values():
+        h = {int(k): v for k, v in r["horizons"].items()}
+        cells = []
+        for n in HORIZON_COLUMNS:
+            g = h[n]["grad_norm"]
+            cells.append(f"{_growth(g['median'])} [{_growth(g['p10'])}, {_growth(g['p90'])}]")
+            if g["non_finite"]:
+                cells[-1] += f" ({g['non_finite']} of {seeds} seeds overflow)"
+        snr = _span([v["snr"]["median"] for k, v in h.items() if k >= window], lambda v: f"{v:.2f}")
+        last = h[max(h)]
+        exponent = f"{last['lyapunov_per_s']:+.2g} 1/s (over {last['seconds']:g} s)"
+        rows.append([f"{r['system'].split(' (')[0]}, {r['policy']}", *cells, snr, exponent])
+    header = ["system, policy", *(f"H = {n}" for n in HORIZON_COLUMNS)]
+    header += [f"SNR from {window} steps on", f"exponent at {max(h)} steps"]
+    caption = (
+        f"Median |grad| over {seeds} seeds [10th, 90th percentile across seeds]; "
+        f"{measured(report)}."
+    )
+    return caption + "\n\n" + table(header, rows, "l" + "r" * (len(header) - 1))
+
+
+@renders("gradient_lqr_end")
+def gradient_lqr_end() -> str:
+    """Under LQR: the gradient's norm at the longest horizon on each system, and how far its
+    10th and 90th percentiles across seeds lie from it."""
+    _, curves = _curves()
+    ends = {s: curves[s, "LQR"][max(curves[s, "LQR"])]["grad_norm"] for s in ("single", "double")}
+    spread = max(abs(g[q] / g["median"] - 1) for g in ends.values() for q in ("p10", "p90"))
+    return (
+        f"it ends at {_growth(ends['single']['median'])} on the single pole and "
+        f"{_growth(ends['double']['median'])} on the double pendulum, with the 10th and 90th "
+        f"percentiles across seeds within {100 * spread:.0f}% of it"
+    )
+
+
+@renders("gradient_lqr_exponent")
+def gradient_lqr_exponent() -> str:
+    """Under LQR: the exponent at the longest horizon on each system."""
+    _, curves = _curves()
+    last = {s: curves[s, "LQR"][max(curves[s, "LQR"])] for s in ("single", "double")}
+    return (
+        f"{last['single']['lyapunov_per_s']:+.2g} 1/s (single pole) and "
+        f"{last['double']['lyapunov_per_s']:+.2g} 1/s (double pendulum)"
+    )
+
+
+@renders("gradient_single_growth")
+def gradient_single_growth() -> str:
+    """The single pole's untrained gradient: its growth from SHAC's window to the longest
+    horizon."""
+    report, curves = _curves()
+    c, window = curves["single", "MLP"], report["windows_steps"]["SHAC"]
+    last = max(c)
+    fold = c[last]["grad_norm"]["median"] / c[window]["grad_norm"]["median"]
+    return (
+        f"about {float(f'{fold:.2g}'):,.0f}-fold from {window} to {last} steps "
+        f"({c[window]['seconds']:g} s to {c[last]['seconds']:g} s)"
+    )
+
+
+@renders("gradient_single_snr")
+def gradient_single_snr() -> str:
+    """The single pole's untrained gradient: the smallest and largest SNR over all horizons."""
+    _, curves = _curves()
+    snr = [v["snr"]["median"] for v in curves["single", "MLP"].values()]
+    return f"between {min(snr):.2g} and {max(snr):.2g}"
+
+
+@renders("gradient_apg_window")
+def gradient_apg_window() -> str:
+    """The single pole's untrained gradient at the horizons either side of APG's window."""
+    report, curves = _curves()
+    c, window = curves["single", "MLP"], report["windows_steps"]["APG"]
+    below, above = max(h for h in c if h <= window), min(h for h in c if h >= window)
+    return (
+        f"between H = {below} and H = {above}, where the norm is {_norm(c, below)} and "
+        f"{_norm(c, above)}"
+    )
+
+
+@renders("gradient_double_norms")
+def gradient_double_norms() -> str:
+    """The double pendulum's untrained gradient from SHAC's window to the longest horizon."""
+    report, curves = _curves()
+    c, w = curves["double", "MLP"], report["windows_steps"]["SHAC"]
+    last = max(c)
+    lost = c[last]["grad_norm"]["non_finite"]
+    end = (
+        f"float64 overflows on {lost} of {report['seeds']} seeds"
+        if lost
+        else f"it reaches {_norm(c, last)}"
+    )
+    return (
+        f"Its norm is {_norm(c, w)} at SHAC's window ({w} steps, {c[w]['seconds']:g} s) and "
+        f"{_norm(c, 2 * w)} at {2 * w} steps. At {4 * w} steps it is {_norm(c, 4 * w)}, and "
+        f"over {last} steps ({c[last]['seconds']:g} s) {end}."
+    )
+
+
+@renders("gradient_double_spread")
+def gradient_double_spread() -> str:
+    """The double pendulum's untrained gradient: its 90th over its 10th percentile across
+    seeds, at the horizons from SHAC's window on where no seed overflows."""
+    report, curves = _curves()
+    c, w = curves["double", "MLP"], report["windows_steps"]["SHAC"]
+    kept = [h for h in c if h >= w and not c[h]["grad_norm"]["non_finite"]]
+    ratios = [c[h]["grad_norm"]["p90"] / c[h]["grad_norm"]["p10"] for h in kept]
+    return (
+        f"{_growth(min(ratios))}x to {_growth(max(ratios))}x the 10th at every horizon from "
+        f"{min(kept)} to {max(kept)} steps"
+    )
+
+
+@renders("gradient_double_snr")
+def gradient_double_snr() -> str:
+    """The double pendulum's untrained gradient: its SNR up to EARLY steps, at SHAC's window
+    and beyond."""
+    report, curves = _curves()
+    c, w = curves["double", "MLP"], report["windows_steps"]["SHAC"]
+    snr = lambda hs: _span([c[h]["snr"]["median"] for h in hs], lambda v: f"{v:.2g}")
+    return (
+        f"is {snr([h for h in c if h <= EARLY])} up to {EARLY} steps, drops to {snr([w])} by "
+        f"{w} steps, and stays at {snr([h for h in c if h >= w])}"
+    )
+
+
+@renders("gradient_double_exponent")
+def gradient_double_exponent() -> str:
+    """The double pendulum's exponent under the untrained policy at the longest horizon, and
+    the time a difference takes to grow e-fold at that rate."""
+    _, curves = _curves()
+    c = curves["double", "MLP"]
+    rate = c[max(c)]["lyapunov_per_s"]
+    return (
+        f"{rate:+.2g} 1/s, which is chaos: a difference in the start grows e-fold every "
+        f"{1 / rate:.2g} s"
+    )
+
+
+@renders("gradient_double_early")
+def gradient_double_early() -> str:
+    """The double pendulum's untrained gradient up to EARLY steps: its SNR and largest norm."""
+    _, curves = _curves()
+    early = [v for h, v in curves["double", "MLP"].items() if h <= EARLY]
+    snr = _span([v["snr"]["median"] for v in early], lambda v: f"{v:.2g}")
+    norm = _growth(max(v["grad_norm"]["median"] for v in early))
+    return f"up to {EARLY} steps, where the SNR is {snr} and the norm at most {norm}"
+
+
+@renders("gradient_explodes")
+def gradient_explodes() -> str:
+    """The untrained gradient at four SHAC windows on the double pendulum and on the single
+    pole."""
+    report, curves = _curves()
+    n = 4 * report["windows_steps"]["SHAC"]
+    return (
+        f"{_norm(curves['double', 'MLP'], n)} at {n} steps, where the single pole's is "
+        f"{_norm(curves['single', 'MLP'], n)}"
+    )
+
+
+@renders("idp_shac_solved")
+def idp_shac_solved() -> str:
+    """SHAC's seeds solved on IDP with its tuned defaults."""
+    return _solved(_seeds_pair(SEEDS, f"SHAC, {IDP}"))
+
+
+@renders("chaos_single")
+def chaos_single() -> str:
+    """The single pole's uncontrolled Jacobian: its largest median over the horizons measured."""
+    r = load(CHAOS)["results"]["single pole, none"]["horizons"]
+    largest = max(v["median"] for v in r.values())
+    return f"stays below {_growth(largest)} over {max(v['seconds'] for v in r.values()):g} s"
+
+
+@renders("double_swingup_optimum")
+def double_swingup_optimum() -> str:
+    """Where SHAC's and APG's policies stop on the double swing-up: env steps, return, and the
+    cart's place and pole 1's angle over their last second."""
+    report, policies = _swingup2()
+    stuck = [p for _, _, p in policies if p["agent"] in ("shac", "apg")]
+    steps = lambda agent: " and ".join(
+        _env_steps(p["env_steps"]) for p in stuck if p["agent"] == agent
+    )
+    span = lambda key, fmt: _span([p[key] for p in stuck], fmt)
+    return (
+        f"SHAC's policies at {steps('shac')} env steps and APG's at {steps('apg')} stop at the "
+        f"same local optimum: a return of {span('return_mean', lambda v: f'{v:.0f}')} (hanging "
+        f"still scores {report['result']['zero_action_return_mean']:.0f}, upright and still 0), "
+        f"the cart {span('last_second_median_abs_x', lambda v: f'{v:.2f} m')} from the centre, "
+        f"against the slider's end, and pole 1 "
+        f"{span('last_second_median_pole1_angle', lambda v: f'{v:.1f} rad')} from upright"
+    )
+
+
+@renders("double_swingup_ppo_runs")
+def double_swingup_ppo_runs() -> str:
+    """PPO on the double swing-up: the tuned policy's success, and the returns of the runs
+    with its CartPole-v1 defaults."""
+    _, policies = _swingup2()
+    tuned = [p for _, short, p in policies if short == "PPO tuned"][0]
+    plain = [p for _, short, p in policies if short == "PPO"]
+    reached = " and ".join(f"{p['return_mean']:.0f} at {_env_steps(p['env_steps'])}" for p in plain)
+    return (
+        f"on seed 0 its policy reaches a success of {tuned['success']:.2f} at "
+        f"{_env_steps(tuned['env_steps'])} env steps, where with its CartPole-v1 defaults it "
+        f"reached a return of {reached} env steps"
+    )
+
+
+@renders("double_swingup_chaos")
+def double_swingup_chaos() -> str:
+    """The closed loop's exponent over 32 steps at SHAC's and APG's double swing-up policies."""
+    _, policies = _swingup2()
+    rates = [p["gradients"]["32"]["lyapunov_per_s"] for _, _, p in policies if p["agent"] != "ppo"]
+    return f"{min(rates):+.1f} to {max(rates):+.1f} 1/s"
+
+
+@renders("double_swingup_ppo_gradient")
+def double_swingup_ppo_gradient() -> str:
+    """The tuned PPO policy's 32-step gradient on the double swing-up: its norm and SNR, and
+    the SNR at 100 steps."""
+    _, policies = _swingup2()
+    g = [p for _, short, p in policies if short == "PPO tuned"][0]["gradients"]
+    return (
+        f"a 32-step gradient of norm {_growth(g['32']['grad_norm'])} with an SNR of "
+        f"{g['32']['snr']:.2f} ({g['100']['snr']:.2f} at 100 steps)"
+    )
+
+
+# --- the toolbox (examples/, bench/seeds.py) ----------------------------------------------
+
+
+@renders("toolbox_apg_swingup")
+def toolbox_apg_swingup() -> str:
+    """APG's swing-up seeds with its tuned defaults: the final return's IQM and the median
+    env steps to solved."""
+    pair = _seeds_pair(SEEDS, "APG, swingup")
+    a, seeds = pair["aggregate"], [r["seed"] for r in pair["runs"]]
+    steps = _never(a["env_steps_to_solved"]["median"], _env_steps)
+    return (
+        f"{a['final_return_iqm']:.0f} (IQM of seeds {seeds[0]}-{seeds[-1]}, after a median "
+        f"{steps} env steps)"
+    )

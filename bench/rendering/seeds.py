@@ -1,0 +1,100 @@
+"""How often the defaults solve (bench/seeds.py) and the PPO swing-up search
+(studies/ppo_swingup_sweep.py)."""
+
+from __future__ import annotations
+
+from rendering.core import _env_steps, _never, _span, load, renders, sources_caption, table, where
+
+SEEDS = "bench/results/seeds.json"
+
+
+def seeds_table(relative: str = SEEDS) -> str:
+    """A seeds report's table: per (agent, task) pair, seeds solved, env steps and seconds
+    to solved (median [IQR]; a seed that never meets the bar counts as never) and the final
+    return's IQM [95% CI]. Every pair must carry its own provenance (seeds.py --update keeps
+    earlier runs' pairs); the caption names the machines and dates they span."""
+    report = load(relative)
+    rows, sources = [], []
+    for name, pair in report["pairs"].items():
+        if "provenance" not in pair:
+            raise ValueError(f"{relative}: pair {name!r} has no provenance: rerun it")
+        sources.append({"provenance": pair["provenance"]})
+        a = pair["aggregate"]
+        steps, secs, ci = (
+            a["env_steps_to_solved"],
+            a["seconds_to_solved"],
+            a["final_return_iqm_ci95"],
+        )
+        iqr = lambda q, fmt: (
+            f"{_never(q['median'], fmt)} [{_never(q['q25'], fmt)}, {_never(q['q75'], fmt)}]"
+        )
+        one = lambda v: f"{v:.1f}"
+        rows.append(
+            [
+                name,
+                f"{round(a['solved_fraction'] * a['seeds'])}/{a['seeds']}",
+                iqr(steps, _env_steps),
+                iqr(secs, one),
+                "-" if ci is None else f"{a['final_return_iqm']:.1f} [{ci[0]:.1f}, {ci[1]:.1f}]",
+            ]
+        )
+    header = [
+        "agent, task", "solved", "env steps to solved: median [IQR]",
+        "seconds to solved: median [IQR]", "final return: IQM [95% CI]",
+    ]  # fmt: skip
+    seeds = report["seeds"]
+    caption = f"Seeds {seeds[0]}-{seeds[-1]}. {sources_caption(sources)}"
+    return caption + "\n\n" + table(header, rows, "lrrrr")
+
+
+@renders("seeds")
+def seeds_main() -> str:
+    return seeds_table(SEEDS)
+
+
+@renders("seeds_heldout")
+def seeds_heldout() -> str:
+    return seeds_table("bench/results/seeds_heldout.json")
+
+
+@renders("seeds_heldout_summary")
+def seeds_heldout_summary() -> str:
+    """How many of the held-out pairs solve every seed, and the others' counts."""
+    pairs = load("bench/results/seeds_heldout.json")["pairs"]
+    counts = {
+        name: (
+            round(p["aggregate"]["solved_fraction"] * p["aggregate"]["seeds"]),
+            p["aggregate"]["seeds"],
+        )
+        for name, p in pairs.items()
+    }
+    every = [name for name, (k, n) in counts.items() if k == n]
+    text = f"{len(every)} of {len(counts)} pairs solve every seed"
+    others = [f"{name} {k}/{n}" for name, (k, n) in counts.items() if k != n]
+    return text + (f" ({'; '.join(others)})" if others else "")
+
+
+@renders("seeds_cartpole_success")
+def seeds_cartpole_success() -> str:
+    """The range of PPO's CartPole-v1 runs' final success (episodes lasting 500 steps)."""
+    runs = load(SEEDS)["pairs"]["PPO, cartpole_v1"]["runs"]
+    return _span([100 * r["final_success"] for r in runs], lambda v: f"{v:.0f}") + "%"
+
+
+PPO_SWEEP = "studies/results/ppo_swingup_sweep.json"
+
+
+@renders("ppo_sweep")
+def ppo_sweep() -> str:
+    """The PPO swing-up search: its trials, their budget and seconds, and the winner."""
+    report = load(PPO_SWEEP)
+    trials, best = report["trials"], report["best"]
+    seconds = sorted(t["process_s"] for t in trials)[len(trials) // 2]
+    reached = best["reference_env_steps"]
+    winner = ", ".join(f"{k.removeprefix('agent.')}={v}" for k, v in best["config"].items())
+    return (
+        f"{len(trials)} trials of {_env_steps(report['budget_env_steps'])} env steps, a median of "
+        f"{seconds:.0f} s each; the winner ({winner}) scored {best['score']:.0f} and first "
+        f"reached -450 at {'never' if reached is None else _env_steps(reached)} env steps "
+        f"({where(report)})."
+    )
