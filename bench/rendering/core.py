@@ -59,9 +59,10 @@ def _shown(word: str) -> str:
     """A command's word as a page shows it: an absolute path by its last three parts (a
     checkout or an environment on the machine that measured it), the same wherever the
     page is rendered."""
-    if not word.startswith("/"):
+    parts = Path(word).parts
+    if not word.startswith("/") or len(parts) <= 4:
         return word
-    return ".../" + "/".join(Path(word).parts[-3:])
+    return ".../" + "/".join(parts[-3:])
 
 
 def command(report: dict) -> str:

@@ -234,13 +234,9 @@ def chaos_growth() -> str:
 
 SWINGUP2 = "studies/results/double_swingup.json"
 SWINGUP2_POLICIES = (  # its policies, in its order: (agent, the method, a short name)
-    ("shac", "SHAC: `agent=shac num_envs=64 agent.critic_iterations=4`", "SHAC"),
-    ("shac", "SHAC, the same, `total_steps=30_000_000`", "SHAC"),
-    ("apg", "APG: `agent=apg num_envs=256 agent.horizon=32`", "APG"),
-    ("apg", "APG, the same, `total_steps=50_000_000`", "APG"),
-    ("ppo", "PPO with 64 envs and its CartPole-v1 defaults (`agent=ppo num_envs=64`)", "PPO"),
-    ("ppo", "the same, `total_steps=50_000_000`", "PPO"),
     ("ppo", "PPO, tuned defaults (the run stops when solved)", "PPO tuned"),
+    ("shac", "SHAC, tuned defaults (64 envs, 32-step windows, 4 critic passes)", "SHAC"),
+    ("apg", "APG, tuned defaults (256 envs, 32-step windows)", "APG"),
 )
 
 
@@ -253,13 +249,6 @@ def _swingup2() -> tuple[dict, list[tuple[str, str, dict]]]:
         raise ValueError(f"{SWINGUP2} has policies of {agents}: update SWINGUP2_POLICIES")
     named = zip(SWINGUP2_POLICIES, report["policies"], strict=True)
     return report, [(method, short, p) for (_, method, short), p in named]
-
-
-@renders("double_swingup_ppo")
-def double_swingup_ppo() -> str:
-    """PPO's seeds solved on double_swingup with its tuned defaults."""
-    pair = _seeds_pair(SEEDS, "PPO, double_swingup")
-    return f"on {_solved(pair)}; {measured(pair)}"
 
 
 @renders("double_swingup_table")

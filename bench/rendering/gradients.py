@@ -231,16 +231,12 @@ def double_swingup_optimum() -> str:
 
 @renders("double_swingup_ppo_runs")
 def double_swingup_ppo_runs() -> str:
-    """PPO on the double swing-up: the tuned policy's success, and the returns of the runs
-    with its CartPole-v1 defaults."""
+    """The tuned PPO policy of seed 0 on the double swing-up: its success and env steps."""
     _, policies = _swingup2()
     tuned = [p for _, short, p in policies if short == "PPO tuned"][0]
-    plain = [p for _, short, p in policies if short == "PPO"]
-    reached = " and ".join(f"{p['return_mean']:.0f} at {_env_steps(p['env_steps'])}" for p in plain)
     return (
         f"on seed 0 its policy reaches a success of {tuned['success']:.2f} at "
-        f"{_env_steps(tuned['env_steps'])} env steps, where with its CartPole-v1 defaults it "
-        f"reached a return of {reached} env steps"
+        f"{_env_steps(tuned['env_steps'])} env steps"
     )
 
 

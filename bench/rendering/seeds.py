@@ -3,7 +3,17 @@
 
 from __future__ import annotations
 
-from rendering.core import _env_steps, _never, _span, load, renders, sources_caption, table, where
+from rendering.core import (
+    _env_steps,
+    _never,
+    _span,
+    command,
+    load,
+    renders,
+    sources_caption,
+    table,
+    where,
+)
 
 SEEDS = "bench/results/seeds.json"
 
@@ -43,7 +53,8 @@ def seeds_table(relative: str = SEEDS) -> str:
         "seconds to solved: median [IQR]", "final return: IQM [95% CI]",
     ]  # fmt: skip
     seeds = report["seeds"]
-    caption = f"Seeds {seeds[0]}-{seeds[-1]}. {sources_caption(sources)}"
+    commands = " and ".join(dict.fromkeys(command(s) for s in sources))
+    caption = f"Seeds {seeds[0]}-{seeds[-1]}. {sources_caption(sources)} Run by {commands}."
     return caption + "\n\n" + table(header, rows, "lrrrr")
 
 
