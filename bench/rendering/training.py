@@ -357,8 +357,8 @@ def sweep_cost_table() -> str:
     header += [f"{first['members']} separate runs", f"/ {first['members']} runs"]
     repeats = len(first["one_run_process_s"])
     each = "one cold process each" if repeats == 1 else f"medians of {repeats} cold processes"
-    sources = "; ".join(dict.fromkeys(measured(r) for r in reports))
-    caption = f"Seconds, {each}; {sources}."
+    commands = "; ".join(dict.fromkeys(command(r) for r in reports))
+    caption = f"Seconds, {each}. {sources_caption(reports)} Run by {commands}."
     return caption + "\n\n" + table(header, rows, "lrrrrr")
 
 
