@@ -66,8 +66,21 @@ def _shown(word: str) -> str:
 
 
 def command(report: dict) -> str:
-    words = shlex.split(report["provenance"]["command"])
-    return f"`{shlex.join(_shown(w) for w in words)}`"
+    """A report's command as a page shows it: absolute paths cut (`_shown`), and a run of
+    more than three paths in a row as its first and how many there are."""
+    words, shown, run = shlex.split(report["provenance"]["command"]), [], []
+    for word in [*words, ""]:  # "" ends the last run of paths
+        if word.startswith("/"):
+            run.append(word)
+            continue
+        if len(run) > 3:
+            shown.append(f"{shlex.quote(_shown(run[0]))} ... ({len(run)} paths)")
+        else:
+            shown += [shlex.quote(_shown(w)) for w in run]
+        run = []
+        if word:
+            shown.append(shlex.quote(word))
+    return f"`{' '.join(shown)}`"
 
 
 def measured(report: dict) -> str:

@@ -181,23 +181,39 @@ def _and(items: list[str]) -> str:
     return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} and {items[-1]}"
 
 
+def _ranges(seeds: list[int]) -> str:
+    """'0-9 and 1000-1009': sorted seeds as runs of consecutive ones."""
+    runs = []
+    for s in sorted(seeds):
+        if runs and s == runs[-1][1] + 1:
+            runs[-1][1] = s
+        else:
+            runs.append([s, s])
+    return _and([f"{a}-{b}" if b > a else f"{a}" for a, b in runs])
+
+
 @renders("transfer_episodes")
 def transfer_episodes() -> str:
-    """MuJoCo's transfer episodes run from their starts in rlcart: which ended early in each,
-    and each policy's failure rate over rlcart's own starts."""
+    """MuJoCo's transfer episodes run from their starts in rlcart: for how many policies the
+    episodes that ended early are the same, and the failure rates over MuJoCo's episodes
+    and over rlcart's own starts."""
     report = load(TRANSFER_EPISODES)
-    runs = list(report["runs"].values())
+    runs = [r for r in report["runs"].values() if "agent" in r]
     same = sum(r["mujoco"] == r["rlcart float32"] == r["rlcart float64"] for r in runs)
-    hard = sorted({s for r in runs for s in r["mujoco"]})
-    rates = _and([f"{100 * r['rlcart failure rate']:.2f}%" for r in runs])
-    counts = _and([str(len(r["mujoco"])) for r in runs])
+    who = {}
+    for r in runs:
+        who.setdefault(AGENTS[r["agent"]], []).append(r["seed"])
+    named = _and([f"{agent}'s seeds {_ranges(s)}" for agent, s in who.items()])
+    lost = [r for r in runs if r["mujoco"]]
+    mujoco = 100 * sum(len(r["mujoco"]) for r in runs) / (report["episodes"] * len(runs))
+    own = 100 * sum(r["rlcart failure rate"] for r in runs) / len(runs)
     return (
-        f"rlcart ended early exactly the episodes MuJoCo did for {same} of the {len(runs)}, "
-        f"in both precisions. The failures are the starts of Gymnasium's seeds "
-        f"{_and([str(s) for s in hard])}. Over {report['rate_starts']:,} of rlcart's own "
-        f"starts (`--rate {report['rate_starts']}`, the same reset distribution), these "
-        f"policies end early {rates} of their episodes; on MuJoCo's {report['episodes']} they "
-        f"end early {counts} ({measured(report)})"
+        f"{len(runs)} tuned policies ({named}), rlcart ended early exactly the episodes "
+        f"MuJoCo did for {same}, in float32 and in float64. {len(lost)} of them lost any of "
+        f"MuJoCo's {report['episodes']} episodes; on average the policies lost {mujoco:.2f}% "
+        f"of those and {own:.2f}% of {report['rate_starts']:,} of rlcart's own starts "
+        f"(`--rate {report['rate_starts']}`, the same reset distribution) "
+        f"({measured(report)})"
     )
 
 
