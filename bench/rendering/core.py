@@ -153,7 +153,9 @@ def _never(value: float | None, fmt: Callable[[float], str]) -> str:
 
 
 def _growth(value: float) -> str:
-    """'4.6', '89', '152', '3.7e3', '1.3e-3': a Jacobian's norm or a gradient's."""
+    """'4.6', '89', '152', '3.7e3', '1.3e-3', '0': a Jacobian's norm or a gradient's."""
+    if value == 0:
+        return "0"
     if 0.01 <= value < 1e3:
         return f"{value:.0f}" if value >= 100 else f"{value:.2g}"
     mantissa, exponent = f"{value:.1e}".split("e")

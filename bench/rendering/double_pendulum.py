@@ -360,20 +360,38 @@ def double_swingup_gradients() -> str:
     return f"{measured(report)}.\n\n" + table(header, rows, "lrrr")
 
 
+def _at(policies: list, key) -> str:
+    """'71 (SHAC), 2.1e7 (APG) and 147 (PPO tuned)': `key(policy)` of each policy."""
+    return _and([f"{key(p)} ({short})" for _, short, p in policies])
+
+
 @renders("double_swingup_windows")
 def double_swingup_windows() -> str:
-    """The gradient over SHAC's and APG's 32-step windows at their policies: its size and SNR."""
+    """The gradient over 32-step windows at each trained policy: its norm, SNR and the
+    closed loop's exponent."""
     _, policies = _swingup2()
-    at32 = [p["gradients"]["32"] for _, _, p in policies if p["agent"] in ("shac", "apg")]
-    norms = [g["grad_norm"] for g in at32]
-    snr = _span([g["snr"] for g in at32], lambda v: f"{v:.2f}")
-    return f"small ({_growth(min(norms))} to {_growth(max(norms))}) and its SNR {snr}"
+    g = lambda p: p["gradients"]["32"]
+    norms = _at(policies, lambda p: _growth(g(p)["grad_norm"]))
+    snrs = _at(policies, lambda p: f"{g(p)['snr']:.2f}")
+    rates = _at(policies, lambda p: f"{g(p)['lyapunov_per_s']:+.1f} 1/s")
+    return (
+        f"of norm {norms}, with an SNR of {snrs} across the 32 starts, and every closed "
+        f"loop's exponent is positive ({rates})"
+    )
 
 
-@renders("double_swingup_ppo_snr")
-def double_swingup_ppo_snr() -> str:
-    """The tuned PPO policy's gradient SNR at 16 steps and beyond."""
-    _, policies = _swingup2()
-    g = [p for _, short, p in policies if short == "PPO tuned"][0]["gradients"]
-    snr = {h: f"{g[h]['snr']:.2f}" for h in ("16", "32", "100")}
-    return f"SNR {snr['16']} at 16 steps, {snr['32']} at 32, {snr['100']} at 100"
+@renders("double_swingup_ends")
+def double_swingup_ends() -> str:
+    """Where each trained policy of seed 0 leaves the double swing-up: return, success, the
+    poles' angles and the cart over the last second."""
+    report, policies = _swingup2()
+    ends = [
+        f"{short} ends after {_env_steps(p['env_steps'])} env steps with a return of "
+        f"{p['return_mean']:.0f} and a success of {p['success']:.2f}, pole 1 "
+        f"{p['last_second_median_pole1_angle']:.2f} rad and pole 2 "
+        f"{p['last_second_median_pole2_angle']:.2f} rad from upright, the cart "
+        f"{p['last_second_median_abs_x']:.2f} m from the centre"
+        for _, short, p in policies
+    ]
+    hanging = report["result"]["zero_action_return_mean"]
+    return "; ".join(ends) + f" (hanging still scores {hanging:.0f}, upright and still 0)"

@@ -4,7 +4,7 @@ the double swing-up (studies/double_swingup.py) and in the toolbox's examples.""
 from __future__ import annotations
 
 from rendering.core import _env_steps, _growth, _never, _span, load, measured, renders, table
-from rendering.double_pendulum import CHAOS, IDP, _seeds_pair, _solved, _swingup2
+from rendering.double_pendulum import CHAOS, IDP, _seeds_pair, _solved
 from rendering.seeds import SEEDS
 
 HORIZONS = "studies/results/gradient_horizons.json"
@@ -207,57 +207,6 @@ def chaos_single() -> str:
     r = load(CHAOS)["results"]["single pole, none"]["horizons"]
     largest = max(v["median"] for v in r.values())
     return f"stays below {_growth(largest)} over {max(v['seconds'] for v in r.values()):g} s"
-
-
-@renders("double_swingup_optimum")
-def double_swingup_optimum() -> str:
-    """Where SHAC's and APG's policies stop on the double swing-up: env steps, return, and the
-    cart's place and pole 1's angle over their last second."""
-    report, policies = _swingup2()
-    stuck = [p for _, _, p in policies if p["agent"] in ("shac", "apg")]
-    steps = lambda agent: " and ".join(
-        _env_steps(p["env_steps"]) for p in stuck if p["agent"] == agent
-    )
-    span = lambda key, fmt: _span([p[key] for p in stuck], fmt)
-    return (
-        f"SHAC's policies at {steps('shac')} env steps and APG's at {steps('apg')} stop at the "
-        f"same local optimum: a return of {span('return_mean', lambda v: f'{v:.0f}')} (hanging "
-        f"still scores {report['result']['zero_action_return_mean']:.0f}, upright and still 0), "
-        f"the cart {span('last_second_median_abs_x', lambda v: f'{v:.2f} m')} from the centre, "
-        f"against the slider's end, and pole 1 "
-        f"{span('last_second_median_pole1_angle', lambda v: f'{v:.1f} rad')} from upright"
-    )
-
-
-@renders("double_swingup_ppo_runs")
-def double_swingup_ppo_runs() -> str:
-    """The tuned PPO policy of seed 0 on the double swing-up: its success and env steps."""
-    _, policies = _swingup2()
-    tuned = [p for _, short, p in policies if short == "PPO tuned"][0]
-    return (
-        f"on seed 0 its policy reaches a success of {tuned['success']:.2f} at "
-        f"{_env_steps(tuned['env_steps'])} env steps"
-    )
-
-
-@renders("double_swingup_chaos")
-def double_swingup_chaos() -> str:
-    """The closed loop's exponent over 32 steps at SHAC's and APG's double swing-up policies."""
-    _, policies = _swingup2()
-    rates = [p["gradients"]["32"]["lyapunov_per_s"] for _, _, p in policies if p["agent"] != "ppo"]
-    return f"{min(rates):+.1f} to {max(rates):+.1f} 1/s"
-
-
-@renders("double_swingup_ppo_gradient")
-def double_swingup_ppo_gradient() -> str:
-    """The tuned PPO policy's 32-step gradient on the double swing-up: its norm and SNR, and
-    the SNR at 100 steps."""
-    _, policies = _swingup2()
-    g = [p for _, short, p in policies if short == "PPO tuned"][0]["gradients"]
-    return (
-        f"a 32-step gradient of norm {_growth(g['32']['grad_norm'])} with an SNR of "
-        f"{g['32']['snr']:.2f} ({g['100']['snr']:.2f} at 100 steps)"
-    )
 
 
 # --- the toolbox (examples/, bench/seeds.py) ----------------------------------------------
