@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from rendering.core import (
+    ROOT,
     _env_steps,
     _never,
     _span,
@@ -97,15 +98,34 @@ PPO_SWEEP = "studies/results/ppo_swingup_sweep.json"
 
 @renders("ppo_sweep")
 def ppo_sweep() -> str:
-    """The PPO swing-up search: its trials, their budget and seconds, and the winner."""
+    """The PPO swing-up search: its trials, their budget and seconds, its winner, and where
+    the tuned default (configs/tuned/ppo_swingup.yaml) ranked in it."""
+    import yaml
+
     report = load(PPO_SWEEP)
     trials, best = report["trials"], report["best"]
     seconds = sorted(t["process_s"] for t in trials)[len(trials) // 2]
-    reached = best["reference_env_steps"]
-    winner = ", ".join(f"{k.removeprefix('agent.')}={v}" for k, v in best["config"].items())
-    return (
-        f"{len(trials)} trials of {_env_steps(report['budget_env_steps'])} env steps, a median of "
-        f"{seconds:.0f} s each; the winner ({winner}) scored {best['score']:.0f} and first "
-        f"reached -450 at {'never' if reached is None else _env_steps(reached)} env steps "
-        f"({where(report)})."
+    settings = lambda config: ", ".join(
+        f"{k.removeprefix('agent.')}={v}" for k, v in config.items()
+    )
+    tuned = yaml.safe_load((ROOT / "configs" / "tuned" / "ppo_swingup.yaml").read_text())
+    value = lambda key: tuned["agent"][key[6:]] if key.startswith("agent.") else tuned[key]
+    default = [t for t in trials if all(value(k) == v for k, v in t["config"].items())]
+    if not default:
+        raise ValueError(f"{PPO_SWEEP}: no trial has configs/tuned/ppo_swingup.yaml's settings")
+    rank = sorted(trials, key=lambda t: -t["score"]).index(default[0]) + 1
+    reached = lambda t: (
+        "never" if t["reference_env_steps"] is None else _env_steps(t["reference_env_steps"])
+    )
+    text = (
+        f"{len(trials)} trials of {_env_steps(report['budget_env_steps'])} env steps, a median "
+        f"of {seconds:.0f} s each ({where(report)}). The winner ({settings(best['config'])}) "
+        f"scored {best['score']:.0f} and first reached -450 at {reached(best)} env steps"
+    )
+    if default[0] is best:
+        return text + "; it is the tuned default."
+    return text + (
+        f"; the tuned default ({settings(default[0]['config'])}) ranked {rank} of "
+        f"{len(trials)}, at {default[0]['score']:.0f}, reaching -450 at "
+        f"{reached(default[0])} env steps."
     )
