@@ -69,8 +69,7 @@ def test_robustness_example(tmp_path):
     # untrained one scores about 0). The reduced runs (1,024 envs, 120 updates) train the
     # randomised policy past the point where it has learned on every seed tried: with half
     # as many updates one seed's stalled at a grid mean of 0.23. Which policy is the more
-    # robust depends on the seed, so no ordering is asserted (docs/toolbox.md has the
-    # figures).
+    # robust depends on the seed, so no ordering is asserted.
     for policy in (nominal, randomised):
         assert policy["mean_success"] > 0.5 and policy["min_success"] <= policy["mean_success"]
     assert randomised["min_success"] > 0.2

@@ -129,7 +129,7 @@ def test_bad_input():
 def test_ilqr_finds_the_article_problems_optimum(x64):
     """iLQR on the article's problem (theta0 = 0.1, 100 steps, mean(theta^2 + 0.1 x^2), 18
     N): within 30 iterations it gets at least as low as 1,000 iterations of projected Adam
-    on the forces (the cost's optimum, docs/toolbox.md: 0.0076), its history never rises,
+    on the forces (the cost's optimum), its history never rises,
     and tracking the plan through the env reproduces its cost."""
     from rlcart.toolbox import trajopt as il
 
