@@ -17,24 +17,15 @@ from rendering.core import (
     sources_caption,
     table,
 )
-from rendering.seeds import SEEDS
+from rendering.seeds import SEEDS, SEEDS_HELDOUT, _seeds_pair
 from rendering.training import AGENTS
 
 IDP = "inverted_double_pendulum_v5"
 IDP_SETS = {  # the seeds reports of SHAC on IDP
     "tuned": SEEDS,
-    "heldout": "bench/results/seeds_heldout.json",
+    "heldout": SEEDS_HELDOUT,
 }
 TRANSFER_EPISODES = "studies/results/transfer_episodes.json"
-
-
-def _seeds_pair(relative: str, name: str) -> dict:
-    """A seeds report's pair `name` ("SHAC, inverted_double_pendulum_v5"), refused unless it
-    carries its own provenance."""
-    pair = load(relative)["pairs"][name]
-    if "provenance" not in pair:
-        raise ValueError(f"{relative}: pair {name!r} has no provenance: rerun it")
-    return pair
 
 
 def _transfers(agent: str, seeds: list[int]) -> tuple[dict, list[dict]]:
@@ -154,6 +145,12 @@ def idp_budgets() -> str:
 def idp_apg() -> str:
     """APG's seeds solved on IDP with its tuned defaults."""
     return _solved(_seeds_pair(SEEDS, f"APG, {IDP}"))
+
+
+@renders("idp_shac_solved")
+def idp_shac_solved() -> str:
+    """SHAC's seeds solved on IDP with its tuned defaults."""
+    return _solved(_seeds_pair(SEEDS, f"SHAC, {IDP}"))
 
 
 @renders("idp_ppo")

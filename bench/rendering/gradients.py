@@ -4,8 +4,8 @@ the double swing-up (studies/double_swingup.py) and in the toolbox's examples.""
 from __future__ import annotations
 
 from rendering.core import _env_steps, _growth, _never, _span, load, measured, renders, table
-from rendering.double_pendulum import CHAOS, IDP, _seeds_pair, _solved
-from rendering.seeds import SEEDS
+from rendering.double_pendulum import CHAOS
+from rendering.seeds import SEEDS, _seeds_pair
 
 HORIZONS = "studies/results/gradient_horizons.json"
 HORIZON_COLUMNS = (32, 64, 128, 512)
@@ -193,12 +193,6 @@ def gradient_explodes() -> str:
         f"{_norm(curves['double', 'MLP'], n)} at {n} steps, where the single pole's is "
         f"{_norm(curves['single', 'MLP'], n)}"
     )
-
-
-@renders("idp_shac_solved")
-def idp_shac_solved() -> str:
-    """SHAC's seeds solved on IDP with its tuned defaults."""
-    return _solved(_seeds_pair(SEEDS, f"SHAC, {IDP}"))
 
 
 @renders("chaos_single")

@@ -17,6 +17,31 @@ from rendering.core import (
 )
 
 SEEDS = "bench/results/seeds.json"
+SEEDS_HELDOUT = "bench/results/seeds_heldout.json"
+
+
+def _checked(relative: str, name: str, pair: dict) -> dict:
+    """`pair` of the seeds report at `relative`, refused unless it carries its own
+    provenance (seeds.py --update keeps earlier runs' pairs)."""
+    if "provenance" not in pair:
+        raise ValueError(f"{relative}: pair {name!r} has no provenance: rerun it")
+    return pair
+
+
+def _pairs(relative: str) -> tuple[dict, dict]:
+    """(the seeds report at `relative`, its pairs by name, each `_checked`)."""
+    report = load(relative)
+    return report, {name: _checked(relative, name, p) for name, p in report["pairs"].items()}
+
+
+def _seeds_pair(relative: str, name: str) -> dict:
+    """A seeds report's pair `name` ("SHAC, inverted_double_pendulum_v5"), `_checked`."""
+    return _checked(relative, name, load(relative)["pairs"][name])
+
+
+def _solved_of(aggregate: dict) -> tuple[int, int]:
+    """(seeds solved, seeds) of a pair's aggregate."""
+    return round(aggregate["solved_fraction"] * aggregate["seeds"]), aggregate["seeds"]
 
 
 def seeds_table(relative: str = SEEDS) -> str:
@@ -24,11 +49,9 @@ def seeds_table(relative: str = SEEDS) -> str:
     to solved (median [IQR]; a seed that never meets the bar counts as never) and the final
     return's IQM [95% CI]. Every pair must carry its own provenance (seeds.py --update keeps
     earlier runs' pairs); the caption names the machines and dates they span."""
-    report = load(relative)
+    report, pairs = _pairs(relative)
     rows, sources = [], []
-    for name, pair in report["pairs"].items():
-        if "provenance" not in pair:
-            raise ValueError(f"{relative}: pair {name!r} has no provenance: rerun it")
+    for name, pair in pairs.items():
         sources.append({"provenance": pair["provenance"]})
         a = pair["aggregate"]
         steps, secs, ci = (
@@ -43,7 +66,7 @@ def seeds_table(relative: str = SEEDS) -> str:
         rows.append(
             [
                 name,
-                f"{round(a['solved_fraction'] * a['seeds'])}/{a['seeds']}",
+                "/".join(map(str, _solved_of(a))),
                 iqr(steps, _env_steps),
                 iqr(secs, one),
                 "-" if ci is None else f"{a['final_return_iqm']:.1f} [{ci[0]:.1f}, {ci[1]:.1f}]",
@@ -66,20 +89,14 @@ def seeds_main() -> str:
 
 @renders("seeds_heldout")
 def seeds_heldout() -> str:
-    return seeds_table("bench/results/seeds_heldout.json")
+    return seeds_table(SEEDS_HELDOUT)
 
 
 @renders("seeds_heldout_summary")
 def seeds_heldout_summary() -> str:
     """How many of the held-out pairs solve every seed, and the others' counts."""
-    pairs = load("bench/results/seeds_heldout.json")["pairs"]
-    counts = {
-        name: (
-            round(p["aggregate"]["solved_fraction"] * p["aggregate"]["seeds"]),
-            p["aggregate"]["seeds"],
-        )
-        for name, p in pairs.items()
-    }
+    _, pairs = _pairs(SEEDS_HELDOUT)
+    counts = {name: _solved_of(p["aggregate"]) for name, p in pairs.items()}
     every = [name for name, (k, n) in counts.items() if k == n]
     text = f"{len(every)} of {len(counts)} pairs solve every seed"
     others = [f"{name} {k}/{n}" for name, (k, n) in counts.items() if k != n]
@@ -89,7 +106,7 @@ def seeds_heldout_summary() -> str:
 @renders("seeds_cartpole_success")
 def seeds_cartpole_success() -> str:
     """The range of PPO's CartPole-v1 runs' final success (episodes lasting 500 steps)."""
-    runs = load(SEEDS)["pairs"]["PPO, cartpole_v1"]["runs"]
+    runs = _seeds_pair(SEEDS, "PPO, cartpole_v1")["runs"]
     return _span([100 * r["final_success"] for r in runs], lambda v: f"{v:.0f}") + "%"
 
 
