@@ -23,6 +23,12 @@ def orthogonal(scale: float):
     return unbatched_init
 
 
+def default_float():
+    """float32, or float64 in JAX's x64 mode (config.x64): the parameters' dtype, which flax
+    would otherwise keep at float32 whatever the mode."""
+    return jax.dtypes.canonicalize_dtype(jnp.float64)
+
+
 class MLP(nn.Module):
     """A tanh MLP with orthogonal initialisation: [..., in] -> [..., out]."""
 
@@ -33,10 +39,10 @@ class MLP(nn.Module):
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        act = getattr(nn, self.activation)
+        act, dtype = getattr(nn, self.activation), default_float()
         for width in self.hidden:
-            x = act(nn.Dense(width, kernel_init=orthogonal(np.sqrt(2)))(x))
-        return nn.Dense(self.out, kernel_init=orthogonal(self.out_scale))(x)
+            x = act(nn.Dense(width, kernel_init=orthogonal(np.sqrt(2)), param_dtype=dtype)(x))
+        return nn.Dense(self.out, kernel_init=orthogonal(self.out_scale), param_dtype=dtype)(x)
 
 
 class ActorCritic(nn.Module):

@@ -600,3 +600,23 @@ def test_train_py_imports_only_what_the_run_uses(tmp_path):
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert result.stdout.strip().splitlines()[-1] == "[]", result.stdout[-2000:]
+
+
+def test_x64_trains_in_float64():
+    """x64=true: the env, the policy and the optimiser's moments are float64 from the first
+    state on; a process whose x64 mode is not the config's is refused before anything is
+    built, naming the key and how to set the mode."""
+    args = ("agent=shac", "env=swingup", "num_envs=8", "agent.horizon=4", "total_steps=64")
+    with jax.enable_x64(True):
+        trainer = Trainer(*parse_config(_cfg(*args, "x64=true")))
+        state = trainer.init_fn()(trainer.data, trainer.seed_keys())
+        floats = {
+            jax.tree_util.keystr(path): leaf.dtype
+            for path, leaf in jax.tree_util.tree_flatten_with_path(state)[0]
+            if jax.numpy.issubdtype(leaf.dtype, jax.numpy.floating)
+        }
+    assert any(".actor" in p for p in floats) and any("env_state" in p for p in floats)
+    assert set(floats.values()) == {np.dtype("float64")}, floats
+    refused = r"config.x64=True is invalid; expected false, .*start_runtime"
+    with pytest.raises(ValueError, match=refused):
+        Trainer(*parse_config(_cfg(*args, "x64=true")))

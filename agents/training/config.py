@@ -73,6 +73,9 @@ class TrainConfig:
     # None: the task's bar alone
     stop_success: float | None = hp(None, ge=0, le=1)
     progress: bool = True  # show a progress bar
+    # Train in float64 (JAX's x64 mode: the env, the policy and every optimiser state); a
+    # process-wide mode, set by start_runtime before JAX makes an array
+    x64: bool = False
     diagnose_horizons: tuple[int, ...] = hp((), ge=1)  # gradient diagnostics at these horizons
     video_every: int = hp(0, ge=0)  # evaluations between rollout videos (TensorBoard + videos/)
     devices: Any = None  # None: one device; "all": every device (all processes); or a count
@@ -186,12 +189,35 @@ def parse_sweep(sweep, spec: AgentSpec, agent: dict) -> tuple[tuple[str, tuple[f
     return tuple(out)
 
 
+def use_precision(x64: bool) -> None:
+    """JAX's x64 mode on (float64 arrays by default) or off, for the whole process. Arrays
+    made before keep their dtype, so this comes before a run builds anything."""
+    jax.config.update("jax_enable_x64", bool(x64))
+
+
+def check_precision(config: TrainConfig) -> None:
+    """ValueError unless JAX's x64 mode in this process is what `config.x64` asks for."""
+    mode = bool(jax.config.jax_enable_x64)
+    require(
+        config.x64 == mode,
+        "config.x64",
+        config.x64,
+        f"{str(mode).lower()}, the x64 mode of this process: start it with "
+        f"agents.training.config.start_runtime(cfg) or use_precision({config.x64}) before JAX "
+        "makes an array (train.py does)",
+    )
+
+
 def start_runtime(cfg: dict[str, Any]) -> None:
-    """What must happen before JAX starts: on a CPU, one device per core when `devices` is
+    """What must happen before JAX starts: JAX's x64 mode as `x64` asks (use_precision); on
+    a CPU, one device per core when `devices` is
     set (rlcart.use_cpu_cores, without its fusion setting; only the CPU backend's count,
     so harmless on a GPU), and
     `jax.distributed.initialize` when `distributed.enabled` (the fields left null are
     found by JAX from the cluster's environment: Slurm, Open MPI, Kubernetes, ...)."""
+    x64 = cfg.get("x64", False)
+    require(isinstance(x64, bool), "config.x64", x64, "true or false")
+    use_precision(x64)
     dist = dict(cfg.get("distributed") or {})
     unknown = sorted(set(dist) - set(_DISTRIBUTED_KEYS))
     if unknown:

@@ -71,6 +71,18 @@ def evaluate_run(run_dir: Path | str, **keys) -> dict:
     deterministic episode per seed in run_dir/videos/. `keys` are EvaluateConfig's others,
     checked before anything is built."""
     config = from_dict(EvaluateConfig, {"run_dir": str(run_dir), **keys}, "evaluate")
+    with jax.enable_x64(saved_x64(Path(config.run_dir))):  # in the precision it trained in
+        return _evaluate(config)
+
+
+def saved_x64(run_dir: Path) -> bool:
+    """Whether the run in `run_dir` trained in float64 (its config.json's `x64`); False
+    where it has no config.json (load_run then says what is missing)."""
+    path = Path(run_dir) / "config.json"
+    return bool(path.is_file() and json.loads(path.read_text()).get("x64", False))
+
+
+def _evaluate(config: EvaluateConfig) -> dict:
     run_dir = Path(config.run_dir)
     trainer, state, meta = load_run(run_dir, eval_envs=config.eval_envs, cache_dir=config.cache_dir)
     if config.transfer is not None:

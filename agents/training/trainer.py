@@ -35,7 +35,7 @@ import rlcart
 from agents.base import AgentSpec, get_agent, registered_agents
 from agents.hparams import data_fields, defaults, require
 from agents.training import compilation, evaluation, run_directory
-from agents.training.config import TrainConfig, check_devices, parse_config
+from agents.training.config import TrainConfig, check_devices, check_precision, parse_config
 from agents.training.reporting import Evaluations, Tracker
 from agents.training.supervision import Interrupted, Progress, Signals, Watchdog, process_age
 
@@ -420,6 +420,7 @@ class Trainer:
     `seed + m % num_seeds`; without a sweep the members are the seeds."""
 
     def __init__(self, config: TrainConfig, spec: AgentSpec, agent_config):
+        check_precision(config)
         self.config = config
         env, self.env_params = rlcart.make(config.env, **dict(config.env_overrides))
         self.task = env.task
