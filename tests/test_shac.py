@@ -14,14 +14,8 @@ import seeding
 from jax.test_util import check_grads
 
 import rlcart
-from agents.algorithms.shac import (
-    SHACConfig,
-    Window,
-    actor_loss,
-    make_networks,
-    make_shac,
-    td_lambda_targets,
-)
+from agents.algorithms.shac import SHACConfig, actor_loss, make_networks, make_shac
+from agents.short_horizon import Window, td_lambda_targets
 from agents.training import run_directory
 from agents.training.cli import compose_config
 from agents.training.config import parse_config

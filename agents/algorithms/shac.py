@@ -38,6 +38,7 @@ from agents.parts import (
     require_continuous,
     skipped_updates,
 )
+from agents.short_horizon import critic_fit, td_lambda_targets, window_return
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,31 +80,6 @@ class SHACState:
     key: jax.Array
 
 
-class Window(struct.PyTreeNode):
-    """One window's data for the critic; each field [T, N] (obs [T, N, obs_size])."""
-
-    obs: jax.Array  # the observation each step acted on (normalised)
-    reward: jax.Array
-    done: jax.Array  # the episode ended at this step (terminated or truncated)
-    next_value: jax.Array  # target value after the step: 0 if terminated, V(final_obs) if truncated
-
-
-def td_lambda_targets(window: Window, gamma: float, lam: float) -> jax.Array:
-    """TD(lambda) targets [T, N]: G_t = r_t + gamma ((1 - lam) v_t + lam G_{t+1}), with
-    v_t = `next_value` (the value after step t), and G_t = r_t + gamma v_t where the episode
-    ended at t or the window ends."""
-
-    def backward(g_next, xs):
-        reward, done, value = xs
-        g = reward + gamma * jnp.where(done, value, (1.0 - lam) * value + lam * g_next)
-        return g, g
-
-    last = window.reward[-1] + gamma * window.next_value[-1]
-    xs = (window.reward[:-1], window.done[:-1], window.next_value[:-1])
-    _, targets = jax.lax.scan(backward, last, xs, reverse=True)
-    return jnp.concatenate([targets, last[None]], axis=0)
-
-
 def make_networks(config: SHACConfig):
     """(actor network, critic network, act, value): act((actor, obs_norm), obs [N, obs_size],
     key, deterministic) -> action [N, 1] in [-1, 1]; value(critic, obs_norm, obs) -> [N]."""
@@ -126,41 +102,34 @@ def make_networks(config: SHACConfig):
 
 
 def actor_loss(act, value, venv: rlcart.VecEnv, env_params, config: SHACConfig, actor, state):
-    """Minus the mean over envs and steps of one window's SHAC return, differentiable in
-    `actor` through the simulator and the target critic's bootstrap values; aux: the
-    carried (env_state, obs, stats), the Window for the critic and the raw observations.
+    """Minus the mean over envs and steps of one window's SHAC return
+    (agents.short_horizon.window_return, no entropy term), differentiable in `actor`
+    through the simulator and the target critic's bootstrap values; aux: the carried
+    (env_state, obs, stats), the Window for the critic and the raw observations. Divided by
+    N * horizon as in DiffRL."""
+    obs_norm = state.obs_norm
 
-    Each env's return restarts at its episode's end: sum_k gamma^k r_k, plus gamma^K times
-    the target value after the last step (0 after a termination, V(final_obs) after a
-    truncation, V(s_T) at the window's end). Divided by N * horizon as in DiffRL.
-    """
-    target, obs_norm = state.target, state.obs_norm
-    num_envs = state.obs.shape[0]
+    def policy(obs, key):
+        return act((actor, obs_norm), obs, key, False), jnp.zeros(obs.shape[0], obs.dtype)
 
-    def env_step(carry, t):
-        env_state, obs, stats, discount, total = carry
-        key_act, key_env = jax.random.split(jax.random.fold_in(state.key, t))
-        action = act((actor, obs_norm), obs, key_act, False)
-        next_obs, env_state, reward, term, trunc, info = venv.step(
-            key_env, env_state, action, env_params
-        )
-        done = term | trunc
-        # After a truncation the env has reset: info["final_obs"] is the state it cut.
-        after = jnp.where(trunc[:, None], info["final_obs"], next_obs)
-        next_value = jnp.where(term, 0.0, value(target, obs_norm, after))
-        bootstrap = done | (t == config.horizon - 1)
-        total = total + discount * (reward + jnp.where(bootstrap, config.gamma * next_value, 0.0))
-        discount = jnp.where(done, 1.0, discount * config.gamma)
-        stats = stats.record(reward, done)
-        data = Window(obs_norm.apply(obs), reward, done, next_value)
-        return (env_state, next_obs, stats, discount, total), (data, obs)
+    def values(obs):
+        target_value = value(state.target, obs_norm, obs)
+        return target_value, target_value
 
-    ones = jnp.ones(num_envs, state.obs.dtype)
-    carry = (state.env_state, state.obs, state.stats, ones, jnp.zeros_like(ones))
-    (env_state, obs, stats, _, total), (window, raw_obs) = jax.lax.scan(
-        env_step, carry, jnp.arange(config.horizon)
+    carry = (state.env_state, state.obs, state.stats)
+    total, (carry, window, raw_obs, _) = window_return(
+        policy,
+        values,
+        venv,
+        env_params,
+        config.horizon,
+        config.gamma,
+        0.0,
+        obs_norm,
+        carry,
+        state.key,
     )
-    return -total.sum() / (num_envs * config.horizon), (env_state, obs, stats, window, raw_obs)
+    return -total.sum() / (total.shape[0] * config.horizon), (*carry, window, raw_obs)
 
 
 @register_agent("shac", SHACConfig)
@@ -205,23 +174,12 @@ def make_shac(config: SHACConfig, venv: rlcart.VecEnv, env_params, total_steps: 
             key=key,
         )
 
-    def critic_loss(critic, obs, targets):
-        return jnp.mean((critic_net.apply(critic, obs)[..., 0] - targets) ** 2)
-
-    def critic_step(carry, minibatch):
-        critic, opt_state = carry
-        loss, grads = jax.value_and_grad(critic_loss)(critic, *minibatch)
-        updates, opt_state = critic_opt.update(grads, opt_state, critic)
-        return (optax.apply_updates(critic, updates), opt_state), (loss, optax.tree.norm(grads))
-
-    def critic_pass(carry, key):
-        obs, targets = carry[2]
-        order = jax.random.permutation(key, batch_size)
-        split = lambda x: x[order].reshape((config.num_minibatches, -1) + x.shape[1:])
-        (critic, opt_state), parts = jax.lax.scan(
-            critic_step, carry[:2], (split(obs), split(targets))
-        )
-        return (critic, opt_state, carry[2]), parts
+    fit = critic_fit(
+        lambda critic, obs: critic_net.apply(critic, obs)[..., 0],
+        critic_opt,
+        config.critic_iterations,
+        config.num_minibatches,
+    )
 
     def update(state: SHACState):
         key, key_window, key_critic = jax.random.split(state.key, 3)
@@ -235,11 +193,12 @@ def make_shac(config: SHACConfig, venv: rlcart.VecEnv, env_params, total_steps: 
         actor = optax.apply_updates(state.actor, updates)
 
         targets = td_lambda_targets(window, config.gamma, config.td_lambda)
-        data = (window.obs.reshape(batch_size, -1), targets.reshape(batch_size))
-        (critic, critic_opt_state, _), (critic_losses, critic_norms) = jax.lax.scan(
-            critic_pass,
-            (state.critic, state.critic_opt, data),
-            jax.random.split(key_critic, config.critic_iterations),
+        critic, critic_opt_state, critic_losses, critic_norm = fit(
+            state.critic,
+            state.critic_opt,
+            window.obs.reshape(batch_size, -1),
+            targets.reshape(batch_size),
+            key_critic,
         )
         alpha = config.target_alpha
         target = jax.tree.map(lambda t, c: alpha * t + (1.0 - alpha) * c, state.target, critic)
@@ -253,9 +212,9 @@ def make_shac(config: SHACConfig, venv: rlcart.VecEnv, env_params, total_steps: 
             "loss/total": loss,
             "train/learning_rate": learning_rate(actor_lr, state.actor_opt),
             "train/critic_learning_rate": learning_rate(critic_lr, state.critic_opt),
-            "loss/critic": critic_losses[-1].mean(),
+            "loss/critic": critic_losses.mean(),
             "train/grad_norm": optax.tree.norm(grads),
-            "train/critic_grad_norm": critic_norms.mean(),
+            "train/critic_grad_norm": critic_norm,
             "train/params_norm": optax.tree.norm(actor),
             "train/action_std": jnp.exp(actor["log_std"]).mean(),
             "train/value_mean": window.next_value.mean(),
