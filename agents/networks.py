@@ -30,18 +30,21 @@ def default_float():
 
 
 class MLP(nn.Module):
-    """A tanh MLP with orthogonal initialisation: [..., in] -> [..., out]."""
+    """A tanh MLP with orthogonal initialisation: [..., in] -> [..., out]; with
+    `layer_norm`, each hidden layer's output is normalised before its activation."""
 
     hidden: Sequence[int]
     out: int
     out_scale: float = 1.0
     activation: str = "tanh"
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         act, dtype = getattr(nn, self.activation), default_float()
         for width in self.hidden:
-            x = act(nn.Dense(width, kernel_init=orthogonal(np.sqrt(2)), param_dtype=dtype)(x))
+            x = nn.Dense(width, kernel_init=orthogonal(np.sqrt(2)), param_dtype=dtype)(x)
+            x = act(nn.LayerNorm(param_dtype=dtype)(x) if self.layer_norm else x)
         return nn.Dense(self.out, kernel_init=orthogonal(self.out_scale), param_dtype=dtype)(x)
 
 

@@ -96,12 +96,17 @@ class TrainState:
     key: jax.Array
 
 
-def make_optimizer(learning_rate, max_grad_norm: float, b1: float = 0.9, b2: float = 0.999):
-    """Adam after global-norm clipping; updates with a non-finite gradient are skipped
-    (optax.apply_if_finite), and the skips are counted in its state."""
-    adam = optax.chain(
-        optax.clip_by_global_norm(max_grad_norm), optax.adam(learning_rate, b1=b1, b2=b2)
-    )
+def make_optimizer(
+    learning_rate, max_grad_norm: float, b1: float = 0.9, b2: float = 0.999, weight_decay=None
+):
+    """Adam after global-norm clipping (AdamW with `weight_decay`); updates with a
+    non-finite gradient are skipped (optax.apply_if_finite), and the skips are counted in
+    its state."""
+    if weight_decay is None:
+        step = optax.adam(learning_rate, b1=b1, b2=b2)
+    else:
+        step = optax.adamw(learning_rate, b1=b1, b2=b2, weight_decay=weight_decay)
+    adam = optax.chain(optax.clip_by_global_norm(max_grad_norm), step)
     return optax.apply_if_finite(adam, max_consecutive_errors=1_000_000)
 
 
