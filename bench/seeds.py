@@ -51,8 +51,13 @@ PAIRS = (
     ("shac", "swingup"),
     ("shac", "inverted_pendulum_v5"),
     ("shac", "inverted_double_pendulum_v5"),
+    ("sapo", "balance"),
+    ("sapo", "swingup"),
+    ("sapo", "inverted_pendulum_v5"),
+    ("sapo", "inverted_double_pendulum_v5"),
+    ("sapo", "double_swingup"),
 )
-LABELS = {"apg": "APG", "ppo": "PPO", "shac": "SHAC"}
+LABELS = {"apg": "APG", "ppo": "PPO", "shac": "SHAC", "sapo": "SAPO"}
 
 
 def train(agent: str, task: str, seed: int, run_dir: Path, cache: Path, extra, timeout_s):

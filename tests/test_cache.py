@@ -171,6 +171,8 @@ _AGENTS = {
             "agent.num_minibatches=2", "total_steps=64", "log_every=2"),
     "shac": ("agent=shac", "env=swingup", "num_envs=8", "agent.horizon=4",
              "agent.critic_iterations=2", "total_steps=64", "log_every=2"),
+    "sapo": ("agent=sapo", "env=swingup", "num_envs=8", "agent.horizon=4",
+             "agent.critic_iterations=2", "total_steps=64", "log_every=2"),
 }  # fmt: skip
 
 
