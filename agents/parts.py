@@ -96,6 +96,12 @@ class TrainState:
     key: jax.Array
 
 
+def clipped_surrogate(ratio: jax.Array, advantages: jax.Array, clip_eps) -> jax.Array:
+    """PPO's clipped surrogate loss: the mean of -min(ratio A, clip(ratio, 1 +- eps) A)."""
+    clipped = jnp.clip(ratio, 1 - clip_eps, 1 + clip_eps)
+    return -jnp.minimum(ratio * advantages, clipped * advantages).mean()
+
+
 def make_optimizer(
     learning_rate, max_grad_norm: float, b1: float = 0.9, b2: float = 0.999, weight_decay=None
 ):

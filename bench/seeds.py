@@ -56,8 +56,13 @@ PAIRS = (
     ("sapo", "inverted_pendulum_v5"),
     ("sapo", "inverted_double_pendulum_v5"),
     ("sapo", "double_swingup"),
+    ("gippo", "balance"),
+    ("gippo", "swingup"),
+    ("gippo", "inverted_pendulum_v5"),
+    ("gippo", "inverted_double_pendulum_v5"),
+    ("gippo", "double_swingup"),
 )
-LABELS = {"apg": "APG", "ppo": "PPO", "shac": "SHAC", "sapo": "SAPO"}
+LABELS = {"apg": "APG", "ppo": "PPO", "shac": "SHAC", "sapo": "SAPO", "gippo": "GI-PPO"}
 
 
 def train(agent: str, task: str, seed: int, run_dir: Path, cache: Path, extra, timeout_s):

@@ -171,6 +171,9 @@ _AGENTS = {
             "agent.num_minibatches=2", "total_steps=64", "log_every=2"),
     "shac": ("agent=shac", "env=swingup", "num_envs=8", "agent.horizon=4",
              "agent.critic_iterations=2", "total_steps=64", "log_every=2"),
+    "gippo": ("agent=gippo", "env=swingup", "num_envs=8", "agent.horizon=4",
+              "agent.critic_iterations=2", "agent.fit_steps=2", "agent.update_epochs=2",
+              "total_steps=64", "log_every=2"),
     "sapo": ("agent=sapo", "env=swingup", "num_envs=8", "agent.horizon=4",
              "agent.critic_iterations=2", "total_steps=64", "log_every=2"),
 }  # fmt: skip

@@ -25,6 +25,7 @@ from agents.parts import (
     ObsNorm,
     TrainState,
     check_minibatches,
+    clipped_surrogate,
     desynchronise_clocks,
     learning_rate,
     make_optimizer,
@@ -104,8 +105,7 @@ def ppo_loss(
     """
     ratio = jnp.exp(log_prob - batch.log_prob)
     adv = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-    policy_loss = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - clip_eps, 1 + clip_eps) * adv)
-    policy_loss = policy_loss.mean()
+    policy_loss = clipped_surrogate(ratio, adv, clip_eps)
     value_clipped = batch.value + jnp.clip(value - batch.value, -clip_eps, clip_eps)
     value_loss = 0.5 * jnp.maximum((value - targets) ** 2, (value_clipped - targets) ** 2).mean()
     entropy = entropy.mean()

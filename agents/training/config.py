@@ -295,6 +295,6 @@ def key_tables() -> str:
 
     shown = {"cache_dir": "`$XDG_CACHE_HOME/rlcart/jax` (`~/.cache/rlcart/jax`)"}
     parts = ["### The run\n", key_table(TrainConfig, kind=run_kind, keys=_KEYS, shown=shown)]
-    for name in ("apg", "ppo", "shac", "sapo"):
+    for name in ("apg", "ppo", "shac", "sapo", "gippo"):
         parts += [f"\n### `agent={name}`\n", key_table(get_agent(name).config_cls, "agent.")]
     return "\n".join(parts)

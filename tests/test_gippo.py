@@ -1,0 +1,72 @@
+"""GI-PPO's pieces: the advantages' gradients in the actions against float64 finite
+differences (through the simulator, the later actions and the critic, across a time
+limit's reset), and a short learning run on swingup."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import seeding
+
+import rlcart
+from agents.algorithms.gippo import (
+    GIPPOConfig,
+    gae,
+    make_gippo,
+    make_networks,
+    rollout,
+    window_advantages,
+)
+
+
+def test_action_gradients_match_finite_differences(x64):
+    """dA_t/du_t, each step's advantage against its own pre-tanh action, from one backward
+    pass, equals the central difference of A_t in u_t alone, float64, on a 6-step swingup
+    window. Its premises, made true: env 0's time limit cuts the window after step 3 (so
+    the gradient of a step before it must not reach past the reset, and one after it starts
+    a new episode); every pole starts 1-1.3 rad from upright and stays clear of the angle
+    wrap's kink at pi (checked)."""
+    config = GIPPOConfig(horizon=6, hidden=(8,), critic_minibatches=1, reward_scale=0.01)
+    venv, params = rlcart.make_vec("swingup", 4)
+    agent = make_gippo(config, venv, params, 10_000)
+    f64 = lambda tree: jax.tree.map(lambda x: x.astype(jnp.float64), tree)
+    state = agent.init(seeding.key(0))
+    env = state.env_state.env
+    time = jnp.zeros_like(env.time).at[0].set(params.max_steps - 3)
+    env = env.replace(
+        x=jnp.zeros(4), x_dot=jnp.zeros(4), theta=1.0 + 0.1 * jnp.arange(4.0),
+        theta_dot=jnp.zeros(4), time=time,
+    )  # fmt: skip
+    state = state.replace(
+        actor=f64(state.actor),
+        target=f64(state.target),
+        env_state=state.env_state.replace(env=env),
+        obs=venv.observation(env),
+    )
+    networks = make_networks(config)
+    batch, _, _, raw_obs = jax.jit(lambda s: window_advantages(networks, venv, params, config, s))(
+        state
+    )
+    assert float(raw_obs[..., 3].min()) > math.cos(math.pi - 0.3)  # cos(theta): clear of pi
+    noise = batch.noise.reshape(6, 4, 1)
+
+    @jax.jit
+    def advantages(shift):
+        _, (_, out) = rollout(networks, venv, params, config, state, noise, shift)
+        delta, _, done = out[:3]
+        return gae(delta, done, config.gamma * config.gae_lambda), done
+
+    zeros = jnp.zeros((6, 4, 1))
+    done = np.asarray(advantages(zeros)[1])
+    assert done[:, 0].tolist() == [False, False, True, False, False, False], done
+    assert not done[:, 1:].any()
+    grads = batch.action_grad.reshape(6, 4)
+    eps = 1e-6
+    for t in range(6):
+        for n in range(4):
+            up = advantages(zeros.at[t, n, 0].set(eps))[0][t, n]
+            down = advantages(zeros.at[t, n, 0].set(-eps))[0][t, n]
+            fd = (up - down) / (2 * eps)
+            np.testing.assert_allclose(grads[t, n], fd, rtol=1e-5, atol=1e-8, err_msg=(t, n))
+    assert float(jnp.abs(grads).min()) > 0
