@@ -3,6 +3,7 @@ differences (through the simulator, the later actions and the critic, across a t
 limit's reset), and a short learning run on swingup."""
 
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -18,6 +19,10 @@ from agents.algorithms.gippo import (
     rollout,
     window_advantages,
 )
+from agents.training.cli import compose_config
+from agents.training.trainer import run
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def test_action_gradients_match_finite_differences(x64):
@@ -70,3 +75,24 @@ def test_action_gradients_match_finite_differences(x64):
             fd = (up - down) / (2 * eps)
             np.testing.assert_allclose(grads[t, n], fd, rtol=1e-5, atol=1e-8, err_msg=(t, n))
     assert float(jnp.abs(grads).min()) > 0
+
+
+# A short GI-PPO run on swingup (its tuned config: 64 envs x 32-step windows = 2,048 env
+# steps per update), 120 updates in 2 chunks of 60.
+GIPPO_SMALL = (
+    "agent=gippo",
+    "env=swingup",
+    "total_steps=245_760",
+    "log_every=60",
+    "eval_envs=256",
+    "stop_when_solved=false",
+)
+
+
+def test_gippo_learns_swingup(tmp_path):
+    """Doing nothing scores about -1950; 120 GI-PPO updates (0.25 M env steps) bring the
+    pole up: over 10 seeds (500-509, vmapped) the final return was -477 to -302 and the
+    success 0.957-1.0."""
+    cfg = compose_config(CONFIGS, "progress=false", seeding.seed_arg(), *GIPPO_SMALL)
+    final = run(cfg, tmp_path / "gippo")["final_eval"]
+    assert final["return_mean"][0] > -700 and final["success"][0] > 0.8, final

@@ -14,8 +14,10 @@ target critic values every state. From the window:
    them all: the gradient of sum_k w_k delta_k with respect to perturbations of the actions
    is w_t dA_t/du_t, where w_k = (gamma lambda)^(k - start of k's episode).
 2. The alpha-policy: the policy is fitted (`fit_steps` Adam steps, full batch) so that its
-   reparameterised sample with the window's noise reaches u_t + alpha dA_t/du_t. A fit
-   whose loss did not fall is undone.
+   reparameterised sample with the window's noise reaches u_t + alpha dA_t/du_t, each
+   step clipped to +- `max_shift` (rlcart's trust region: on swingup, without it a spike of
+   the gradient's size sent 3-4 of 10 seeds off the track). A fit whose loss did not fall
+   is undone.
 3. alpha for the next update (`alpha_factor` up or down, at most `max_alpha`): down when the
    fit did not keep the policy's std ratio (the paper's det(I + alpha d2A/du2) estimate,
    std_new / std_old) within 1 +- `alpha_interval` at every state, when more than
@@ -43,7 +45,7 @@ from flax import struct
 
 import rlcart
 from agents.base import Agent, register_agent
-from agents.hparams import hp
+from agents.hparams import hp, require
 from agents.networks import MLP, action_distribution
 from agents.parts import (
     EpisodeStats,
@@ -84,6 +86,9 @@ class GIPPOConfig:
     alpha_factor: float = hp(1.02, gt=1)  # alpha is multiplied or divided by this
     alpha_interval: float = hp(0.4, gt=0, lt=1)  # std ratios kept within 1 +- this
     max_oorr: float = hp(0.75, gt=0, le=1)  # largest fraction of ratios outside the clip
+    # Each action's alpha-step alpha dA/du is clipped to +- this (pre-tanh units): a trust
+    # region for the gradient's first-order step, which a chaotic window's gradient leaves
+    max_shift: float = hp(0.5, gt=0)
     update_epochs: int = hp(5, ge=1)  # PPO's passes over each window
     num_minibatches: int = hp(1, ge=1)  # PPO's minibatches per pass
     clip_eps: float = hp(0.2, gt=0)  # PPO's clip range
@@ -93,10 +98,23 @@ class GIPPOConfig:
     # Rewards are multiplied by this for learning only: alpha's step is in the advantage's
     # units (the paper's tasks' rewards are of order 1 per step)
     reward_scale: float = hp(1.0, gt=0)
+    # The policy's log-std (pre-tanh) is clipped to these bounds: a std far above 1 only
+    # saturates the tanh, where the actions' gradients vanish
+    min_log_std: float = -5.0
+    max_log_std: float = 0.5
     hidden: tuple[int, ...] = hp((64, 64), ge=1, nonempty=True)  # actor and critic widths
     activation: str = hp("elu", choices=("elu", "silu", "tanh", "relu"))  # hidden activation
     layer_norm: bool = True  # normalise each hidden layer before its activation
     normalize_obs: bool = True  # standardise actor and critic inputs (running statistics)
+
+    def validate(self, where: str) -> None:
+        key = f"{where}.max_log_std" if where else "max_log_std"
+        require(
+            self.max_log_std > self.min_log_std,
+            key,
+            self.max_log_std,
+            f"a bound above min_log_std={self.min_log_std}",
+        )
 
 
 @struct.dataclass
@@ -138,7 +156,8 @@ def make_networks(config: GIPPOConfig):
 
     def heads(actor, normed):
         out = actor_net.apply(actor, normed)
-        return out[..., :ACTION_SIZE], out[..., ACTION_SIZE:]
+        log_std = jnp.clip(out[..., ACTION_SIZE:], config.min_log_std, config.max_log_std)
+        return out[..., :ACTION_SIZE], log_std
 
     def act(policy_params, obs, key, deterministic):
         actor, obs_norm = policy_params
@@ -277,7 +296,8 @@ def make_gippo(config: GIPPOConfig, venv: rlcart.VecEnv, env_params, total_steps
 
     def fit(actor, opt_state, batch: Batch, alpha):
         """The alpha-policy fit: (actor, opt_state, loss before, loss after)."""
-        goal = batch.action + alpha * batch.action_grad
+        shift = jnp.clip(alpha * batch.action_grad, -config.max_shift, config.max_shift)
+        goal = batch.action + shift
 
         def loss(actor):
             mean, log_std = heads(actor, batch.obs)
