@@ -264,3 +264,35 @@ def test_shac_resume_equals_uninterrupted(shac_run, tmp_path):
     assert summary["chunks_run"] == 2
     for a, b in zip(_final_params(run_dir), _final_params(resumed), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_mixed_gradient_estimators_agree_in_expectation(x64):
+    """agent.gradient=mixed weighs two estimates of one gradient: the analytic one and the
+    likelihood ratio's. Both are unbiased for the window return's gradient (swingup's
+    dynamics and reward are continuous), so over 2,048 envs their per-env difference has
+    mean 0 within its standard error, component by component (|z| < 5 for all of them; a
+    sign or discount error in either moves many components by far more). The analytic
+    gradient is the plain SHAC gradient (its mean is minus actor_loss's gradient, float64),
+    and the
+    likelihood ratio's per-env variance is the larger (why the mixed weight favours the
+    analytic gradient on swingup)."""
+    from agents.algorithms.shac import per_env_gradients
+
+    config = SHACConfig(
+        horizon=4, actor_hidden=(8,), critic_hidden=(8,), num_minibatches=1, gradient="mixed"
+    )
+    venv, params, _, state = _state("swingup", 2048, config)
+    actor_net, _, act, value = make_networks(config)
+    analytic, likelihood, loss, _ = jax.jit(
+        lambda s: per_env_gradients(actor_net, value, venv, params, config, s)
+    )(state)
+    plain = jax.grad(lambda a: actor_loss(act, value, venv, params, config, a, state)[0])
+    for a, p in zip(jax.tree.leaves(analytic), jax.tree.leaves(jax.jit(plain)(state.actor))):
+        np.testing.assert_allclose(-a.mean(0), p, rtol=1e-9, atol=1e-12)
+    n = 2048
+    for a, lr in zip(jax.tree.leaves(analytic), jax.tree.leaves(likelihood), strict=True):
+        diff = (a - lr).reshape(n, -1)
+        z = diff.mean(0) / (diff.std(0) / np.sqrt(n) + 1e-12)
+        assert float(jnp.abs(z).max()) < 5.0, z
+    variance = lambda g: sum(float(x.reshape(n, -1).var(0).sum()) for x in jax.tree.leaves(g))
+    assert variance(likelihood) > variance(analytic)

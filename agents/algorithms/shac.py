@@ -61,6 +61,14 @@ class SHACConfig:
     critic_hidden: tuple[int, ...] = hp((64, 64), ge=1, nonempty=True)  # critic MLP widths
     activation: str = hp("elu", choices=("elu", "tanh", "relu"))  # hidden activation
     init_log_std: float = -1.0  # the actor's initial log-std (pre-tanh)
+    # The actor's gradient: "analytic", backpropagated through the simulator (SHAC's), or
+    # "mixed": the analytic and the likelihood-ratio gradients of the same window return,
+    # each averaged over the envs, weighted by the inverse of their measured variances
+    # (Parmas et al., PIPPS, ICML 2019), the analytic one's weight scaled down where the
+    # two means differ by more than bias_tolerance standard errors (Suh et al.'s
+    # alpha-order estimator, ICML 2022)
+    gradient: str = hp("analytic", choices=("analytic", "mixed"))
+    bias_tolerance: float = hp(3.0, gt=0)  # standard errors the two means may differ by
     normalize_obs: bool = True  # standardise actor and critic inputs (running statistics)
 
 
@@ -132,6 +140,105 @@ def actor_loss(act, value, venv: rlcart.VecEnv, env_params, config: SHACConfig, 
     return -total.sum() / (total.shape[0] * config.horizon), (*carry, window, raw_obs)
 
 
+def per_env_gradients(actor_net, value, venv, env_params, config: SHACConfig, state):
+    """(analytic, likelihood, loss, aux as actor_loss's): each env's two estimates of the
+    gradient of its window return over the horizon (trees of the actor's shape with a
+    leading axis of envs; their means over the envs estimate minus the gradient of
+    actor_loss).
+
+    Every env acts with its own copy of the actor, so one backward pass gives each env's
+    analytic gradient. The likelihood-ratio gradient of the same return, per env:
+    sum_t d_t (G_t - V(s_t)) grad log pi(u_t | s_t) / horizon, with u_t, s_t and the
+    return-to-go G_t (bootstrapped as the return is, lambda = 1) held, d_t the step's
+    discount from its episode's start in the window and V the target critic."""
+    num_envs, obs_norm = state.obs.shape[0], state.obs_norm
+    each = lambda tree: jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs, *x.shape)), tree)
+    actors = each(state.actor)
+
+    def mean_and_log_std(actors, obs):
+        one = lambda a, o: actor_net.apply(a["net"], obs_norm.apply(o[None]))[0]
+        return jax.vmap(one)(actors, obs), actors["log_std"]
+
+    def noise_at(t):
+        key_act = jax.random.split(jax.random.fold_in(state.key, t))[0]
+        return jax.random.normal(key_act, (num_envs, 1), state.obs.dtype)
+
+    def returns(actors):
+        def policy(obs, key):
+            mean, log_std = mean_and_log_std(actors, obs)
+            noise = jax.random.normal(key, mean.shape, mean.dtype)  # = noise_at(t)
+            return jnp.tanh(mean + jnp.exp(log_std) * noise), jnp.zeros(num_envs, obs.dtype)
+
+        def values(obs):
+            target_value = value(state.target, obs_norm, obs)
+            return target_value, target_value
+
+        carry = (state.env_state, state.obs, state.stats)
+        total, aux = window_return(
+            policy, values, venv, env_params, config.horizon, config.gamma, 0.0, obs_norm,
+            carry, state.key,
+        )  # fmt: skip
+        return total.sum() / config.horizon, (total, aux)
+
+    analytic, (total, (carry, window, raw_obs, _)) = jax.grad(returns, has_aux=True)(actors)
+    to_go = td_lambda_targets(window, config.gamma, 1.0)
+    baseline = jax.vmap(lambda obs: value(state.target, obs_norm, obs))(raw_obs)
+
+    def restart(d, done):  # the step's discount from its episode's start in the window
+        return jnp.where(done, 1.0, d * config.gamma), d
+
+    _, discount = jax.lax.scan(restart, jnp.ones_like(to_go[0]), window.done)
+    weight = discount * (to_go - baseline)  # [T, N], held
+    noise = jax.vmap(noise_at)(jnp.arange(config.horizon))
+    steps = lambda actors: jax.vmap(lambda obs: mean_and_log_std(actors, obs))(raw_obs)
+    held_mean, held_log_std = steps(actors)
+    u = held_mean + jnp.exp(held_log_std) * noise  # the actions the window took, held
+
+    def surrogate(actors):
+        mean, log_std = steps(actors)
+        log_prob = -0.5 * ((u - mean) / jnp.exp(log_std)) ** 2 - log_std
+        return jnp.sum(log_prob[..., 0] * weight) / config.horizon
+
+    likelihood = jax.grad(surrogate)(actors)
+    loss = -total.sum() / (num_envs * config.horizon)
+    return analytic, likelihood, loss, (*carry, window, raw_obs)
+
+
+def mixed_gradient(actor_net, value, venv, env_params, config: SHACConfig, state):
+    """(loss, aux as actor_loss's, gradient, figures): the "mixed" gradient of SHAC's loss
+    (SHACConfig.gradient), from each env's two gradients (`per_env_gradients`). Over the
+    envs, their means g_a, g_lr and the variances of the means v_a, v_lr (traces); the
+    analytic weight is v_lr / (v_a + v_lr), times min(1, k se / |g_a - g_lr|) with se =
+    sqrt(v_a + v_lr) and k = bias_tolerance; 0 where the analytic gradient is not finite."""
+    analytic, likelihood, loss, aux = per_env_gradients(
+        actor_net, value, venv, env_params, config, state
+    )
+    num_envs = state.obs.shape[0]
+
+    def moments(grads):
+        mean = jax.tree.map(lambda g: g.mean(0), grads)
+        var = sum(jnp.sum(g.var(0)) for g in jax.tree.leaves(grads)) / num_envs
+        return mean, var
+
+    (g_a, v_a), (g_lr, v_lr) = moments(analytic), moments(likelihood)
+    gap = optax.tree.norm(jax.tree.map(jnp.subtract, g_a, g_lr))
+    se = jnp.sqrt(v_a + v_lr)
+    weight_a = v_lr / (v_a + v_lr) * jnp.minimum(1.0, config.bias_tolerance * se / gap)
+    finite = jnp.isfinite(v_a) & jnp.isfinite(gap)
+    weight_a = jnp.where(finite, weight_a, 0.0)
+    # Minus: the loss is minus the mean window return per step.
+    grad = jax.tree.map(
+        lambda a, lr: -(weight_a * jnp.where(finite, a, 0.0) + (1.0 - weight_a) * lr), g_a, g_lr
+    )
+    figures = {
+        "train/analytic_weight": weight_a,
+        "train/analytic_variance": v_a,
+        "train/likelihood_variance": v_lr,
+        "train/analytic_likelihood_gap": gap,
+    }
+    return loss, aux, grad, figures
+
+
 @register_agent("shac", SHACConfig)
 def make_shac(config: SHACConfig, venv: rlcart.VecEnv, env_params, total_steps: int) -> Agent:
     """SHAC for a continuous-action task (`balance`, `swingup`)."""
@@ -183,12 +290,17 @@ def make_shac(config: SHACConfig, venv: rlcart.VecEnv, env_params, total_steps: 
 
     def update(state: SHACState):
         key, key_window, key_critic = jax.random.split(state.key, 3)
-        loss_fn = lambda actor: actor_loss(
-            act, value, venv, env_params, config, actor, state.replace(key=key_window)
-        )
-        (loss, (env_state, obs, stats, window, raw_obs)), grads = jax.value_and_grad(
-            loss_fn, has_aux=True
-        )(state.actor)
+        figures = {}
+        if config.gradient == "mixed":
+            loss, aux, grads, figures = mixed_gradient(
+                actor_net, value, venv, env_params, config, state.replace(key=key_window)
+            )
+        else:
+            loss_fn = lambda actor: actor_loss(
+                act, value, venv, env_params, config, actor, state.replace(key=key_window)
+            )
+            (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.actor)
+        env_state, obs, stats, window, raw_obs = aux
         updates, actor_opt_state = actor_opt.update(grads, state.actor_opt, state.actor)
         actor = optax.apply_updates(state.actor, updates)
 
@@ -219,6 +331,7 @@ def make_shac(config: SHACConfig, venv: rlcart.VecEnv, env_params, total_steps: 
             "train/action_std": jnp.exp(actor["log_std"]).mean(),
             "train/value_mean": window.next_value.mean(),
             "train/skipped_updates": skipped_updates(actor_opt_state),
+            **figures,
             **{f"train/{k}": v for k, v in episode_metrics.items()},
         }
         new = SHACState(
