@@ -287,7 +287,9 @@ def test_mixed_gradient_estimators_agree_in_expectation(x64):
         lambda s: per_env_gradients(actor_net, value, venv, params, config, s)
     )(state)
     plain = jax.grad(lambda a: actor_loss(act, value, venv, params, config, a, state)[0])
-    for a, p in zip(jax.tree.leaves(analytic), jax.tree.leaves(jax.jit(plain)(state.actor))):
+    for a, p in zip(
+        jax.tree.leaves(analytic), jax.tree.leaves(jax.jit(plain)(state.actor)), strict=True
+    ):
         np.testing.assert_allclose(-a.mean(0), p, rtol=1e-9, atol=1e-12)
     n = 2048
     for a, lr in zip(jax.tree.leaves(analytic), jax.tree.leaves(likelihood), strict=True):
