@@ -15,8 +15,8 @@ target critic values every state. From the window:
    is w_t dA_t/du_t, where w_k = (gamma lambda)^(k - start of k's episode).
 2. The alpha-policy: the policy is fitted (`fit_steps` Adam steps, full batch) so that its
    reparameterised sample with the window's noise reaches u_t + alpha dA_t/du_t, each
-   step clipped to +- `max_shift` (rlcart's trust region: on swingup, without it a spike of
-   the gradient's size sent 3-4 of 10 seeds off the track). A fit whose loss did not fall
+   step clipped to +- `max_shift` (rlcart's trust region: without it, a spike of the
+   gradient's size can send a swing-up seed off the track). A fit whose loss did not fall
    is undone.
 3. alpha for the next update (`alpha_factor` up or down, at most `max_alpha`): down when the
    fit did not keep the policy's std ratio (the paper's det(I + alpha d2A/du2) estimate,
