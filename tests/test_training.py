@@ -280,7 +280,10 @@ def test_no_recompile_after_first_chunk():
         ),
         (("+agent.learnin_rate=1",), r"unknown key agent.learnin_rate; valid keys are:"),
         (("+bogus=1",), r"unknown key config.bogus"),
-        (("agent.name=sac",), r"unknown agent 'sac'; registered agents are: apg, gippo, ppo, sapo, shac"),
+        (
+            ("agent.name=sac",),
+            r"unknown agent 'sac'; registered agents are: apg, gippo, ppo, sapo, shac",
+        ),
         (("env.name=pendulum",), r"env.name='pendulum' is invalid; expected one of"),
         (("env.overrides.pole_mass=-1",), r"pole_mass=-1.0 is invalid"),
         (("env.overrides={pole_mass:-1}",), r"pole_mass=-1.0 is invalid"),
