@@ -47,12 +47,13 @@ def policy_report(run_dir: Path, starts: int = 256) -> dict:
     """A train.py run's policy (its last checkpoint, deterministic actions) on `starts`
     episodes: return, success and the last second's median angles and cart position, and
     its gradient diagnostics (`diagnose`)."""
-    from agents.training.saved_run import load_run
+    from agents.training.saved_run import load_run, saved_x64
 
-    with jax.enable_x64(False):
+    x64 = saved_x64(run_dir)  # the policy as it trained: float32, or float64 for x64=true
+    with jax.enable_x64(x64):
         trainer, state, _ = load_run(run_dir)
     gradients = diagnose(trainer, state)
-    with jax.enable_x64(False):
+    with jax.enable_x64(x64):
         policy_params = jax.tree.map(lambda x: x[0], trainer.agent.policy_params(state))
 
         def act(obs):
@@ -135,9 +136,9 @@ def warm_started(run_dir, env, params, step, cost, starts, x0, iterations, run) 
     """iLQR from each start with a trained policy's closed-loop actions from that start
     as the initial sequence (float64), tracked with its gains: the policy's return and
     success on those starts, and the plan's."""
-    from agents.training.saved_run import load_run
+    from agents.training.saved_run import load_run, saved_x64
 
-    with jax.enable_x64(False):
+    with jax.enable_x64(saved_x64(run_dir)):  # the policy as it trained
         trainer, state, _ = load_run(run_dir)
     policy_params, policy = _float64_policy(trainer, state)
     act = lambda obs: policy(policy_params, obs)  # noqa: E731
