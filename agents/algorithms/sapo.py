@@ -71,6 +71,7 @@ class SAPOConfig:
     num_critics: int = hp(2, ge=1)  # targets from their minimum, bootstraps from their mean
     init_alpha: float = hp(1.0, gt=0)  # the temperature's initial value
     target_entropy_scale: float = hp(0.5, gt=0)  # target entropy: -this * action size
+    init_log_std: float = 0.0  # the log-std head's initial bias (pre-tanh; 0 as the paper's)
     min_log_std: float = -5.0  # the actor's log-std (pre-tanh) is clipped to these bounds
     max_log_std: float = 2.0
     actor_hidden: tuple[int, ...] = hp((128, 64, 32), ge=1, nonempty=True)  # actor widths
@@ -141,6 +142,15 @@ def make_networks(config: SAPOConfig):
         return jax.vmap(lambda c: critic_net.apply(c, normed)[..., 0])(critics)
 
     return actor_net, critic_net, distribution, act, values
+
+
+def with_log_std_bias(actor, value):
+    """The actor's parameters with the log-std head's bias set to `value`."""
+    params = dict(actor["params"])
+    last = sorted((k for k in params if k.startswith("Dense")), key=lambda k: int(k[6:]))[-1]
+    bias = params[last]["bias"].at[ACTION_SIZE:].set(value)
+    params[last] = {**params[last], "bias": bias}
+    return {**actor, "params": params}
 
 
 def scaled_entropy(entropy, config: SAPOConfig):
@@ -218,7 +228,7 @@ def make_sapo(config: SAPOConfig, venv: rlcart.VecEnv, env_params, total_steps: 
         key_actor, key_critic, key_env, key_clock, key = jax.random.split(key, 5)
         obs, env_state = venv.reset(key_env, env_params)
         env_state = desynchronise_clocks(key_clock, env_state, env_params.max_steps)
-        actor = actor_net.init(key_actor, obs[:1])
+        actor = with_log_std_bias(actor_net.init(key_actor, obs[:1]), config.init_log_std)
         critic_keys = jax.random.split(key_critic, config.num_critics)
         critics = jax.vmap(lambda k: critic_net.init(k, obs[:1]))(critic_keys)
         log_alpha = jnp.log(jnp.asarray(config.init_alpha, obs.dtype))
