@@ -4,6 +4,7 @@ hand-worked numbers, the APG window gradient against float64 finite differences.
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 import seeding
 from jax.test_util import check_grads
 
@@ -196,3 +197,32 @@ def test_ppo_init_log_std_sets_the_initial_action_spread():
         agent = make_ppo(PPOConfig(init_log_std=value, num_minibatches=1), venv, params, 512)
         state = agent.init(seeding.key(0))
         np.testing.assert_array_equal(np.asarray(state.params["params"]["log_std"]), [value])
+
+
+def test_mixing_agents_build_on_both_systems():
+    """SAPO, GI-PPO and SHAC with the mixed gradient build on a continuous task of each
+    system, one that terminates (balance) and one that never does (double_swingup), and
+    their update traces there to the state it started from (jax.eval_shape: no compile) with
+    scalar metrics; a discrete task is refused by name. (bench/seeds.py trains them on every
+    continuous task.)"""
+    from agents.base import get_agent
+
+    tasks = ("balance", "double_swingup")
+    small = {
+        "sapo": dict(horizon=2, actor_hidden=(4,), critic_hidden=(4,), num_minibatches=1),
+        "gippo": dict(horizon=2, hidden=(4,), critic_minibatches=1, fit_steps=1),
+        "shac": dict(horizon=2, actor_hidden=(4,), critic_hidden=(4,), num_minibatches=1,
+                     gradient="mixed"),
+    }  # fmt: skip
+    for name, values in small.items():
+        spec = get_agent(name)
+        for task in tasks:
+            venv, params = rlcart.make_vec(task, 4)
+            agent = spec.factory(spec.config_cls(**values), venv, params, 100)
+            state = jax.eval_shape(agent.init, seeding.key(0))
+            new, metrics = jax.eval_shape(agent.update, state)
+            assert jax.tree.structure(new) == jax.tree.structure(state), (name, task)
+            assert all(m.shape == () for m in metrics.values()), (name, task)
+        venv, params = rlcart.make_vec("cartpole_v1", 4)
+        with pytest.raises(ValueError, match=f"agent={name} needs a continuous action"):
+            spec.factory(spec.config_cls(**values), venv, params, 100)
