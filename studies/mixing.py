@@ -3,8 +3,11 @@ train.py runs' TensorBoard logs: GI-PPO's alpha and the size of its action gradi
 temperature and entropy, mixed SHAC's analytic weight and the two estimates' variances,
 beside every run's evaluation success, against env steps.
 
-    python studies/mixing.py RUN_DIR ... [--out studies/results/mixing.json]
+    python studies/mixing.py RUN_DIR ... [--names NAME ...] [--out studies/results/mixing.json]
         [--figure docs/media/mixing.png]
+
+`--names` labels the runs in the figure (one per run; by default the agent, SHAC's gradient
+option and x64).
 
 Each run's series are its logged values (a point per update for the training tags, per
 evaluation for eval/*), thinned to at most `--points` evenly spaced ones.
@@ -45,19 +48,25 @@ def label(config: dict) -> str:
     return name + (" x64" if config.get("x64") else "")
 
 
-def series(run_dir: Path, points: int) -> dict:
+def series(run_dir: Path, points: int, name: str | None = None) -> dict:
     """The run's label, seed, config and thinned series of its mechanism's and outcome's tags."""
     from agents.training.plotting import event_dirs, read_scalars
 
     config = json.loads((run_dir / "config.json").read_text())
-    name = label(config)
+    kind = label(config)
     event_dir = event_dirs(run_dir)[0]
     out = {}
-    for tag in MECHANISM.get(name.removesuffix(" x64"), ()) + OUTCOME:
+    for tag in MECHANISM.get(kind.removesuffix(" x64"), ()) + OUTCOME:
         steps, _, values = read_scalars(event_dir, tag)
         keep = np.unique(np.linspace(0, len(steps) - 1, min(points, len(steps))).astype(int))
         out[tag] = {"env_steps": steps[keep].tolist(), "values": values[keep].tolist()}
-    return {"run_dir": str(run_dir), "label": name, "seed": config["seed"], "series": out}
+    return {
+        "run_dir": str(run_dir),
+        "kind": kind,
+        "label": name or kind,
+        "seed": config["seed"],
+        "series": out,
+    }
 
 
 def figure(runs: list[dict], path: Path) -> None:
@@ -71,19 +80,20 @@ def figure(runs: list[dict], path: Path) -> None:
         s, name = run["series"], f"{run['label']} (seed {run['seed']})"
         curve = s["eval/success"]
         axes[0].plot(np.array(curve["env_steps"]) / 1e6, curve["values"], label=name)
-        if "train/alpha" in s and run["label"].startswith("gippo"):
-            a = s["train/alpha"]
-            axes[1].semilogy(np.array(a["env_steps"]) / 1e6, a["values"], label="GI-PPO alpha")
-            g = s["train/action_grad_norm"]
+        steps = lambda tag, s=s: np.array(s[tag]["env_steps"]) / 1e6  # noqa: E731
+        if run["kind"].startswith("gippo"):
             axes[1].semilogy(
-                np.array(g["env_steps"]) / 1e6, g["values"], "--", label="GI-PPO RMS dA/du"
+                steps("train/alpha"), s["train/alpha"]["values"], label=f"{name}: alpha"
             )
-        if run["label"].startswith("sapo"):
-            a = s["train/alpha"]
-            axes[2].semilogy(np.array(a["env_steps"]) / 1e6, a["values"], label="SAPO alpha")
-        if run["label"].startswith("shac mixed"):
-            w = s["train/analytic_weight"]
-            axes[3].plot(np.array(w["env_steps"]) / 1e6, w["values"], label="analytic weight")
+            axes[1].semilogy(
+                steps("train/action_grad_norm"), s["train/action_grad_norm"]["values"], "--",
+                label=f"{name}: RMS dA/du",
+            )  # fmt: skip
+        if run["kind"].startswith("sapo"):
+            axes[2].semilogy(steps("train/alpha"), s["train/alpha"]["values"], label=name)
+        if run["kind"].startswith("shac mixed"):
+            weight = s["train/analytic_weight"]["values"]
+            axes[3].plot(steps("train/analytic_weight"), weight, label=name)
     titles = (
         "evaluation success",
         "GI-PPO: alpha, RMS of dA/du",
@@ -104,11 +114,15 @@ def figure(runs: list[dict], path: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+")
+    parser.add_argument("--names", nargs="*", default=None)
     parser.add_argument("--points", type=int, default=100)
     parser.add_argument("--out", default="studies/results/mixing.json")
     parser.add_argument("--figure", default="docs/media/mixing.png")
     args = parser.parse_args()
-    runs = [series(r, args.points) for r in args.runs]
+    names = args.names or [None] * len(args.runs)
+    if len(names) != len(args.runs):
+        parser.error(f"--names gives {len(names)} names for {len(args.runs)} runs")
+    runs = [series(r, args.points, n) for r, n in zip(args.runs, names, strict=True)]
     for run in runs:
         success = run["series"]["eval/success"]
         best = max(success["values"])
