@@ -217,3 +217,29 @@ def toolbox_apg_swingup() -> str:
         f"{a['final_return_iqm']:.0f} (IQM of seeds {seeds[0]}-{seeds[-1]}, after a median "
         f"{steps} env steps)"
     )
+
+
+X64 = "bench/results/x64_cost.json"
+
+
+@renders("x64_cost")
+def x64_cost() -> str:
+    """docs/gradients.md: float64 training's cost and outcome on the double swing-up."""
+    report = load(X64)
+    m = report["medians"]
+    costs = ", ".join(
+        f"{name.upper()} {m[f'{name} float64']['ratio']:.2f}x "
+        f"({m[f'{name} float32']['train_s_per_m_steps']:.0f} s per million env steps in "
+        f"float32, {m[f'{name} float64']['train_s_per_m_steps']:.0f} s in float64)"
+        for name in ("apg", "shac")
+    )
+    ends = "; ".join(
+        f"{o['agent'].upper()} seed {o['seed']} in {'float64' if o['x64'] else 'float32'} "
+        f"ends after {_env_steps(o['env_steps'])} env steps at a return of "
+        f"{o['return_mean']:.0f}, success {o['success']:.2f}"
+        for o in report["outcomes"]
+    )
+    return (
+        f"Training in float64 takes {costs}, medians of {report['rounds']} runs of "
+        f"{report['steps']:,} env steps each; {ends} ({measured(report)})"
+    )
