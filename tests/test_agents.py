@@ -199,15 +199,14 @@ def test_ppo_init_log_std_sets_the_initial_action_spread():
         np.testing.assert_array_equal(np.asarray(state.params["params"]["log_std"]), [value])
 
 
-def test_mixing_agents_build_on_both_systems():
-    """SAPO, GI-PPO and SHAC with the mixed gradient build on a continuous task of each
-    system, one that terminates (balance) and one that never does (double_swingup), and
-    their update traces there to the state it started from (jax.eval_shape: no compile) with
-    scalar metrics; a discrete task is refused by name. (bench/seeds.py trains them on every
-    continuous task.)"""
+def test_mixing_agents_build_on_the_double_pendulum():
+    """SAPO, GI-PPO and SHAC with the mixed gradient build on the double pendulum (their
+    other tests run on the cart-pole), and their update traces there to the state it started
+    from (jax.eval_shape: no compile) with scalar metrics; a discrete task is refused by
+    name. (bench/seeds.py trains them on every continuous task.)"""
     from agents.base import get_agent
 
-    tasks = ("balance", "double_swingup")
+    tasks = ("double_swingup",)
     small = {
         "sapo": dict(horizon=2, actor_hidden=(4,), critic_hidden=(4,), num_minibatches=1),
         "gippo": dict(horizon=2, hidden=(4,), critic_minibatches=1, fit_steps=1),

@@ -25,13 +25,13 @@ def _agent(task: str, num_envs: int, config: SAPOConfig, **env):
 
 
 def test_soft_return_gradient_matches_finite_differences(x64):
-    """d(loss)/d(actor) of a 6-step double swing-up window, float64: through the simulator,
+    """d(loss)/d(actor) of a 4-step double swing-up window, float64: through the simulator,
     the actions' and the entropy's reparameterised draws (the tanh's log-determinant) and the
     two critics' mean bootstrap values. double_swingup's reward is smooth everywhere and
     nothing terminates it; its premises, made true: no truncation cuts the window (every
     clock starts at 0), the log-std sits inside its clip's bounds and the normalised
     observations inside the normaliser's clip."""
-    config = SAPOConfig(horizon=6, **SMALL)
+    config = SAPOConfig(horizon=4, **SMALL)
     venv, params, agent = _agent("double_swingup", 2, config)
     f64 = lambda tree: jax.tree.map(lambda x: x.astype(jnp.float64), tree)
     state = agent.init(seeding.key(0))

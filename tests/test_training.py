@@ -605,10 +605,10 @@ def test_train_py_imports_only_what_the_run_uses(tmp_path):
     assert result.stdout.strip().splitlines()[-1] == "[]", result.stdout[-2000:]
 
 
-def test_x64_trains_in_float64():
+def test_x64_trains_in_float64(tmp_path):
     """x64=true: the env, the policy and the optimiser's moments are float64 from the first
-    state on; a process whose x64 mode is not the config's is refused before anything is
-    built, naming the key and how to set the mode."""
+    state on; training in a process whose x64 mode is not the config's is refused before
+    anything is written, naming the key and how to set the mode."""
     args = ("agent=shac", "env=swingup", "num_envs=8", "agent.horizon=4", "total_steps=64")
     with jax.enable_x64(True):
         trainer = Trainer(*parse_config(_cfg(*args, "x64=true")))
@@ -622,4 +622,5 @@ def test_x64_trains_in_float64():
     assert set(floats.values()) == {np.dtype("float64")}, floats
     refused = r"config.x64=True is invalid; expected false, .*start_runtime"
     with pytest.raises(ValueError, match=refused):
-        Trainer(*parse_config(_cfg(*args, "x64=true")))
+        run(_cfg(*args, "x64=true"), tmp_path / "refused")
+    assert not (tmp_path / "refused").exists()

@@ -50,6 +50,7 @@ def run(cfg: dict[str, Any], run_dir: Path) -> dict:
     The plain config is saved as run_dir/config.json (what evaluate.py rebuilds from).
     """
     train_config, spec, agent_config = parse_config(cfg)
+    check_precision(train_config)  # before anything is written
     run_dir = Path(run_dir)
     saved = {k: v for k, v in cfg.items() if k not in ("hydra", "run_dir", "distributed")}
     lead = jax.process_index() == 0
@@ -90,6 +91,7 @@ def train(
         "false with several processes (a restore onto devices of several processes is not "
         "implemented)",
     )
+    check_precision(config)  # a float64 run must not train in float32, nor the reverse
     lead = jax.process_index() == 0
     # Process 0 keeps the watchdog's log in the run directory; the others print to stderr.
     watch_log = Path(run_dir) / "watchdog.log" if lead else None
@@ -420,7 +422,6 @@ class Trainer:
     `seed + m % num_seeds`; without a sweep the members are the seeds."""
 
     def __init__(self, config: TrainConfig, spec: AgentSpec, agent_config):
-        check_precision(config)
         self.config = config
         env, self.env_params = rlcart.make(config.env, **dict(config.env_overrides))
         self.task = env.task
