@@ -23,7 +23,8 @@ target critic values every state. From the window:
    std_new / std_old) within 1 +- `alpha_interval` at every state, when more than
    `max_oorr` of the ratios new / old policy fall outside PPO's clip range, or when the
    fitted policy's estimated gain sum A_t (ratio - 1) is negative and unusual against its
-   running statistics; up otherwise.
+   running statistics; unchanged by the first test where the fit was undone; up
+   otherwise.
 4. The critic regresses to A_t + V(s_t) (agents.short_horizon.critic_fit); the target critic
    follows by Polyak averaging.
 5. PPO from the fitted policy on the window's actions, the ratio taken against the mixture
