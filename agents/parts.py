@@ -9,6 +9,10 @@ import optax
 from flax import struct
 
 import rlcart
+from agents.hparams import require
+
+# Every continuous task here pushes the cart with one force.
+ACTION_SIZE = 1
 
 
 @struct.dataclass
@@ -159,3 +163,15 @@ def check_minibatches(num_envs: int, steps_key: str, steps: int, num_minibatches
             f"agent.{steps_key} = {num_envs} * {steps} = {batch_size}; use a divisor"
         )
     return batch_size
+
+
+def check_log_std_bounds(config, where: str) -> None:
+    """ValueError unless the config's max_log_std lies above its min_log_std (the clip of a
+    state-dependent log-std head)."""
+    key = f"{where}.max_log_std" if where else "max_log_std"
+    require(
+        config.max_log_std > config.min_log_std,
+        key,
+        config.max_log_std,
+        f"a bound above min_log_std={config.min_log_std}",
+    )

@@ -95,6 +95,20 @@ def window_return(
     return total, ((env_state, obs, stats), window, raw_obs, entropy)
 
 
+def step_sizes(config, num_updates: int):
+    """(actor, critic) step sizes of a short-horizon actor-critic's config: with
+    `anneal_lr`, each falls linearly to 0 over the run (the actor once per update, the
+    critic once per minibatch step: critic_iterations * num_minibatches per update), else
+    the constants."""
+    if not config.anneal_lr:
+        return config.actor_learning_rate, config.critic_learning_rate
+    critic_steps = num_updates * config.critic_iterations * config.num_minibatches
+    return (
+        optax.linear_schedule(config.actor_learning_rate, 0.0, num_updates),
+        optax.linear_schedule(config.critic_learning_rate, 0.0, critic_steps),
+    )
+
+
 def critic_fit(apply: Callable, optimizer, iterations: int, num_minibatches: int):
     """fit(critic, opt_state, obs [B, obs_size], targets [B], key) -> (critic, opt_state,
     loss of the last pass's minibatches [num_minibatches], mean gradient norm): `iterations`

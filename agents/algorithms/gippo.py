@@ -46,11 +46,13 @@ from flax import struct
 
 import rlcart
 from agents.base import Agent, register_agent
-from agents.hparams import hp, require
+from agents.hparams import hp
 from agents.networks import MLP, action_distribution
 from agents.parts import (
+    ACTION_SIZE,
     EpisodeStats,
     ObsNorm,
+    check_log_std_bounds,
     check_minibatches,
     clipped_surrogate,
     desynchronise_clocks,
@@ -61,7 +63,6 @@ from agents.parts import (
 )
 from agents.short_horizon import critic_fit
 
-ACTION_SIZE = 1  # every continuous task here pushes the cart with one force
 # A minibatch whose rollout and fitted log-densities differ by more than this anywhere
 # takes its ratio against the fitted policy alone (the paper's fallback).
 MIXTURE_GAP = 4.0
@@ -109,13 +110,7 @@ class GIPPOConfig:
     normalize_obs: bool = True  # standardise actor and critic inputs (running statistics)
 
     def validate(self, where: str) -> None:
-        key = f"{where}.max_log_std" if where else "max_log_std"
-        require(
-            self.max_log_std > self.min_log_std,
-            key,
-            self.max_log_std,
-            f"a bound above min_log_std={self.min_log_std}",
-        )
+        check_log_std_bounds(self, where)
 
 
 @struct.dataclass

@@ -33,11 +33,13 @@ from flax import struct
 
 import rlcart
 from agents.base import Agent, register_agent
-from agents.hparams import hp, require
+from agents.hparams import hp
 from agents.networks import MLP
 from agents.parts import (
+    ACTION_SIZE,
     EpisodeStats,
     ObsNorm,
+    check_log_std_bounds,
     check_minibatches,
     desynchronise_clocks,
     learning_rate,
@@ -45,10 +47,7 @@ from agents.parts import (
     require_continuous,
     skipped_updates,
 )
-from agents.short_horizon import critic_fit, td_lambda_targets, window_return
-
-# Every continuous task here pushes the cart with one force.
-ACTION_SIZE = 1
+from agents.short_horizon import critic_fit, step_sizes, td_lambda_targets, window_return
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,13 +80,7 @@ class SAPOConfig:
     normalize_obs: bool = True  # standardise actor and critic inputs (running statistics)
 
     def validate(self, where: str) -> None:
-        key = f"{where}.max_log_std" if where else "max_log_std"
-        require(
-            self.max_log_std > self.min_log_std,
-            key,
-            self.max_log_std,
-            f"a bound above min_log_std={self.min_log_std}",
-        )
+        check_log_std_bounds(self, where)
 
 
 @struct.dataclass
@@ -201,14 +194,7 @@ def make_sapo(config: SAPOConfig, venv: rlcart.VecEnv, env_params, total_steps: 
     num_envs = venv.num_envs
     batch_size = check_minibatches(num_envs, "horizon", config.horizon, config.num_minibatches)
     num_updates = max(1, math.ceil(total_steps / batch_size))  # as the trainer counts them
-    critic_steps = config.critic_iterations * config.num_minibatches  # per update
-    if config.anneal_lr:
-        actor_lr = optax.linear_schedule(config.actor_learning_rate, 0.0, num_updates)
-        critic_lr = optax.linear_schedule(
-            config.critic_learning_rate, 0.0, num_updates * critic_steps
-        )
-    else:
-        actor_lr, critic_lr = config.actor_learning_rate, config.critic_learning_rate
+    actor_lr, critic_lr = step_sizes(config, num_updates)
     optimizer = lambda lr: make_optimizer(
         lr, config.max_grad_norm, config.b1, config.b2, config.weight_decay
     )

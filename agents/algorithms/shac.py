@@ -38,7 +38,7 @@ from agents.parts import (
     require_continuous,
     skipped_updates,
 )
-from agents.short_horizon import critic_fit, td_lambda_targets, window_return
+from agents.short_horizon import critic_fit, step_sizes, td_lambda_targets, window_return
 
 
 @dataclasses.dataclass(frozen=True)
@@ -246,14 +246,7 @@ def make_shac(config: SHACConfig, venv: rlcart.VecEnv, env_params, total_steps: 
     num_envs = venv.num_envs
     batch_size = check_minibatches(num_envs, "horizon", config.horizon, config.num_minibatches)
     num_updates = max(1, math.ceil(total_steps / batch_size))  # as the trainer counts them
-    critic_steps = config.critic_iterations * config.num_minibatches  # per update
-    if config.anneal_lr:
-        actor_lr = optax.linear_schedule(config.actor_learning_rate, 0.0, num_updates)
-        critic_lr = optax.linear_schedule(
-            config.critic_learning_rate, 0.0, num_updates * critic_steps
-        )
-    else:
-        actor_lr, critic_lr = config.actor_learning_rate, config.critic_learning_rate
+    actor_lr, critic_lr = step_sizes(config, num_updates)
     actor_opt = make_optimizer(actor_lr, config.max_grad_norm, config.b1, config.b2)
     critic_opt = make_optimizer(critic_lr, config.max_grad_norm, config.b1, config.b2)
     actor_net, critic_net, act, value = make_networks(config)
